@@ -1,0 +1,101 @@
+"""Classify the admittance twist over a short window into a discrete action.
+
+Features (world-aligned twist at the lip, tilt axis = world x, positive tilt
+pours):
+- ``stop``:  mean upward speed v_z > ``stop_vz`` (the person lifts the cup back).
+- ``shake``: the lateral speed v_y changes sign at least ``shake_crossings`` times in the
+  window with RMS above ``shake_rms``; the frequency is crossings / (2 window).
+- ``tap``:   short impulses: every stretch with |v_z| above tap_peak/2 is shorter than ``tap_max_s``
+  and at least one of them peaks above ``tap_peak`` (a held lift is a stop, not a tap).
+- ``more`` / ``less``: mean tilt rate about x above ``tilt_rate`` / below ``-tilt_rate``.
+- ``none``:  the twist is exactly zero over the latest tick (no push), or nothing above applies.
+A tick flagged as a disturbance by the admittance layer is skipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ClassifierParams:
+    window_s: float = 0.5
+    decision_s: float = 0.1     # one action every decision_s (not every tick: pushes are correlated)
+    stop_vz: float = 0.04
+    tilt_rate: float = 0.05
+    shake_rms: float = 0.03
+    shake_crossings: int = 3
+    tap_peak: float = 0.08
+    tap_max_s: float = 0.15     # a knock is shorter than this above half its peak
+
+
+@dataclass(frozen=True)
+class ActionEvent:
+    action: str
+    frequency_hz: float = 0.0
+    amplitude: float = 0.0
+
+
+class PushClassifier:
+    """Keeps a ring buffer of u_h and emits one action every ``decision_s``."""
+
+    def __init__(self, params: ClassifierParams, dt: float) -> None:
+        self.p = params
+        self.dt = dt
+        self.n = max(2, int(round(params.window_s / dt)))
+        self.every = max(1, int(round(params.decision_s / dt)))
+        self.buf = np.zeros((self.n, 6))
+        self.valid = np.zeros(self.n, bool)
+        self.i = 0
+        self.count = 0
+
+    def push(self, uh: np.ndarray, disturbance: bool) -> ActionEvent | None:
+        """Add one tick; every ``decision_s`` return the classified action (else None)."""
+        self.buf[self.i] = uh
+        self.valid[self.i] = not disturbance
+        self.i = (self.i + 1) % self.n
+        self.count += 1
+        if self.count % self.every:
+            return None
+        recent = np.roll(np.arange(self.n), -self.i)[-self.every:]
+        if not np.any(self.buf[recent]) or not np.all(self.valid[recent]):
+            return ActionEvent("none")
+        return self.classify(self.buf[np.roll(np.arange(self.n), -self.i)])
+
+    def classify(self, window: np.ndarray) -> ActionEvent:
+        """Action for a window of twists (oldest first)."""
+        p = self.p
+        recent = window[-self.every:]
+        vy = window[:, 1]
+        signs = np.sign(vy[np.abs(vy) > 0.2 * p.shake_rms])
+        crossings = int(np.sum(signs[1:] != signs[:-1])) if len(signs) > 1 else 0
+        rms = float(np.sqrt(np.mean(vy ** 2)))
+        if crossings >= p.shake_crossings and rms > p.shake_rms:
+            return ActionEvent("shake", frequency_hz=crossings / (2.0 * p.window_s), amplitude=rms)
+        if float(np.mean(recent[:, 2])) > p.stop_vz:
+            return ActionEvent("stop")
+        pulses, longest = _pulses(np.abs(window[:, 2]), 0.5 * p.tap_peak, p.tap_peak, self.dt)
+        if pulses >= 1 and longest <= p.tap_max_s:
+            return ActionEvent("tap", amplitude=float(np.abs(window[:, 2]).max()))
+        wx = float(np.mean(recent[:, 3]))
+        if wx > p.tilt_rate:
+            return ActionEvent("more")
+        if wx < -p.tilt_rate:
+            return ActionEvent("less")
+        return ActionEvent("none")
+
+
+def _pulses(x: np.ndarray, level: float, peak: float, dt: float) -> tuple[int, float]:
+    """(number of stretches above ``level`` that reach ``peak``, longest stretch above ``level`` in s)."""
+    above = np.concatenate([[False], x > level, [False]])
+    edges = np.flatnonzero(above[1:] != above[:-1])
+    starts, ends = edges[::2], edges[1::2]
+    # A stretch already running when the window opens, or still running when it closes, is not a knock.
+    keep = (starts > 0) & (ends < len(x))
+    starts, ends = starts[keep], ends[keep]
+    if len(starts) == 0:
+        return 0, 0.0
+    count = sum(1 for a, b in zip(starts, ends) if x[a:b].max() > peak)
+    return count, float(np.max(ends - starts) * dt)

@@ -1,0 +1,151 @@
+"""From the raw wrist F/T reading to the twist u_h the person asks for.
+
+Pipeline, each step a small function or class:
+  1. ``WrenchEstimator``: sensor frame -> world frame; reject NaN and spikes
+     (hold the last good sample and count it); remove the sensor bias
+     (learnt while the robot is still and untouched at start); subtract the
+     static load of cup + contents (mass from the robot's estimate, centre of
+     mass from the cup geometry) and the payload's inertial force; shift the
+     wrench from the sensor to the lip (the control point).
+  2. ``Admittance``: exponential low-pass, deadband, virtual mass-damper
+     ``M du/dt + D u = w``, output saturated to the collaborative speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+@dataclass(frozen=True)
+class AdmittanceParams:
+    """All admittance parameters in one place (per axis: [vx vy vz wx wy wz])."""
+
+    mass: tuple[float, ...] = (3.0, 3.0, 3.0, 0.15, 0.15, 0.15)          # kg, kg m^2
+    damping: tuple[float, ...] = (60.0, 60.0, 60.0, 5.0, 5.0, 5.0)       # N s/m, N m s/rad
+    filter_cutoff_hz: float = 30.0
+    force_deadband_n: float = 2.0
+    torque_deadband_nm: float = 0.25
+    max_linear_speed: float = 0.25
+    max_angular_speed: float = 1.0
+    spike_force_n: float = 400.0          # a sample above this is a sensor fault, not a push
+    spike_torque_nm: float = 60.0
+    bias_samples: int = 200               # ticks averaged for the bias at start
+    contact_force_n: float = 1.0          # |w| above this counts as "in contact" for metrics
+    disturbance_force_n: float = 45.0     # a short push above this is a bump, not a correction
+    disturbance_max_s: float = 0.15
+
+
+@dataclass(frozen=True)
+class Payload:
+    """The robot's model of what hangs on the sensor (kg, sensor/cup frame)."""
+
+    mass_kg: float
+    com_in_cup: np.ndarray
+
+
+def shift_wrench(wrench: np.ndarray, from_point: np.ndarray, to_point: np.ndarray) -> np.ndarray:
+    """Same wrench expressed about another point (world-aligned): tau' = tau + (p_from - p_to) x f."""
+    f, tau = wrench[:3], wrench[3:]
+    return np.concatenate([f, tau + np.cross(from_point - to_point, f)])
+
+
+class WrenchEstimator:
+    """External wrench at the lip, world-aligned, from a raw sensor-frame reading."""
+
+    def __init__(self, params: AdmittanceParams) -> None:
+        self.p = params
+        self.bias = np.zeros(6)
+        self._bias_sum = np.zeros(6)
+        self._bias_n = 0
+        self._last_good = np.zeros(6)
+        self.rejected = 0
+
+    @property
+    def calibrated(self) -> bool:
+        return self._bias_n >= self.p.bias_samples
+
+    def static_load(self, cup_rot: np.ndarray, payload: Payload) -> np.ndarray:
+        """Wrench the payload's weight puts on the sensor, in the sensor frame (what it reads at rest)."""
+        f_world = payload.mass_kg * GRAVITY
+        r_world = cup_rot @ payload.com_in_cup
+        # The sensor reads the support force: minus the load's wrench about the sensor.
+        return -np.concatenate([cup_rot.T @ f_world, cup_rot.T @ np.cross(r_world, f_world)])
+
+    def estimate(self, raw_sensor: np.ndarray, cup_rot: np.ndarray, sensor_pos: np.ndarray, lip_pos: np.ndarray,
+                 payload: Payload, accel_world: np.ndarray) -> np.ndarray:
+        """External wrench (person) at the lip in world axes. Never NaN."""
+        raw = np.asarray(raw_sensor, float)
+        if (not np.all(np.isfinite(raw)) or np.linalg.norm(raw[:3]) > self.p.spike_force_n
+                or np.linalg.norm(raw[3:]) > self.p.spike_torque_nm):
+            self.rejected += 1
+            raw = self._last_good
+        else:
+            self._last_good = raw.copy()
+        corrected = raw - self.static_load(cup_rot, payload)
+        if not self.calibrated:
+            self._bias_sum += corrected
+            self._bias_n += 1
+            self.bias = self._bias_sum / self._bias_n
+            return np.zeros(6)
+        corrected = corrected - self.bias
+        # Newton on the payload: m a = support + external + weight, and the static part is removed,
+        # so external = m a - (rotated, corrected reading).
+        f_ext = payload.mass_kg * accel_world - cup_rot @ corrected[:3]
+        tau_ext = -(cup_rot @ corrected[3:])
+        return shift_wrench(np.concatenate([f_ext, tau_ext]), sensor_pos, lip_pos)
+
+
+def _deadband(v: np.ndarray, width: float) -> np.ndarray:
+    """Shrink a vector's norm by ``width`` (zero inside): continuous, no jump at the edge."""
+    n = float(np.linalg.norm(v))
+    return v * (max(n - width, 0.0) / n) if n > width else np.zeros_like(v)
+
+
+class Admittance:
+    """Virtual mass-damper that turns the person's wrench into a twist."""
+
+    def __init__(self, params: AdmittanceParams, dt: float) -> None:
+        self.p = params
+        self.dt = dt
+        self.M = np.array(params.mass)
+        self.D = np.array(params.damping)
+        self.alpha = 1.0 - np.exp(-2.0 * np.pi * params.filter_cutoff_hz * dt)
+        self.filtered = np.zeros(6)
+        self.twist = np.zeros(6)
+        self._strong_s = 0.0
+        self._weak_s = 1.0
+        self.disturbance = False
+
+    def reset(self) -> None:
+        self.filtered[:] = 0.0
+        self.twist[:] = 0.0
+
+    def step(self, wrench: np.ndarray) -> np.ndarray:
+        """One tick: filtered, dead-banded wrench -> saturated twist u_h (6,)."""
+        self.filtered += self.alpha * (wrench - self.filtered)
+        w = np.concatenate([_deadband(self.filtered[:3], self.p.force_deadband_n),
+                            _deadband(self.filtered[3:], self.p.torque_deadband_nm)])
+        self._flag_disturbance(float(np.linalg.norm(self.filtered[:3])))
+        self.twist += self.dt / self.M * (w - self.D * self.twist)
+        self.twist[:3] = _saturate(self.twist[:3], self.p.max_linear_speed)
+        self.twist[3:] = _saturate(self.twist[3:], self.p.max_angular_speed)
+        if np.all(w == 0.0) and np.all(np.abs(self.twist) < 1e-5):
+            self.twist[:] = 0.0          # exact rest, so "no push" is u_h == 0 bit for bit
+        return self.twist.copy()
+
+    def _flag_disturbance(self, force: float) -> None:
+        """A force above the bump level that started within the last ``disturbance_max_s`` is a bump."""
+        if force > self.p.disturbance_force_n:
+            self._strong_s += self.dt
+        elif force < self.p.contact_force_n:
+            self._strong_s = 0.0
+        self.disturbance = 0.0 < self._strong_s <= self.p.disturbance_max_s
+
+
+def _saturate(v: np.ndarray, limit: float) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v * (limit / n) if n > limit else v

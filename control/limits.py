@@ -1,0 +1,94 @@
+"""Hard limits of the whole-body QP, one small class each.
+
+Each joint-space limit returns a velocity box ``(lo, hi)`` for the next tick;
+each task-space limit returns rows ``C dq <= d`` / ``>= -d``. The boxes are
+intersected, and where they disagree the deceleration box wins (stopping is
+always possible without breaking the acceleration limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class JointVelocityLimit:
+    """|dq_i| <= dq_max_i (scaled by a safety factor)."""
+
+    dq_max: np.ndarray
+
+    def box(self, q: np.ndarray, dq_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        return -self.dq_max, self.dq_max.copy()
+
+
+@dataclass(frozen=True)
+class JointAccelerationLimit:
+    """|dq - dq_prev| <= ddq_max dt."""
+
+    ddq_max: np.ndarray
+
+    def box(self, q: np.ndarray, dq_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        step = self.ddq_max * dt
+        return dq_prev - step, dq_prev + step
+
+
+@dataclass(frozen=True)
+class JointPositionLimit:
+    """Braking-distance velocity damper: dq is at most what can still stop before the limit.
+
+    With deceleration ``a`` and a margin ``m`` inside the URDF limits, the
+    bound ``sqrt(2 a (q_max - m - q))`` keeps the joint inside the limits
+    whatever happens next, as long as the acceleration limit allows braking.
+    """
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    ddq_brake: np.ndarray
+    margin: float = 0.03
+
+    def box(self, q: np.ndarray, dq_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        up = np.maximum(self.q_max - self.margin - q, 0.0)
+        down = np.maximum(q - self.q_min - self.margin, 0.0)
+        # Discrete-time braking: v dt + v^2 / (2a) <= distance.
+        a = self.ddq_brake
+        hi = -a * dt + np.sqrt((a * dt) ** 2 + 2.0 * a * up)
+        lo = a * dt - np.sqrt((a * dt) ** 2 + 2.0 * a * down)
+        return lo, hi
+
+
+@lru_cache(maxsize=None)
+def _directions() -> np.ndarray:
+    """13 unit directions (axes, face and body diagonals) for a polytope speed bound."""
+    dirs = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1),
+            (1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, 1, 1)]
+    d = np.array(dirs, dtype=float)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@lru_cache(maxsize=None)
+def polytope_inflation() -> float:
+    """Largest |v| with all |d_k . v| <= 1: the polytope's circumradius (found on a dense sphere grid, +0.5 %)."""
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((200000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    worst = np.max(np.abs(u @ _directions().T), axis=1)
+    return float(np.max(1.0 / worst)) * 1.005
+
+
+@dataclass(frozen=True)
+class CartesianSpeedLimit:
+    """|J_part dq| <= speed, as 13 two-sided linear rows inscribed in the ball of that radius."""
+
+    speed: float
+    rows: slice            # slice(0, 3) for linear, slice(3, 6) for angular
+
+    @property
+    def count(self) -> int:
+        return len(_directions())
+
+    def constraint(self, jacobian: np.ndarray) -> tuple[np.ndarray, float]:
+        """(C, d): rows C dq within [-d, d] guarantee |J_part dq| <= speed."""
+        return _directions() @ jacobian[self.rows], self.speed / polytope_inflation()

@@ -1,0 +1,86 @@
+"""Pinocchio model of the Panda arm with the cup tool frames the controller works in.
+
+The model is the example-robot-data Panda with the finger joints locked, so it
+has the 7 arm joints only. Two frames are added below ``panda_hand_tcp``:
+``cup`` (the F/T sensor and cup mount) and ``cup_lip`` (the pour lip: the
+control point, so tilting rotates the cup about its lip and the stream stays
+put). Twists and Jacobians are LOCAL_WORLD_ALIGNED.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+
+
+def panda_urdf_path() -> Path:
+    """The example-robot-data Panda URDF with primitive collision shapes (no meshes needed)."""
+    import example_robot_data
+
+    return Path(example_robot_data.getModelPath("panda_description/urdf/panda_collision.urdf")) \
+        / "panda_description/urdf/panda_collision.urdf"
+
+
+@dataclass(frozen=True)
+class ToolMount:
+    """Pose of the cup frame in ``panda_hand_tcp`` and of the lip in the cup frame."""
+
+    rotation: np.ndarray          # 3x3, cup axes as columns in the tcp frame
+    lip_in_cup: np.ndarray        # (3,)
+
+
+@dataclass
+class Kinematics:
+    """Quantities at one configuration (world frame, LOCAL_WORLD_ALIGNED Jacobians)."""
+
+    lip_pos: np.ndarray
+    cup_rot: np.ndarray
+    sensor_pos: np.ndarray
+    jacobian: np.ndarray          # 6x7 at the lip: [linear; angular]
+
+
+class RobotModel:
+    """Forward kinematics and Jacobians of the arm + cup."""
+
+    def __init__(self, urdf_path: str | Path, mount: ToolMount) -> None:
+        full = pin.buildModelFromUrdf(str(urdf_path))
+        locked = [full.getJointId(n) for n in full.names if "finger" in n]
+        self.model = pin.buildReducedModel(full, locked, pin.neutral(full))
+        tcp = self.model.frames[self.model.getFrameId("panda_hand_tcp")]
+        cup_placement = tcp.placement * pin.SE3(np.asarray(mount.rotation, float), np.zeros(3))
+        self.cup_frame = self.model.addFrame(
+            pin.Frame("cup", tcp.parentJoint, cup_placement, pin.FrameType.OP_FRAME))
+        lip_placement = cup_placement * pin.SE3(np.eye(3), np.asarray(mount.lip_in_cup, float))
+        self.lip_frame = self.model.addFrame(
+            pin.Frame("cup_lip", tcp.parentJoint, lip_placement, pin.FrameType.OP_FRAME))
+        self.data = self.model.createData()
+        self.q_min = self.model.lowerPositionLimit.copy()
+        self.q_max = self.model.upperPositionLimit.copy()
+        self.dq_max = self.model.velocityLimit.copy()
+        # Franka Panda datasheet joint acceleration limits (rad/s^2).
+        self.ddq_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    def kinematics(self, q: np.ndarray) -> Kinematics:
+        """FK and the lip Jacobian at ``q`` (one pass of computeJointJacobians)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
+        lip = self.data.oMf[self.lip_frame]
+        cup = self.data.oMf[self.cup_frame]
+        return Kinematics(lip_pos=lip.translation.copy(), cup_rot=cup.rotation.copy(),
+                          sensor_pos=cup.translation.copy(), jacobian=jac.copy())
+
+
+def tilt_angle(cup_rot: np.ndarray) -> float:
+    """Signed tilt (rad) of the cup axis about world x; positive tips the lip (-y side) down."""
+    axis = cup_rot[:, 2]
+    return float(np.arctan2(-axis[1], axis[2]))

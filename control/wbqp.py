@@ -1,0 +1,194 @@
+"""Whole-body velocity QP on one persistent OSQP workspace.
+
+    min_dq  |J dq - v|_W^2 + w_post |dq - k_post (q_home - q)|^2 + w_damp |dq|^2
+    s.t.    lo <= dq <= hi                      (joint position, velocity, acceleration)
+            |d_k . J_lin dq| <= v_lin / c       (end-effector linear speed, 13 directions)
+            |d_k . J_ang dq| <= w_ang / c       (end-effector angular speed)
+
+The sparsity pattern is fixed at construction (P dense upper triangle, A =
+[I; C_lin; C_ang]); each tick only the numbers change (``update`` with
+``Px``, ``q``, ``Ax``, ``l``, ``u``) and OSQP warm-starts from the last
+solution. Anything but a clean solve gives the safe command: decelerate every
+joint to zero within the acceleration limit. A NaN is never returned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from control.limits import CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit
+
+
+@dataclass(frozen=True)
+class QPParams:
+    """Weights and limits of the whole-body QP (one place for all of them)."""
+
+    task_weight: tuple[float, ...] = (1.0, 1.0, 1.0, 0.3, 0.3, 0.3)   # per twist axis [v; w]
+    posture_weight: float = 1e-3
+    posture_gain: float = 1.0            # 1/s, pull towards the home posture in the null space
+    damping_weight: float = 1e-4
+    max_linear_speed: float = 0.25       # m/s, collaborative limit (ISO/TS 15066 style)
+    max_angular_speed: float = 1.0       # rad/s
+    velocity_scale: float = 0.9          # fraction of the URDF joint velocity limit used
+    acceleration_scale: float = 0.9      # fraction of the datasheet acceleration limit used
+    position_margin: float = 0.03        # rad inside the URDF limits
+    eps: float = 1e-6
+    max_iter: int = 200
+    backend: str = "osqp"                # "osqp" (persistent) or a qpsolvers name, e.g. "daqp"
+
+
+@dataclass
+class QPStats:
+    solves: int = 0
+    failures: int = 0
+    fallbacks: int = 0
+    speed_clamps: int = 0
+    solve_us: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class QPResult:
+    dq: np.ndarray
+    ok: bool
+    fallback: bool
+
+
+class WholeBodyQP:
+    """Twist tracking under hard limits for a 7-joint arm."""
+
+    def __init__(self, q_min: np.ndarray, q_max: np.ndarray, dq_max: np.ndarray, ddq_max: np.ndarray,
+                 q_home: np.ndarray, params: QPParams | None = None) -> None:
+        self.p = params or QPParams()
+        self.n = len(q_min)
+        self.q_home = np.asarray(q_home, float)
+        self.ddq_max = np.asarray(ddq_max, float) * self.p.acceleration_scale
+        self.joint_limits = (
+            JointVelocityLimit(np.asarray(dq_max, float) * self.p.velocity_scale),
+            JointPositionLimit(np.asarray(q_min, float), np.asarray(q_max, float), self.ddq_max,
+                               self.p.position_margin),
+        )
+        self.accel_limit = JointAccelerationLimit(self.ddq_max)
+        self.speed_limits = (CartesianSpeedLimit(self.p.max_linear_speed, slice(0, 3)),
+                             CartesianSpeedLimit(self.p.max_angular_speed, slice(3, 6)))
+        self.m = self.n + sum(lim.count for lim in self.speed_limits)
+        self.W = np.diag(self.p.task_weight)
+        self.stats = QPStats()
+        self._dq_prev = np.zeros(self.n)
+        self._p_rows, self._p_cols = np.triu_indices(self.n)
+        order = np.lexsort((self._p_rows, self._p_cols))          # CSC: by column, then row
+        self._p_rows, self._p_cols = self._p_rows[order], self._p_cols[order]
+        mask = np.zeros((self.m, self.n), bool)
+        mask[: self.n] = np.eye(self.n, dtype=bool)
+        mask[self.n:] = True
+        self._a_cols, self._a_rows = np.nonzero(mask.T)            # column-major = CSC order
+        self._solver: osqp.OSQP | None = None
+        self.last_problem: tuple[np.ndarray, ...] | None = None
+
+    # ----------------------------------------------------------------- problem
+    def bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joint velocity box for the next tick; the acceleration box wins where they clash."""
+        lo, hi = -np.inf * np.ones(self.n), np.inf * np.ones(self.n)
+        for lim in self.joint_limits:
+            a, b = lim.box(q, self._dq_prev, dt)
+            lo, hi = np.maximum(lo, a), np.minimum(hi, b)
+        alo, ahi = self.accel_limit.box(q, self._dq_prev, dt)
+        lo2, hi2 = np.maximum(lo, alo), np.minimum(hi, ahi)
+        empty = lo2 > hi2
+        if np.any(empty):
+            # Move as far towards the allowed box as the acceleration limit lets.
+            target = np.clip(self._dq_prev, lo, hi)
+            pick = np.clip(target, alo, ahi)
+            lo2 = np.where(empty, pick, lo2)
+            hi2 = np.where(empty, pick, hi2)
+        return lo2, hi2
+
+    def build(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+        """Dense (P, c, A, l, u) of this tick's QP."""
+        P = jacobian.T @ self.W @ jacobian + (self.p.posture_weight + self.p.damping_weight) * np.eye(self.n)
+        v_post = self.p.posture_gain * (self.q_home - q)
+        c = -jacobian.T @ self.W @ twist - self.p.posture_weight * v_post
+        lo, hi = self.bounds(q, dt)
+        rows, lims = [np.eye(self.n)], [(lo, hi)]
+        for lim in self.speed_limits:
+            C, d = lim.constraint(jacobian)
+            rows.append(C)
+            lims.append((-d * np.ones(len(C)), d * np.ones(len(C))))
+        A = np.vstack(rows)
+        l = np.concatenate([a for a, _ in lims])
+        u = np.concatenate([b for _, b in lims])
+        return P, c, A, l, u
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
+              force_failure: bool = False) -> QPResult:
+        """One tick: joint velocity command that tracks ``twist`` (6,) at the lip within all limits."""
+        import time
+
+        t0 = time.perf_counter()
+        self.stats.solves += 1
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(jacobian)) and np.all(np.isfinite(twist))):
+            return self._fallback(dt)
+        P, c, A, l, u = self.build(q, jacobian, twist, dt)
+        self.last_problem = (P, c, A, l, u)
+        dq = None if force_failure else self._solve_backend(P, c, A, l, u)
+        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
+        if dq is None or not np.all(np.isfinite(dq)):
+            self.stats.failures += 1
+            return self._fallback(dt)
+        tol = 1e-4
+        viol = max(np.max(l - A @ dq), np.max(A @ dq - u))
+        if viol > tol:
+            self.stats.failures += 1
+            return self._fallback(dt)
+        dq = np.clip(dq, l[: self.n], u[: self.n])
+        dq = self._enforce_speed(jacobian, dq, l[: self.n], u[: self.n])
+        self._dq_prev = dq
+        return QPResult(dq=dq, ok=True, fallback=False)
+
+    def _solve_backend(self, P, c, A, l, u) -> np.ndarray | None:
+        if self.p.backend == "osqp":
+            return self._solve_osqp(P, c, A, l, u)
+        import qpsolvers
+
+        return qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver=self.p.backend)
+
+    def _solve_osqp(self, P, c, A, l, u) -> np.ndarray | None:
+        Px = P[self._p_rows, self._p_cols]
+        Ax = A[self._a_rows, self._a_cols]
+        if self._solver is None:
+            Ps = sp.csc_matrix((Px, (self._p_rows, self._p_cols)), shape=(self.n, self.n))
+            As = sp.csc_matrix((Ax, (self._a_rows, self._a_cols)), shape=(self.m, self.n))
+            self._solver = osqp.OSQP()
+            self._solver.setup(Ps, c, As, l, u, verbose=False, eps_abs=self.p.eps, eps_rel=self.p.eps,
+                               max_iter=self.p.max_iter, polishing=False, warm_starting=True)
+        else:
+            self._solver.update(Px=Px, q=c, Ax=Ax, l=l, u=u)
+        res = self._solver.solve()
+        if res.info.status != "solved":
+            return None
+        return np.asarray(res.x, float)
+
+    def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through."""
+        for lim, limit in ((slice(0, 3), self.p.max_linear_speed), (slice(3, 6), self.p.max_angular_speed)):
+            speed = float(np.linalg.norm(jacobian[lim] @ dq))
+            if speed > limit:
+                self.stats.speed_clamps += 1
+                dq = np.clip(dq * (limit / speed) * (1 - 1e-9), lo, hi)
+        return dq
+
+    def _fallback(self, dt: float) -> QPResult:
+        """Safe command: brake every joint towards zero at the acceleration limit."""
+        self.stats.fallbacks += 1
+        step = self.ddq_max * dt
+        dq = self._dq_prev - np.clip(self._dq_prev, -step, step)
+        dq = np.where(np.isfinite(dq), dq, 0.0)
+        self._dq_prev = dq
+        return QPResult(dq=dq, ok=False, fallback=True)
+
+    def reset(self, dq: np.ndarray | None = None) -> None:
+        self._dq_prev = np.zeros(self.n) if dq is None else np.asarray(dq, float).copy()

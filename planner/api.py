@@ -1,0 +1,189 @@
+"""Public planning API: ``Planner.plan(belief, observation) -> Plan``, usable without the simulator.
+
+The planner picks the primitive with the lowest expected cost under the belief:
+tilt-pour (NLP over target tilt and stop time) or stop while the stream
+flows; shake or tap (NLPs over their parameters) when the stream has stalled
+while tilted. The skill posterior enters as a prior: ``cost - w log p(skill)``.
+If a solve fails, the last good plan is kept (or stop, if there is none).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from planner.mpc import SCALE_G, Candidate, MPCParams, PourMPC
+from planner.pour_model import PourModelParams, onset_tilt
+from planner.primitives import Hold, Shake, Stop, Tap, TiltPour
+
+
+class Belief(Protocol):
+    def compressed(self, k: int) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot knows when it plans (grams, rad, s)."""
+
+    t: float
+    poured_g: float           # best estimate of what has left the cup (scale + lag + in flight)
+    cup_g: float              # estimated contents
+    tilt: float
+    stalled: bool = False
+    skill_prior: dict[str, float] | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    primitive: Any            # one of planner.primitives
+    t0: float
+    cost: float
+    predicted_final_g: float
+    candidates: tuple[Candidate, ...] = ()
+    fallback: bool = False
+
+    @property
+    def name(self) -> str:
+        return self.primitive.name
+
+    def twist(self, t: float, tilt: float) -> np.ndarray:
+        return self.primitive.twist(t - self.t0, tilt)
+
+
+@dataclass
+class PlannerStats:
+    plans: int = 0
+    fallbacks: int = 0
+    chosen: dict[str, int] = field(default_factory=dict)
+
+
+class Planner:
+    """Receding-horizon choice of primitive and parameters."""
+
+    def __init__(self, model: PourModelParams, params: MPCParams | None = None, skill_weight: float = 0.002) -> None:
+        self.model = model
+        self.mpc = PourMPC(model, params)
+        self.skill_weight = skill_weight
+        self.last: Plan | None = None
+        self.stats = PlannerStats()
+        self.force_failure = False      # test hook: make every solve count as failed
+
+    def plan(self, belief: Belief, obs: Observation) -> Plan:
+        self.stats.plans += 1
+        betas, weights = belief.compressed(self.mpc.K)
+        betas, weights = _pad(betas, weights, self.mpc.K)
+        p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights)
+        stop = self.mpc.stop_candidate(p)
+        candidates: list[Candidate] = [stop]
+        tilt = None if self.force_failure else self.mpc.plan_tilt_pour(p)
+        if tilt is None:
+            return self._fallback(obs, stop)
+        if obs.stalled and self.model.granular:
+            c_go = tilt.cost
+            c_stall = stop.cost
+            candidates += self.mpc.plan_unjam(c_stall, c_go)
+        else:
+            candidates.append(tilt)
+        prior = obs.skill_prior or {}
+        best = min(candidates, key=lambda c: c.cost + self._skill_bias(c.name, prior))
+        plan = Plan(self._primitive(best), obs.t, best.cost, best.predicted_final_g, tuple(candidates))
+        self.last = plan
+        self.stats.chosen[best.name] = self.stats.chosen.get(best.name, 0) + 1
+        return plan
+
+    def _skill_bias(self, name: str, prior: dict[str, float]) -> float:
+        """-w log p(skill) for the un-jamming skills; pour-or-stop is the goal belief's call alone."""
+        if name not in ("shake", "tap"):
+            return 0.0
+        return -self.skill_weight * math.log(max(prior.get(name, 0.25), 1e-6))
+
+    def _primitive(self, c: Candidate) -> Any:
+        if c.name == "tilt_pour" and c.params["stop_s"] > 0.05:
+            return TiltPour(c.params["target_tilt"], c.params["stop_s"], self.model)
+        if c.name == "shake":
+            return Shake(c.params["frequency_hz"], c.params["amplitude_m"], c.params["duration_s"])
+        if c.name == "tap":
+            return Tap(int(c.params["count"]), c.params["period_s"], c.params["strength_mps"])
+        return Stop(self.model)
+
+    def _fallback(self, obs: Observation, stop: Candidate) -> Plan:
+        """Keep the last good plan if there is one, else stop; count it."""
+        self.stats.fallbacks += 1
+        if self.last is not None and self.last.name != "hold":
+            return Plan(self.last.primitive, self.last.t0, self.last.cost, self.last.predicted_final_g,
+                        fallback=True)
+        return Plan(Stop(self.model), obs.t, stop.cost, stop.predicted_final_g, fallback=True)
+
+
+def _pad(betas: np.ndarray, weights: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Exactly K points: repeat the last with zero mass if the belief has fewer distinct bins."""
+    if len(betas) >= k:
+        return betas[:k], weights[:k] / weights[:k].sum()
+    extra = k - len(betas)
+    return np.concatenate([betas, np.full(extra, betas[-1])]), np.concatenate([weights, np.zeros(extra)])
+
+
+def hold_plan(t: float) -> Plan:
+    """The admittance-only baseline's plan: keep still and yield."""
+    return Plan(Hold(), t, 0.0, float("nan"))
+
+
+@dataclass
+class PourObserver:
+    """The robot's estimate of the pour from the lagging, noisy scale (never the world's truth).
+
+    Two exponential averages of the scale (time constants ``fast_s`` < ``slow_s``) lag a ramp of
+    slope r by r*tau each, so their difference over (slow_s - fast_s) is the pour rate with little
+    noise. poured = fast average + rate * (fast_s + scale lag + time in flight). A stall is flagged
+    when the cup is tilted past the model's onset but the rate stays below ``stall_rate_g_s`` for
+    ``stall_s``. A NaN reading (dropout) holds the last value and is counted.
+    """
+
+    model: PourModelParams
+    fill_g: float
+    scale_lag_s: float = 0.15
+    flight_s: float = 0.25
+    fast_s: float = 0.05
+    slow_s: float = 0.2
+    stall_rate_g_s: float = 1.0
+    stall_s: float = 0.6
+    scale_g: float = 0.0
+    dropouts: int = 0
+    _fast: float = 0.0
+    _slow: float = 0.0
+    _stall_time: float = 0.0
+
+    def update(self, scale_g: float, tilt: float, dt: float) -> None:
+        if not math.isfinite(scale_g):
+            self.dropouts += 1
+            scale_g = self.scale_g          # hold the last reading
+        self.scale_g = scale_g
+        self._fast += dt / self.fast_s * (scale_g - self._fast)
+        self._slow += dt / self.slow_s * (scale_g - self._slow)
+        tilted = tilt > onset_tilt(self.model, self.cup_g / 1000.0) + 0.05 and self.cup_g > 10.0
+        self._stall_time = self._stall_time + dt if (tilted and self.rate_g_s < self.stall_rate_g_s) else 0.0
+
+    @property
+    def rate_g_s(self) -> float:
+        return (self._fast - self._slow) / (self.slow_s - self.fast_s)
+
+    @property
+    def poured_g(self) -> float:
+        rate = max(self.rate_g_s, 0.0)
+        return self._fast + rate * (self.fast_s + self.scale_lag_s + self.flight_s)
+
+    @property
+    def cup_g(self) -> float:
+        return max(self.fill_g - self.poured_g, 0.0)
+
+    @property
+    def stalled(self) -> bool:
+        return self._stall_time >= self.stall_s
+
+    def refill(self, fill_g: float) -> None:
+        self.fill_g = fill_g
+        self.scale_g = self._fast = self._slow = 0.0
+        self._stall_time = 0.0

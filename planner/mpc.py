@@ -1,0 +1,216 @@
+"""CasADi MPC over pouring primitives.
+
+For each primitive a small NLP over its parameters is built once (SX,
+``expand``), with the belief as parameters: the K points and masses of a
+compressed belief (``compressed(K)``: equal-mass bins of the sorted
+particles, which keeps the mean exactly). The objective is the expected
+squared deviation of the final amount from beta, an extra penalty on
+overshoot (pouring cannot be undone), and small time and effort terms, all
+in units of (100 g)^2. The default solver is ``sqpmethod`` + ``qrqp`` with
+eigenvalue clipping (the pour NLPs have indefinite Hessians); ``ipopt`` is
+selectable. Solves warm-start from the previous solution; a failed solve is
+counted and the caller falls back to the last good plan or to stop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_tilt_pour
+from planner.primitives import Shake, Tap
+from sim import flow_laws as fl
+
+SCALE_G = 100.0
+STOP_UNIT_S = 10.0     # the NLP's stop-time variable is in units of 10 s (keeps it well scaled)
+
+
+@dataclass(frozen=True)
+class MPCParams:
+    belief_points: int = 12
+    overshoot_weight: float = 1.0
+    time_weight: float = 2e-3          # per second of pouring
+    tilt_weight: float = 0.05          # per rad^2 above the onset (prefers gentle streams)
+    max_extra_tilt: float = 0.45       # rad above the nominal onset
+    max_stop_s: float = 25.0
+    max_rate_g_s: float = 25.0         # fastest stream at the target tilt
+    min_rate_g_s: float = 4.0
+    approach_s: float = 3.0            # the stream may be at most (expected remaining) / approach_s
+    effort_weight: float = 0.05
+    solver: str = "sqpmethod"          # or "ipopt"
+    max_iter: int = 30
+
+
+@dataclass
+class MPCStats:
+    solves: int = 0
+    failures: int = 0
+    solve_ms: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    name: str
+    params: dict[str, float]
+    cost: float
+    predicted_final_g: float
+
+
+def _solver(name: str, nlp: dict, opts_iter: int, kind: str) -> ca.Function:
+    if kind == "ipopt":
+        opts = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.max_iter": 100, "ipopt.tol": 1e-8}
+        return ca.nlpsol(name, "ipopt", nlp, opts)
+    opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
+            "print_status": False, "qpsol": "qrqp", "convexify_strategy": "eigen-clip", "max_iter": opts_iter,
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                              "error_on_fail": False},
+            "error_on_fail": False, "tol_du": 1e-7, "tol_pr": 1e-8, "max_iter_ls": 10}
+    return ca.nlpsol(name, "sqpmethod", nlp, opts)
+
+
+class PourMPC:
+    """Builds the per-primitive NLPs once and solves them against a belief."""
+
+    def __init__(self, model: PourModelParams, params: MPCParams | None = None) -> None:
+        self.model = model
+        self.p = params or MPCParams()
+        self.stats = MPCStats()
+        self.K = self.p.belief_points
+        self._build_tilt_pour()
+        if model.granular:
+            self._build_unjam()
+        self._warm: dict[str, np.ndarray] = {}
+
+    # ---------------------------------------------------------------- builders
+    def _expected_cost(self, final_g, betas, weights):
+        err = (final_g - betas) / SCALE_G
+        return ca.sum1(weights * (err ** 2 + self.p.overshoot_weight * fl.hinge(err, 1e-3) ** 2))
+
+    def _build_tilt_pour(self) -> None:
+        z = ca.SX.sym("z", 2)                      # [extra tilt above onset (rad), pour time after onset / 10 s]
+        x0, cup_g, tilt0, onset, rate_cap, reach = (ca.SX.sym(n) for n in ("x0", "cup", "tilt0", "onset", "cap",
+                                                                            "reach"))
+        betas, weights = ca.SX.sym("b", self.K), ca.SX.sym("w", self.K)
+        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights)
+        # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
+        stop_s = reach + STOP_UNIT_S * z[1]
+        poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, onset + z[0], stop_s)
+        final = x0 + 1000.0 * poured
+        cost = (self._expected_cost(final, betas, weights) + self.p.time_weight * stop_s
+                + self.p.tilt_weight * z[0] ** 2)
+        rate_g_s = 1000.0 * mass_rate(self.model, cup_g / 1000.0, onset + z[0])
+        self.tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
+        self.tilt_rate = ca.Function("tilt_rate", [z, p], [rate_g_s])
+        nlp = {"x": z, "p": p, "f": cost, "g": rate_g_s - rate_cap}
+        self.tilt_solver = _solver("tilt_pour", nlp, self.p.max_iter, self.p.solver)
+        self.tilt_lbx = [0.0, 0.0]
+        self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
+
+    def _build_unjam(self) -> None:
+        m = self.model
+        c_stall, c_go = ca.SX.sym("c_stall"), ca.SX.sym("c_go")
+        p = ca.vertcat(c_stall, c_go)
+        # Shake: z = [frequency, amplitude, duration].
+        z = ca.SX.sym("z", 3)
+        omega = 2 * math.pi * z[0]
+        p_un = fl.unjam_probability_shake(z[1] * omega ** 2, z[2], m.shake_threshold_mps2, m.shake_rate_per_s)
+        cost = ((1 - p_un) * c_stall + p_un * c_go + self.p.effort_weight * (z[1] * omega) ** 2 * z[2]
+                + self.p.time_weight * z[2])
+        g = z[1] * omega                           # peak lateral speed
+        self.shake_cost = ca.Function("shake_cost", [z, p], [cost, p_un])
+        self.shake_solver = _solver("shake", {"x": z, "p": p, "f": cost, "g": g}, self.p.max_iter, self.p.solver)
+        b = Shake.BOUNDS
+        self.shake_lbx = [b["frequency_hz"][0], b["amplitude_m"][0], b["duration_s"][0]]
+        self.shake_ubx = [b["frequency_hz"][1], b["amplitude_m"][1], b["duration_s"][1]]
+        # Tap: z = [count (relaxed), strength].
+        zt = ca.SX.sym("zt", 2)
+        peak = zt[1] * 2 * math.pi / Tap.pulse_s
+        p_tap = fl.unjam_probability_taps(peak, zt[0], m.tap_threshold_mps2, m.tap_probability)
+        period = Tap.BOUNDS["period_s"][0]
+        cost_t = ((1 - p_tap) * c_stall + p_tap * c_go + self.p.effort_weight * zt[0] * zt[1] ** 2
+                  + self.p.time_weight * zt[0] * period)
+        self.tap_cost = ca.Function("tap_cost", [zt, p], [cost_t, p_tap])
+        self.tap_solver = _solver("tap", {"x": zt, "p": p, "f": cost_t}, self.p.max_iter, self.p.solver)
+        bt = Tap.BOUNDS
+        self.tap_lbx = [bt["count"][0], bt["strength_mps"][0]]
+        self.tap_ubx = [bt["count"][1], bt["strength_mps"][1]]
+
+    # ------------------------------------------------------------------ solves
+    def _solve(self, key: str, solver: ca.Function, x0: list[float], lbx, ubx, p, **extra) -> np.ndarray | None:
+        t0 = time.perf_counter()
+        self.stats.solves += 1
+        guess = self._warm.get(key, np.asarray(x0, float))
+        try:
+            sol = solver(x0=guess, lbx=lbx, ubx=ubx, p=p, **extra)
+            ok = bool(solver.stats()["success"])
+            z = np.asarray(sol["x"]).ravel()
+        except RuntimeError:
+            ok, z = False, None
+        self.stats.solve_ms.append((time.perf_counter() - t0) * 1e3)
+        if not ok or z is None or not np.all(np.isfinite(z)):
+            self.stats.failures += 1
+            self._warm.pop(key, None)
+            return None
+        self._warm[key] = z
+        return np.clip(z, lbx, ubx)
+
+    def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
+                        weights: np.ndarray) -> np.ndarray:
+        """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
+        slows as it nears the believed target (a person can still correct it, the scale lag matters less)."""
+        onset = onset_tilt(self.model, cup_g / 1000.0)
+        remaining = float(np.sum(weights * np.maximum(betas - x0_g, 0.0)))
+        cap = float(np.clip(remaining / self.p.approach_s, self.p.min_rate_g_s, self.p.max_rate_g_s))
+        reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
+        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights])
+
+    def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
+        """Best tilt-pour: warm start and one fixed long-pour start (the NLP is flat at stop_s = 0
+        when the cup is below its onset, so a warm start from a finished pour can get stuck there)."""
+        best = None
+        for key, guess in (("tilt", [0.15, 0.3]), ("tilt_long", [0.2, 0.8])):
+            if key == "tilt_long":
+                self._warm.pop(key, None)
+            z = self._solve(key, self.tilt_solver, guess, self.tilt_lbx, self.tilt_ubx, p,
+                            lbg=-np.inf, ubg=0.0)
+            if z is None:
+                continue
+            cost, final = (float(v) for v in self.tilt_cost(z, p))
+            if best is None or cost < best[0]:
+                best = (cost, final, z)
+        if best is None:
+            return None
+        cost, final, z = best
+        self._warm["tilt"] = z
+        onset, reach = float(p[3]), float(p[5])
+        return Candidate("tilt_pour", {"target_tilt": onset + float(z[0]),
+                                       "stop_s": reach + STOP_UNIT_S * float(z[1])}, cost, final)
+
+    def stop_candidate(self, p: np.ndarray) -> Candidate:
+        """Return upright now: the tilt-pour model with zero stop time."""
+        q = np.array(p, float)
+        q[5] = 0.0
+        cost, final = (float(v) for v in self.tilt_cost([0.0, 0.0], q))
+        return Candidate("stop", {}, cost, final)
+
+    def plan_unjam(self, c_stall: float, c_go: float) -> list[Candidate]:
+        p = [c_stall, c_go]
+        out = []
+        z = self._solve("shake", self.shake_solver, [3.0, 0.006, 1.5], self.shake_lbx, self.shake_ubx, p,
+                        lbg=0.0, ubg=0.2)
+        if z is not None:
+            cost, _ = (float(v) for v in self.shake_cost(z, p))
+            out.append(Candidate("shake", {"frequency_hz": float(z[0]), "amplitude_m": float(z[1]),
+                                           "duration_s": float(z[2])}, cost, float("nan")))
+        z = self._solve("tap", self.tap_solver, [3.0, 0.1], self.tap_lbx, self.tap_ubx, p)
+        if z is not None:
+            count = int(round(float(z[0])))
+            cost, _ = (float(v) for v in self.tap_cost([count, z[1]], p))
+            out.append(Candidate("tap", {"count": count, "strength_mps": float(z[1]),
+                                         "period_s": Tap.BOUNDS["period_s"][0]}, cost, float("nan")))
+        return out

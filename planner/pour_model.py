@@ -1,0 +1,90 @@
+"""The robot's own model of pouring: the world's flow laws with nominal parameters.
+
+``simulate_tilt_pour`` rolls the tilt-pour primitive forward (approach the
+target tilt, hold until the stop time, return upright) with the same tilt
+dynamics the primitive generator produces, and integrates the outflow from
+``sim.flow_laws``. It is written once and runs on floats (for checks) or on
+CasADi symbols (inside the MPC's NLP).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from sim import flow_laws as fl
+
+
+@dataclass(frozen=True)
+class PourModelParams:
+    """Nominal material and cup parameters the robot believes in (SI units)."""
+
+    granular: bool
+    density_kg_m3: float
+    cup_radius_m: float
+    cup_height_m: float
+    discharge_coeff: float = 0.6
+    lip_width_m: float = 0.02
+    repose_rad: float = 0.0
+    beverloo_c: float = 0.58
+    beverloo_k: float = 1.5
+    grain_diameter_m: float = 0.0
+    shake_threshold_mps2: float = 4.0
+    shake_rate_per_s: float = 3.0
+    tap_threshold_mps2: float = 8.0
+    tap_probability: float = 0.5
+    smooth_m: float = 4e-4           # hinge smoothing width used by the NLP
+    tilt_rate_max: float = 0.5       # rad/s, primitive approach speed
+    tilt_tau_s: float = 0.4          # s, time constant near the target tilt
+    return_rate_max: float = 0.8     # rad/s, return-upright speed
+    return_tau_s: float = 0.25
+
+
+def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None) -> Any:
+    """Outflow (kg/s) for contents ``cup_kg`` at ``tilt`` under the nominal parameters."""
+    s = p.smooth_m if smooth is None else smooth
+    volume = cup_kg / p.density_kg_m3
+    head = fl.head_over_lip(volume, tilt, p.cup_radius_m, p.cup_height_m, p.repose_rad)
+    if p.granular:
+        return fl.beverloo_mass_rate(fl.hinge(head, s), p.density_kg_m3, p.beverloo_c, p.beverloo_k,
+                                     p.grain_diameter_m, s)
+    return fl.weir_mass_rate(head, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, s)
+
+
+def onset_tilt(p: PourModelParams, cup_kg: float) -> float:
+    return fl.onset_tilt(cup_kg / p.density_kg_m3, p.cup_radius_m, p.cup_height_m, p.repose_rad)
+
+
+def approach_rate(p: PourModelParams, tilt: Any, target: Any) -> Any:
+    """Tilt rate (rad/s) of the approach phase: saturated at ``tilt_rate_max``, first order near the target."""
+    ops = fl.backend(tilt) if not isinstance(tilt, (int, float)) else fl.backend(target)
+    return p.tilt_rate_max * ops.tanh((target - tilt) / (p.tilt_rate_max * p.tilt_tau_s))
+
+
+def return_rate(p: PourModelParams, tilt: Any) -> Any:
+    """Tilt rate (rad/s) of the return-upright phase."""
+    ops = fl.backend(tilt)
+    return -p.return_rate_max * ops.tanh(tilt / (p.return_rate_max * p.return_tau_s))
+
+
+def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, target: Any, t_stop: Any,
+                       n_hold: int = 40, n_return: int = 16, return_s: float = 2.4,
+                       smooth: float | None = None) -> Any:
+    """Mass (kg) poured by: approach ``target`` from ``tilt0`` for ``t_stop`` s, then return upright."""
+    ops = fl.backend(cup_kg) if not isinstance(cup_kg, (int, float)) else fl.backend(t_stop)
+    # Total on all inputs (the NLP's line search may probe outside the bounds).
+    t_stop = ops.fmax(t_stop, 0.0)
+    target = ops.fmin(ops.fmax(target, 0.0), 3.0)
+    dt_hold = t_stop / n_hold
+    dt_ret = return_s / n_return
+    poured = 0.0 * cup_kg
+    tilt, m = tilt0, cup_kg
+    for k in range(n_hold + n_return):
+        dt = dt_hold if k < n_hold else dt_ret
+        # An explicit step never takes more than the cup holds.
+        dm = ops.fmin(mass_rate(p, m, tilt, smooth) * dt, ops.fmax(m, 0.0))
+        poured = poured + dm
+        m = m - dm
+        rate = approach_rate(p, tilt, target) if k < n_hold else return_rate(p, tilt)
+        tilt = tilt + rate * dt
+    return poured

@@ -1,0 +1,232 @@
+"""The robot side of one control tick: sensors in, joint command out.
+
+Wires control (kinematics, wrench estimation, admittance, whole-body QP),
+belief (push classification, goal and skill posteriors) and planner
+(receding-horizon MPC over primitives). It is handed sensor readings only:
+joint states, the raw F/T sample and the scale; never the world's truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from belief.actions import ClassifierParams, PushClassifier
+from belief.observation import SigmoidGapModel
+from belief.particles import GridBelief, ParticleBelief
+from belief.skills import SkillBelief
+from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
+from control.robot_model import RobotModel, ToolMount, tilt_angle
+from control.wbqp import QPParams, WholeBodyQP
+from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
+from planner.mpc import MPCParams
+from planner.pour_model import PourModelParams, onset_tilt
+from planner.primitives import PRIMITIVE_CODES
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    policy: str = "belief_mpc"            # belief_mpc | admittance_only
+    prior_min_g: float = 50.0
+    prior_max_g: float = 350.0
+    particles: int = 500
+    belief: str = "particles"             # particles | grid
+    mpc_hz: float = 10.0
+    solver: str = "sqpmethod"
+    qp_backend: str = "osqp"
+    cup_empty_kg: float = 0.15
+    cup_com_in_cup: tuple[float, float, float] = (0.0, 0.0, -0.033)
+    hold_gain_lin: float = 2.0            # 1/s, pull of the lip back to its pour point
+    hold_gain_rot: float = 3.0            # 1/s, pull of roll/yaw back to upright-in-plane
+    hold_speed_max: float = 0.1
+    slew_lin: float = 6.0                 # m/s^2, rate limit of the reference twist
+    slew_rot: float = 8.0                 # rad/s^2
+    tracking_band_rad: float = 0.05       # q_ref never runs further than this from the measured q
+    evidence_repeat_s: float = 1.0        # a held push counts again as evidence after this long
+
+
+@dataclass
+class TickInfo:
+    """What the robot did this tick (for the trace)."""
+
+    uh: np.ndarray
+    ur: np.ndarray
+    dq_cmd: np.ndarray
+    tilt: float
+    primitive: int
+    fallback: bool
+    pushing_action: str | None = None
+    disturbance: bool = False
+
+
+@dataclass
+class RobotCounters:
+    belief_updates: int = 0
+    disturbances: int = 0
+    replans: int = 0
+    planner_fallbacks: int = 0
+    actions: dict[str, int] = field(default_factory=dict)
+
+
+class RobotStack:
+    """Everything on the robot side, stepped once per control tick."""
+
+    def __init__(self, cfg: RobotConfig, urdf_path: str, mount: ToolMount, home_q: np.ndarray,
+                 pour_model: PourModelParams, fill_g: float, dt: float, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.dt = dt
+        self.model = RobotModel(urdf_path, mount)
+        self.adm_params = AdmittanceParams()
+        self.wrench_estimator = WrenchEstimator(self.adm_params)
+        self.admittance = Admittance(self.adm_params, dt)
+        self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
+                              QPParams(backend=cfg.qp_backend))
+        self.classifier = PushClassifier(ClassifierParams(), dt)
+        if cfg.belief == "grid":
+            self.belief = GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200))
+        else:
+            self.belief = ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng)
+        self.obs_model = SigmoidGapModel()
+        self.skills = SkillBelief()
+        self.pour_model = pour_model
+        self.planner = Planner(pour_model, MPCParams(solver=cfg.solver)) if cfg.policy == "belief_mpc" else None
+        self.observer = PourObserver(pour_model, fill_g)
+        self.cup_com = np.array(cfg.cup_com_in_cup)
+        self.q_ref = np.asarray(home_q, float).copy()
+        home = self.model.kinematics(self.q_ref)
+        self.home_lip = home.lip_pos
+        self.home_rot = home.cup_rot
+        self.plan: Plan = hold_plan(0.0)
+        self._next_plan_t = 0.0
+        self._ur = np.zeros(6)
+        self._prev_twist = np.zeros(6)
+        self._accel = np.zeros(3)
+        self.counters = RobotCounters()
+        self.updates: list[tuple[float, str, float]] = []
+        self._push_action: str | None = None
+        self._last_evidence_t = -math.inf
+        self.last_push_t = -math.inf
+        self.pour_start_t = 0.0
+
+    # ---------------------------------------------------------------- helpers
+    def payload(self) -> Payload:
+        """Cup + estimated contents, with their joint centre of mass in the cup frame."""
+        contents = self.observer.cup_g / 1000.0
+        geom_r = self.pour_model.cup_radius_m
+        h = contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
+        com_contents = np.array([0.0, 0.0, -0.5 * self.pour_model.cup_height_m + 0.5 * h])
+        total = self.cfg.cup_empty_kg + contents
+        com = (self.cfg.cup_empty_kg * self.cup_com + contents * com_contents) / total
+        return Payload(total, com)
+
+    def _hold_twist(self, lip_pos: np.ndarray, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
+        """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free)."""
+        c = self.cfg
+        v = c.hold_gain_lin * (self.home_lip - lip_pos)
+        n = float(np.linalg.norm(v))
+        if n > c.hold_speed_max:
+            v *= c.hold_speed_max / n
+        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
+        err = pin.log3(r_des @ cup_rot.T)
+        err[0] = 0.0
+        return np.concatenate([v, c.hold_gain_rot * err])
+
+    @staticmethod
+    def _yield(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
+        """Shared control: the part of the robot's own motion that opposes the person's push gives way
+        (fully once the push is firm); motion along the push is kept, so a "stop" or "more" is obeyed fast."""
+        n2 = float(uh @ uh)
+        along = float(u_plan @ uh)
+        if n2 == 0.0 or along >= 0.0:
+            return u_plan
+        firm = min(1.0, max(float(np.linalg.norm(uh[:3])) / 0.05, float(np.linalg.norm(uh[3:])) / 0.1))
+        return u_plan - firm * (along / n2) * uh
+
+    def _slew(self, target: np.ndarray) -> np.ndarray:
+        step = np.array([self.cfg.slew_lin] * 3 + [self.cfg.slew_rot] * 3) * self.dt
+        self._ur = self._ur + np.clip(target - self._ur, -step, step)
+        return self._ur
+
+    def new_pour(self, t: float, fill_g: float) -> None:
+        self.observer.refill(fill_g)
+        self.pour_start_t = t
+        self._next_plan_t = t
+
+    # ------------------------------------------------------------------- tick
+    def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
+        kin = self.model.kinematics(q)
+        tilt = tilt_angle(kin.cup_rot)
+        self.observer.update(scale_g, tilt, self.dt)
+        twist_meas = kin.jacobian @ dq
+        a_raw = (twist_meas[:3] - self._prev_twist[:3]) / self.dt
+        self._accel += 0.05 * (a_raw - self._accel)
+        self._prev_twist = twist_meas
+        wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
+                                                self._accel)
+        uh = self.admittance.step(wrench)
+        if np.any(uh):
+            self.last_push_t = t
+        event = self.classifier.push(uh, self.admittance.disturbance)
+        action = None
+        if self.admittance.disturbance:
+            self.counters.disturbances += 1
+        if event is not None:
+            action = self._evidence(t, event.action)
+            if action is not None:
+                self.belief.update(self.obs_model, action, self.observer.poured_g)
+                self.updates.append((t, action, self.observer.poured_g))
+                self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
+                                           event.amplitude)
+                self.counters.belief_updates += 1
+                self._next_plan_t = t              # new evidence: replan now
+                self.counters.actions[action] = self.counters.actions.get(action, 0) + 1
+            elif event.action == "none" and self.observer.stalled:
+                self.skills.observe_stall(self.classifier.p.decision_s)
+
+        if self.planner is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t:
+            self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
+            obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
+                              stalled=self.observer.stalled, skill_prior=self.skills.posterior())
+            self.plan = self._keep_running(self.planner.plan(self.belief, obs))
+            self.counters.replans += 1
+        ur = self._slew(self._yield(self.plan.twist(t, tilt), uh) + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
+        res = self.qp.solve(q, kin.jacobian, ur + uh, self.dt)
+        band = self.cfg.tracking_band_rad
+        self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)
+        return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tilt=tilt, primitive=PRIMITIVE_CODES[self.plan.name],
+                        fallback=res.fallback, pushing_action=action, disturbance=self.admittance.disturbance)
+
+    def _evidence(self, t: float, action: str) -> str | None:
+        """Turn the classifier's 10 Hz actions into belief evidence: one observation when a push starts
+        or changes, then one more per ``evidence_repeat_s`` while it lasts (a held push is one message,
+        not ten a second). A "more" while no stream flows is a "resume" ("not done yet")."""
+        if action == "none":
+            self._push_action = None
+            return None
+        if action == "more" and self.observer.rate_g_s < 1.0:
+            action = "resume"
+        if action != self._push_action or t - self._last_evidence_t >= self.cfg.evidence_repeat_s:
+            self._push_action = action
+            self._last_evidence_t = t
+            return action
+        return None
+
+    def _keep_running(self, new: Plan) -> Plan:
+        """A running shake or tap is finished before a replan may replace it by the same primitive anew."""
+        old = self.plan
+        if old.name in ("shake", "tap") and new.name == old.name:
+            return old
+        return new
+
+    def pour_finished(self, t: float, quiet_s: float) -> bool:
+        """The robot's own view that the pour is over: upright, no stream, nobody pushing for a while."""
+        if self.observer.scale_g < 1.0 or t - self.last_push_t < quiet_s or t - self.pour_start_t < quiet_s:
+            return False
+        onset = onset_tilt(self.pour_model, self.observer.cup_g / 1000.0)
+        upright = tilt_angle(self.model.kinematics(self.q_ref).cup_rot) < onset - 0.1
+        settled = abs(self.observer.rate_g_s) < 0.5
+        planner_done = self.planner is None or self.plan.name == "stop"
+        return upright and settled and planner_done

@@ -1,0 +1,187 @@
+"""The episode runner: builds world and robot from a scenario and steps them together.
+
+Only this module sees both sides. Each tick: the world steps with the last
+joint command (the person pushes inside it), the robot gets the sensor part
+of the readout and returns the next command; the trace records both the
+robot's view and the world's truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from control.robot_model import ToolMount, panda_urdf_path
+from planner.pour_model import PourModelParams
+from scenarios.robot import RobotConfig, RobotStack
+from scenarios.schema import Scenario
+from scenarios.trace import Trace
+from sim.cup import CupGeometry
+from sim.materials import BUILTIN, Material, material
+from sim.person import Person, PersonParams
+from sim.scale import ScaleParams
+from sim.scene import SceneLayout
+from sim.world import SensorFaults, World
+
+CONTACT_FORCE_N = 1.0
+CONTACT_TORQUE_NM = 0.1
+BELIEF_BINS = 60
+
+
+@dataclass
+class PourResult:
+    index: int
+    start_s: float
+    end_s: float
+    target_g: float
+    poured_g: float
+    spill_g: float
+    interaction_s: float
+    human_work_j: float
+    convergence_s: float | None
+    finished: bool
+
+
+@dataclass
+class EpisodeResult:
+    scenario: Scenario
+    pours: list[PourResult]
+    trace: Trace
+    belief_times: np.ndarray
+    belief_hist: np.ndarray          # (snapshots, BELIEF_BINS)
+    belief_edges: np.ndarray
+    robot: RobotStack
+    world: World
+    wall_s: float
+    extra: dict = field(default_factory=dict)
+
+
+def world_material(s: Scenario) -> Material:
+    return material(s["material"]["name"], **s.material_overrides)
+
+
+def robot_pour_model(s: Scenario, cup: CupGeometry) -> PourModelParams:
+    """The robot's nominal model: the built-in material by name (never the scenario's true overrides)."""
+    m = BUILTIN[s["material"]["name"]]
+    return PourModelParams(granular=m.granular, density_kg_m3=m.density_kg_m3, cup_radius_m=cup.radius_m,
+                           cup_height_m=cup.height_m, discharge_coeff=m.discharge_coeff, lip_width_m=m.lip_width_m,
+                           repose_rad=m.repose_rad, beverloo_c=m.beverloo_c, beverloo_k=m.beverloo_k,
+                           grain_diameter_m=m.grain_diameter_m, shake_threshold_mps2=m.shake_threshold_mps2,
+                           shake_rate_per_s=m.shake_rate_per_s, tap_threshold_mps2=m.tap_threshold_mps2,
+                           tap_probability=m.tap_probability)
+
+
+def person_params(s: Scenario) -> PersonParams:
+    p = s["person"]
+    model = p["model"]
+    delay = p["delay_s"] if p["delay_s"] is not None else (0.6 if model == "delayed" else 0.2)
+    noise = p["noise"] if p["noise"] is not None else (0.1 if model == "noisy" else 0.0)
+    return PersonParams(model=model, target_g=p["target_g"], delay_s=delay, noise=noise,
+                        change_target_g=p["change_target_g"], change_at_s=p["change_at_s"],
+                        patience_s=p["patience_s"], push_torque_nm=p["push_torque_nm"])
+
+
+def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Person]:
+    """World and robot for a scenario (fresh random streams from its seed)."""
+    seed = s[""]["seed"]
+    world_rng, robot_rng = (np.random.default_rng(x) for x in np.random.SeedSequence(seed).spawn(2))
+    c = s["cup"]
+    cup = CupGeometry(radius_m=c["radius_m"], height_m=c["height_m"], empty_mass_kg=c["empty_mass_kg"])
+    layout = SceneLayout(cup=cup)
+    urdf = panda_urdf_path()
+    person = Person(person_params(s), 0.001, world_rng)
+    f = s["faults"]
+    world = World(urdf, layout, world_material(s), c["fill_g"], person, world_rng,
+                  scale=ScaleParams(dropout_prob=f["scale_dropout"]),
+                  faults=SensorFaults(nan_at_s=tuple(f["ft_nan_at_s"]), spike_at_s=tuple(f["ft_spike_at_s"])))
+    r = s["robot"]
+    cfg = RobotConfig(policy=policy or r["policy"], prior_min_g=r["prior_min_g"], prior_max_g=r["prior_max_g"],
+                      particles=r["particles"], belief=r["belief"], mpc_hz=r["mpc_hz"], solver=r["solver"],
+                      qp_backend=r["qp_backend"], cup_empty_kg=cup.empty_mass_kg,
+                      cup_com_in_cup=(0.0, 0.0, -0.3 * cup.height_m))
+    mount = ToolMount(rotation=layout.mount_rotation, lip_in_cup=cup.lip_in_cup())
+    robot = RobotStack(cfg, str(urdf), mount, np.array(layout.home_q), robot_pour_model(s, cup), c["fill_g"],
+                       world.dt, robot_rng)
+    return world, robot, person
+
+
+def _convergence(times: np.ndarray, mass: np.ndarray, level: float = 0.9) -> float | None:
+    """First time after which the posterior mass near the target stays >= level to the end."""
+    if len(mass) == 0 or mass[-1] < level:
+        return None
+    below = np.nonzero(mass < level)[0]
+    return float(times[0] if len(below) == 0 else times[below[-1] + 1])
+
+
+def run_episode(s: Scenario, policy: str | None = None,
+                progress: Callable[[float, float], None] | None = None) -> EpisodeResult:
+    """Run every pour of a scenario; never raises on run-time faults (they are counted)."""
+    world, robot, person = build(s, policy)
+    dt = world.dt
+    duration = s[""]["duration_s"]
+    pours_n = s["session"]["pours"]
+    quiet = s["session"]["quiet_s"]
+    fill = s["cup"]["fill_g"]
+    max_ticks = int(round(pours_n * duration / dt)) + 2
+    trace = Trace(max_ticks)
+    edges = np.linspace(robot.cfg.prior_min_g, robot.cfg.prior_max_g, BELIEF_BINS + 1)
+    b_times, b_hist = [], []
+    results: list[PourResult] = []
+    wall0 = time.perf_counter()
+    q_ref, dq_ref = world.q, np.zeros(7)
+    t_global = 0.0
+    for k in range(pours_n):
+        if k > 0:
+            world.refill(fill)
+            person.new_pour()
+            robot.new_pour(t_global, fill)
+        start = t_global
+        interaction = work = 0.0
+        mass_t, mass_v = [], []
+        finished = False
+        ticks = int(round(duration / dt))
+        for i in range(ticks):
+            rd = world.step(q_ref, dq_ref)
+            t_global = start + (i + 1) * dt
+            info = robot.tick(t_global, rd.q, rd.dq, rd.ft, rd.scale_g)
+            q_ref, dq_ref = robot.q_ref, info.dq_cmd
+            w = rd.person_wrench
+            touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM
+            if touching:
+                interaction += dt
+            work += abs(float(w @ world.cup_twist())) * dt
+            trace.add(t_global, k, rd, info, robot, touching)
+            if i % 100 == 0:
+                target = person.target_g(t_global - start)
+                mass_t.append(t_global)
+                mass_v.append(robot.belief.mass_within(target, 0.05))
+                b_times.append(t_global)
+                b_hist.append(_histogram(robot.belief, edges))
+                if progress is not None:
+                    progress(k * duration + (i + 1) * dt, pours_n * duration)
+                if robot.pour_finished(t_global, quiet):
+                    finished = True
+                    break
+        world.pour.land_all()
+        target = person.target_g(t_global - start)
+        conv = _convergence(np.array(mass_t), np.array(mass_v))
+        results.append(PourResult(index=k, start_s=start, end_s=t_global, target_g=target,
+                                  poured_g=1000.0 * world.pour.bowl_kg, spill_g=1000.0 * world.pour.spill_kg,
+                                  interaction_s=interaction, human_work_j=work,
+                                  convergence_s=None if conv is None else conv - start, finished=finished))
+    return EpisodeResult(scenario=s, pours=results, trace=trace, belief_times=np.array(b_times),
+                         belief_hist=np.array(b_hist), belief_edges=edges, robot=robot, world=world,
+                         wall_s=time.perf_counter() - wall0)
+
+
+def _histogram(belief, edges: np.ndarray) -> np.ndarray:
+    h, _ = np.histogram(np.clip(belief.beta, edges[0], edges[-1]), bins=edges, weights=belief.weights)
+    return h
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+

@@ -1,0 +1,217 @@
+"""Scenario files (TOML): schema, defaults and validation.
+
+Every key a scenario may hold is listed in ``SCHEMA`` with its type, its
+allowed range or choices, its default and a one-line meaning; ``pour
+validate`` and ``pour run`` reject unknown keys, wrong types and
+out-of-range values with one line naming the file, the key and what is
+allowed. The loaded scenario is a frozen dataclass tree.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sim.materials import BUILTIN, FIELDS as MATERIAL_FIELDS
+
+
+class ScenarioError(ValueError):
+    """A scenario file is wrong; the message is one line naming file, key and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Key:
+    type: type | tuple[type, ...]
+    default: Any
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+    doc: str = ""
+
+
+_NUM = (int, float)
+SCHEMA: dict[str, dict[str, Key]] = {
+    "": {
+        "name": Key(str, None, doc="scenario name (required)"),
+        "seed": Key(int, 0, 0, 2**32 - 1, doc="seed of every random draw"),
+        "duration_s": Key(_NUM, 60.0, 1.0, 600.0, doc="longest simulated time of one pour"),
+        "description": Key(str, "", doc="free text"),
+    },
+    "material": {
+        "name": Key(str, "rice", choices=tuple(sorted(BUILTIN)), doc="built-in material; any parameter below "
+                                                                    "overrides the world's truth only"),
+        **{f: Key(_NUM, None, 0.0, 1e4, doc="override of the world's material parameter")
+           for f, t in MATERIAL_FIELDS.items() if f not in ("name", "kind")},
+        "kind": Key(str, None, choices=("liquid", "granular"), doc="for an inline material"),
+    },
+    "cup": {
+        "fill_g": Key(_NUM, 400.0, 10.0, 2000.0, doc="initial contents (g)"),
+        "radius_m": Key(_NUM, 0.045, 0.02, 0.08),
+        "height_m": Key(_NUM, 0.11, 0.05, 0.2),
+        "empty_mass_kg": Key(_NUM, 0.15, 0.01, 1.0),
+    },
+    "person": {
+        "model": Key(str, "rational", choices=("rational", "noisy", "delayed", "passive"),
+                     doc="how the simulated person behaves"),
+        "target_g": Key(_NUM, None, 1.0, 2000.0, doc="hidden target beta* (g), required"),
+        "noise": Key(_NUM, None, 0.0, 0.5, doc="random-action probability per decision (noisy: 0.1)"),
+        "delay_s": Key(_NUM, None, 0.0, 2.0, doc="reaction delay (delayed: 0.6, others 0.2)"),
+        "change_target_g": Key(_NUM, None, 1.0, 2000.0, doc="target after a change of mind"),
+        "change_at_s": Key(_NUM, None, 0.0, 600.0, doc="time of the change of mind"),
+        "patience_s": Key(_NUM, 1.2, 0.0, 10.0, doc="how long a too-slow pour is tolerated"),
+        "push_torque_nm": Key(_NUM, 1.6, 0.3, 10.0, doc="torque of a more/less push"),
+    },
+    "robot": {
+        "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only")),
+        "prior_min_g": Key(_NUM, 50.0, 1.0, 2000.0),
+        "prior_max_g": Key(_NUM, 350.0, 1.0, 2000.0),
+        "particles": Key(int, 500, 10, 1_000_000),
+        "belief": Key(str, "particles", choices=("particles", "grid")),
+        "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
+        "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),
+        "qp_backend": Key(str, "osqp", choices=("osqp", "daqp", "proxqp")),
+    },
+    "session": {
+        "pours": Key(int, 1, 1, 20, doc="pours by the same person, belief carried over, cup refilled"),
+        "quiet_s": Key(_NUM, 2.5, 0.5, 20.0, doc="a pour ends after this long upright with no push"),
+    },
+    "record": {
+        "trace": Key(bool, True),
+        "plots": Key(bool, True),
+    },
+    "faults": {
+        "ft_nan_at_s": Key(list, [], doc="times of a NaN F/T sample"),
+        "ft_spike_at_s": Key(list, [], doc="times of a 1 kN F/T spike"),
+        "scale_dropout": Key(_NUM, 0.0, 0.0, 0.5, doc="probability per reading that the scale returns NaN"),
+    },
+}
+REQUIRED = {("", "name"), ("person", "target_g")}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: ``sections[section][key]`` with defaults filled in."""
+
+    path: str
+    values: dict[str, dict[str, Any]]
+
+    def __getitem__(self, section: str) -> dict[str, Any]:
+        return self.values[section]
+
+    @property
+    def name(self) -> str:
+        return self.values[""]["name"]
+
+    @property
+    def material_overrides(self) -> dict[str, Any]:
+        return {k: v for k, v in self.values["material"].items() if k != "name" and v is not None}
+
+    def replace(self, section: str, **changes: Any) -> "Scenario":
+        """A copy with keys of one section ('' for top level) replaced, validated again."""
+        raw: dict[str, Any] = {k: v for k, v in self.values[""].items() if v is not None}
+        for sec, kv in self.values.items():
+            if sec:
+                raw[sec] = {k: v for k, v in kv.items() if v is not None}
+        (raw if section == "" else raw[section]).update(changes)
+        return validate(raw, self.path)
+
+
+def _type_name(t: type | tuple[type, ...]) -> str:
+    if t is _NUM:
+        return "number"
+    return getattr(t, "__name__", str(t))
+
+
+def _check(path: str, section: str, key: str, value: Any, spec: Key) -> Any:
+    where = f"{path}: {'[' + section + '] ' if section else ''}{key}"
+    if spec.type is _NUM:
+        ok = isinstance(value, _NUM) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, spec.type) and not (spec.type is int and isinstance(value, bool))
+    if not ok:
+        raise ScenarioError(f"{where}: expected {_type_name(spec.type)}, got {type(value).__name__} {value!r}")
+    if spec.type is _NUM:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ScenarioError(f"{where}: must be finite, got {value!r}")
+    if spec.choices is not None and value not in spec.choices:
+        raise ScenarioError(f"{where}: {value!r} is not one of {', '.join(spec.choices)}")
+    if spec.lo is not None and not (spec.lo <= value <= spec.hi):
+        raise ScenarioError(f"{where}: {value!r} is out of range [{spec.lo:g}, {spec.hi:g}]")
+    if spec.type is list:
+        for item in value:
+            if not isinstance(item, _NUM) or isinstance(item, bool) or item < 0:
+                raise ScenarioError(f"{where}: expected a list of times >= 0 s, got {value!r}")
+    return value
+
+
+def validate(raw: dict[str, Any], path: str = "<scenario>") -> Scenario:
+    """Check a parsed TOML table against ``SCHEMA`` and fill in defaults."""
+    values: dict[str, dict[str, Any]] = {s: {} for s in SCHEMA}
+    for key, value in raw.items():
+        if isinstance(value, dict):
+            if key not in SCHEMA or key == "":
+                raise ScenarioError(f"{path}: unknown section [{key}] (allowed: "
+                                    f"{', '.join(s for s in SCHEMA if s)})")
+            for sub, v in value.items():
+                if sub not in SCHEMA[key]:
+                    raise ScenarioError(f"{path}: [{key}] {sub}: unknown key (allowed: {', '.join(SCHEMA[key])})")
+                values[key][sub] = _check(path, key, sub, v, SCHEMA[key][sub])
+        else:
+            if key not in SCHEMA[""]:
+                raise ScenarioError(f"{path}: {key}: unknown key (allowed: {', '.join(SCHEMA[''])}, "
+                                    f"or a section)")
+            values[""][key] = _check(path, "", key, value, SCHEMA[""][key])
+    for section, keys in SCHEMA.items():
+        for key, spec in keys.items():
+            if key not in values[section]:
+                if (section, key) in REQUIRED:
+                    where = f"[{section}] {key}" if section else key
+                    raise ScenarioError(f"{path}: {where}: required key is missing")
+                values[section][key] = spec.default
+    _cross_checks(path, values)
+    return Scenario(path=path, values=values)
+
+
+def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
+    r, p, c = v["robot"], v["person"], v["cup"]
+    if r["prior_min_g"] >= r["prior_max_g"]:
+        raise ScenarioError(f"{path}: [robot] prior_min_g: must be below prior_max_g "
+                            f"({r['prior_min_g']:g} >= {r['prior_max_g']:g})")
+    if p["target_g"] >= c["fill_g"]:
+        raise ScenarioError(f"{path}: [person] target_g: must be below [cup] fill_g ({p['target_g']:g} >= "
+                            f"{c['fill_g']:g})")
+    if (p["change_target_g"] is None) != (p["change_at_s"] is None):
+        raise ScenarioError(f"{path}: [person] change_target_g and change_at_s go together")
+    if v["material"]["name"] not in BUILTIN:
+        raise ScenarioError(f"{path}: [material] name: unknown (allowed: {', '.join(sorted(BUILTIN))})")
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    return validate(raw, str(path))
+
+
+def default_scenario_path() -> Path:
+    return Path(__file__).with_name("rice_150g.toml")
+
+
+def shipped_scenarios() -> list[Path]:
+    return sorted(Path(__file__).parent.glob("*.toml"))
+
+
+def as_dict(s: Scenario) -> dict[str, Any]:
+    return {k: dict(v) for k, v in s.values.items()}
+

@@ -1,0 +1,182 @@
+"""Simulated people: a hidden target, eyes on the scale and the stream, a hand on the cup.
+
+A person perceives (with a reaction delay) the amount in the bowl and the
+stream's flow rate, wants a flow rate that shrinks with the remaining gap,
+and pushes when the robot's pour differs from it:
+
+- ``more``:  tilt further (torque about the tilt axis) when the flow is too slow,
+- ``less``:  tilt back when it is too fast for the remaining gap,
+- ``stop``:  pull the cup upright (upward force + torque back) once the target
+             (minus what is still in flight) is reached, until the stream stops,
+- ``shake``: shake the cup sideways when the stream stalls while tilted (granular jam).
+
+They give the robot a moment before correcting a too-slow pour (patience)
+and stop pushing as soon as the robot does what they want, so not pushing
+is itself a sign of agreement. The wrench is applied to the cup in world
+axes; the robot only ever sees it through the wrist F/T sensor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+MODES = ("none", "more", "less", "stop", "shake")
+
+
+@dataclass(frozen=True)
+class PersonParams:
+    model: str = "rational"          # rational | noisy | delayed | passive
+    target_g: float = 150.0
+    delay_s: float = 0.2             # reaction delay on what they see
+    noise: float = 0.0               # probability per decision of a random action, and wrench noise share
+    change_target_g: float | None = None
+    change_at_s: float | None = None
+    finish_s: float = 3.0            # wants to finish the remaining gap in about this long
+    min_rate_g_s: float = 3.0
+    max_rate_g_s: float = 35.0
+    patience_s: float = 1.2          # how long a too-slow pour is tolerated before pushing
+    anticipation_s: float = 0.35     # stops this long before the target is reached at the current rate
+    push_torque_nm: float = 1.6
+    stop_force_n: float = 14.0
+    stop_torque_nm: float = 2.2
+    stop_hold_s: float = 1.2         # a stop is held at least this long ("holds it still")
+    shake_force_n: float = 14.0
+    shake_hz: float = 3.0
+    shake_s: float = 1.5
+    stall_s: float = 0.8             # a stalled stream is tolerated this long
+    decision_s: float = 0.05
+
+
+@dataclass
+class Perception:
+    """What the person sees at one instant (the world's truth, before the delay)."""
+
+    t: float
+    bowl_g: float
+    rate_g_s: float
+    tilt: float
+    jammed: bool
+    head_m: float
+
+
+class Person:
+    """One simulated person with a hidden target."""
+
+    def __init__(self, params: PersonParams, dt: float, rng: np.random.Generator) -> None:
+        self.p = params
+        self.dt = dt
+        self.rng = rng
+        self.mode = "none"
+        self._mode_since = 0.0
+        self._slow_since: float | None = None
+        self._stall_since: float | None = None
+        self._next_decision = 0.0
+        self._history: deque[Perception] = deque()
+        self.satisfied = False
+        self._noise_wrench = np.zeros(6)
+        self._tilt_rate = 0.0
+        self._prev_tilt: float | None = None
+
+    # ------------------------------------------------------------------ target
+    def target_g(self, t: float) -> float:
+        p = self.p
+        if p.change_target_g is not None and p.change_at_s is not None and t >= p.change_at_s:
+            return p.change_target_g
+        return p.target_g
+
+    def new_pour(self) -> None:
+        self.mode = "none"
+        self.satisfied = False
+        self._slow_since = None
+        self._stall_since = None
+        self._history.clear()
+        self._prev_tilt = None
+        self._tilt_rate = 0.0
+
+    # ------------------------------------------------------------------- sense
+    def _perceive(self, now: Perception) -> Perception:
+        self._history.append(now)
+        while len(self._history) > 1 and self._history[1].t <= now.t - self.p.delay_s:
+            self._history.popleft()
+        return self._history[0]
+
+    def wanted_rate(self, gap_g: float, target_g: float) -> float:
+        return float(np.clip(gap_g / self.p.finish_s, self.p.min_rate_g_s, self.p.max_rate_g_s))
+
+    # ------------------------------------------------------------------ decide
+    def decide(self, seen: Perception, t: float, granular: bool) -> str:
+        p = self.p
+        target = self.target_g(t)
+        gap = target - seen.bowl_g
+        if self.mode == "stop":
+            held = t - self._mode_since >= p.stop_hold_s
+            if held and seen.rate_g_s <= 0.0 and seen.head_m < -0.002:
+                self.satisfied = gap <= 0.05 * target
+                return "none"
+            return "stop"
+        if gap - seen.rate_g_s * p.anticipation_s <= 0.005 * target:
+            return "stop" if (seen.rate_g_s > 0.0 or seen.head_m > 0.0) else "none"
+        if self.satisfied:
+            return "none"
+        stalled = granular and seen.head_m > 0.002 and seen.jammed
+        if stalled:
+            self._stall_since = t if self._stall_since is None else self._stall_since
+            if t - self._stall_since >= p.stall_s:
+                return "shake"
+        else:
+            self._stall_since = None
+        if self.mode == "shake" and t - self._mode_since < p.shake_s and stalled:
+            return "shake"
+        want = self.wanted_rate(gap, target)
+        rate = seen.rate_g_s
+        if self.mode == "more":
+            return "more" if rate < 0.9 * want else "none"
+        if self.mode == "less":
+            return "less" if rate > 1.2 * want else "none"
+        if rate > 1.6 * want:
+            return "less"
+        if rate < 0.5 * want and self._tilt_rate < 0.05:     # patient while the robot is still tilting
+            self._slow_since = t if self._slow_since is None else self._slow_since
+            if t - self._slow_since >= p.patience_s:
+                return "more"
+        else:
+            self._slow_since = None
+        return "none"
+
+    # -------------------------------------------------------------------- act
+    def wrench(self, now: Perception, granular: bool) -> np.ndarray:
+        """World wrench [f; tau] the person applies to the cup this tick."""
+        p = self.p
+        t = now.t
+        seen = self._perceive(now)
+        if p.model == "passive":
+            return np.zeros(6)
+        if self._prev_tilt is not None:
+            self._tilt_rate += 0.02 * ((seen.tilt - self._prev_tilt) / self.dt - self._tilt_rate)
+        self._prev_tilt = seen.tilt
+        if t >= self._next_decision:
+            self._next_decision = t + p.decision_s
+            mode = self.decide(seen, t, granular)
+            if p.noise > 0 and self.rng.random() < p.noise:
+                mode = MODES[self.rng.integers(0, 3)]      # none / more / less at random
+            if mode != self.mode:
+                self.mode, self._mode_since = mode, t
+                self._slow_since = None if mode != "none" else self._slow_since
+            self._noise_wrench = p.noise * self.rng.standard_normal(6) * np.array([5, 5, 5, 0.5, 0.5, 0.5])
+        w = np.zeros(6)
+        if self.mode == "more":
+            w[3] = p.push_torque_nm
+        elif self.mode == "less":
+            w[3] = -p.push_torque_nm
+        elif self.mode == "stop":
+            w[2] = p.stop_force_n
+            w[3] = -p.stop_torque_nm
+        elif self.mode == "shake":
+            w[1] = p.shake_force_n * math.sin(2 * math.pi * p.shake_hz * (t - self._mode_since))
+        if self.mode != "none":
+            w += self._noise_wrench
+        return w
