@@ -4,7 +4,8 @@ Features (world-aligned twist at the lip, tilt axis = world x, positive tilt
 pours):
 - ``stop``:  mean upward speed v_z > ``stop_vz`` (the person lifts the cup back).
 - ``shake``: the lateral speed v_y changes sign at least ``shake_crossings`` times in the
-  window with RMS above ``shake_rms``; the frequency is crossings / (2 window).
+  window with RMS above ``shake_rms``; the frequency is (sign changes - 1) / (2 x time from the
+  first to the last change), which has no quantisation to the window length.
 - ``tap``:   short impulses: every stretch with |v_z| above tap_peak/2 is shorter than ``tap_max_s``
   and at least one of them peaks above ``tap_peak`` (a held lift is a stop, not a tap).
 - ``more`` / ``less``: mean tilt rate about x above ``tilt_rate`` / below ``-tilt_rate``.
@@ -26,7 +27,7 @@ class ClassifierParams:
     stop_vz: float = 0.04
     tilt_rate: float = 0.05
     shake_rms: float = 0.03
-    shake_crossings: int = 3
+    shake_crossings: int = 2
     tap_peak: float = 0.08
     tap_max_s: float = 0.15     # a knock is shorter than this above half its peak
 
@@ -69,11 +70,13 @@ class PushClassifier:
         p = self.p
         recent = window[-self.every:]
         vy = window[:, 1]
-        signs = np.sign(vy[np.abs(vy) > 0.2 * p.shake_rms])
-        crossings = int(np.sum(signs[1:] != signs[:-1])) if len(signs) > 1 else 0
+        strong = np.flatnonzero(np.abs(vy) > 0.2 * p.shake_rms)
+        flips = strong[1:][np.sign(vy[strong[1:]]) != np.sign(vy[strong[:-1]])] if len(strong) > 1 else strong[:0]
         rms = float(np.sqrt(np.mean(vy ** 2)))
-        if crossings >= p.shake_crossings and rms > p.shake_rms:
-            return ActionEvent("shake", frequency_hz=crossings / (2.0 * p.window_s), amplitude=rms)
+        if len(flips) >= p.shake_crossings and rms > p.shake_rms:
+            span = (flips[-1] - flips[0]) * self.dt
+            freq = (len(flips) - 1) / (2.0 * span) if span > 0 else 0.0
+            return ActionEvent("shake", frequency_hz=freq, amplitude=rms * np.sqrt(2.0))
         if float(np.mean(recent[:, 2])) > p.stop_vz:
             return ActionEvent("stop")
         pulses, longest = _pulses(np.abs(window[:, 2]), 0.5 * p.tap_peak, p.tap_peak, self.dt)

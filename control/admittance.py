@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from control.vec3 import cross, norm
+
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
@@ -50,7 +52,7 @@ class Payload:
 def shift_wrench(wrench: np.ndarray, from_point: np.ndarray, to_point: np.ndarray) -> np.ndarray:
     """Same wrench expressed about another point (world-aligned): tau' = tau + (p_from - p_to) x f."""
     f, tau = wrench[:3], wrench[3:]
-    return np.concatenate([f, tau + np.cross(from_point - to_point, f)])
+    return np.concatenate([f, tau + cross(from_point - to_point, f)])
 
 
 class WrenchEstimator:
@@ -73,14 +75,14 @@ class WrenchEstimator:
         f_world = payload.mass_kg * GRAVITY
         r_world = cup_rot @ payload.com_in_cup
         # The sensor reads the support force: minus the load's wrench about the sensor.
-        return -np.concatenate([cup_rot.T @ f_world, cup_rot.T @ np.cross(r_world, f_world)])
+        return -np.concatenate([cup_rot.T @ f_world, cup_rot.T @ cross(r_world, f_world)])
 
     def estimate(self, raw_sensor: np.ndarray, cup_rot: np.ndarray, sensor_pos: np.ndarray, lip_pos: np.ndarray,
                  payload: Payload, accel_world: np.ndarray) -> np.ndarray:
         """External wrench (person) at the lip in world axes. Never NaN."""
         raw = np.asarray(raw_sensor, float)
-        if (not np.all(np.isfinite(raw)) or np.linalg.norm(raw[:3]) > self.p.spike_force_n
-                or np.linalg.norm(raw[3:]) > self.p.spike_torque_nm):
+        if (not np.all(np.isfinite(raw)) or norm(raw[:3]) > self.p.spike_force_n
+                or norm(raw[3:]) > self.p.spike_torque_nm):
             self.rejected += 1
             raw = self._last_good
         else:
@@ -101,7 +103,7 @@ class WrenchEstimator:
 
 def _deadband(v: np.ndarray, width: float) -> np.ndarray:
     """Shrink a vector's norm by ``width`` (zero inside): continuous, no jump at the edge."""
-    n = float(np.linalg.norm(v))
+    n = norm(v)
     return v * (max(n - width, 0.0) / n) if n > width else np.zeros_like(v)
 
 
@@ -129,7 +131,7 @@ class Admittance:
         self.filtered += self.alpha * (wrench - self.filtered)
         w = np.concatenate([_deadband(self.filtered[:3], self.p.force_deadband_n),
                             _deadband(self.filtered[3:], self.p.torque_deadband_nm)])
-        self._flag_disturbance(float(np.linalg.norm(self.filtered[:3])))
+        self._flag_disturbance(norm(self.filtered[:3]))
         self.twist += self.dt / self.M * (w - self.D * self.twist)
         self.twist[:3] = _saturate(self.twist[:3], self.p.max_linear_speed)
         self.twist[3:] = _saturate(self.twist[3:], self.p.max_angular_speed)
@@ -147,5 +149,5 @@ class Admittance:
 
 
 def _saturate(v: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.linalg.norm(v))
+    n = norm(v)
     return v * (limit / n) if n > limit else v

@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from control.vec3 import cross, norm
 import osqp
 import scipy.sparse as sp
 
@@ -37,7 +39,7 @@ class QPParams:
     acceleration_scale: float = 0.9      # fraction of the datasheet acceleration limit used
     position_margin: float = 0.03        # rad inside the URDF limits
     eps: float = 1e-6
-    max_iter: int = 200
+    max_iter: int = 4000
     backend: str = "osqp"                # "osqp" (persistent) or a qpsolvers name, e.g. "daqp"
 
 
@@ -75,7 +77,12 @@ class WholeBodyQP:
         self.speed_limits = (CartesianSpeedLimit(self.p.max_linear_speed, slice(0, 3)),
                              CartesianSpeedLimit(self.p.max_angular_speed, slice(3, 6)))
         self.m = self.n + sum(lim.count for lim in self.speed_limits)
-        self.W = np.diag(self.p.task_weight)
+        self._w = np.asarray(self.p.task_weight, float)
+        self._reg = (self.p.posture_weight + self.p.damping_weight) * np.eye(self.n)
+        self._A = np.zeros((self.m, self.n))
+        self._A[: self.n] = np.eye(self.n)
+        self._l = np.zeros(self.m)
+        self._u = np.zeros(self.m)
         self.stats = QPStats()
         self._dq_prev = np.zeros(self.n)
         self._p_rows, self._p_cols = np.triu_indices(self.n)
@@ -87,6 +94,7 @@ class WholeBodyQP:
         self._a_cols, self._a_rows = np.nonzero(mask.T)            # column-major = CSC order
         self._solver: osqp.OSQP | None = None
         self.last_problem: tuple[np.ndarray, ...] | None = None
+        self.keep_problem = False            # tests set it to read back the exact problem solved
 
     # ----------------------------------------------------------------- problem
     def bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -107,20 +115,20 @@ class WholeBodyQP:
         return lo2, hi2
 
     def build(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
-        """Dense (P, c, A, l, u) of this tick's QP."""
-        P = jacobian.T @ self.W @ jacobian + (self.p.posture_weight + self.p.damping_weight) * np.eye(self.n)
-        v_post = self.p.posture_gain * (self.q_home - q)
-        c = -jacobian.T @ self.W @ twist - self.p.posture_weight * v_post
+        """Dense (P, c, A, l, u) of this tick's QP (A, l, u are reused buffers: copy them to keep them)."""
+        wj = jacobian.T * self._w
+        P = wj @ jacobian + self._reg
+        c = -(wj @ twist) - self.p.posture_weight * self.p.posture_gain * (self.q_home - q)
         lo, hi = self.bounds(q, dt)
-        rows, lims = [np.eye(self.n)], [(lo, hi)]
+        n, r = self.n, self.n
         for lim in self.speed_limits:
             C, d = lim.constraint(jacobian)
-            rows.append(C)
-            lims.append((-d * np.ones(len(C)), d * np.ones(len(C))))
-        A = np.vstack(rows)
-        l = np.concatenate([a for a, _ in lims])
-        u = np.concatenate([b for _, b in lims])
-        return P, c, A, l, u
+            self._A[r:r + len(C)] = C
+            self._l[r:r + len(C)] = -d
+            self._u[r:r + len(C)] = d
+            r += len(C)
+        self._l[:n], self._u[:n] = lo, hi
+        return P, c, self._A, self._l, self._u
 
     # ------------------------------------------------------------------ solve
     def solve(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
@@ -133,7 +141,8 @@ class WholeBodyQP:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(jacobian)) and np.all(np.isfinite(twist))):
             return self._fallback(dt)
         P, c, A, l, u = self.build(q, jacobian, twist, dt)
-        self.last_problem = (P, c, A, l, u)
+        if self.keep_problem:
+            self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
         dq = None if force_failure else self._solve_backend(P, c, A, l, u)
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
         if dq is None or not np.all(np.isfinite(dq)):
@@ -167,7 +176,7 @@ class WholeBodyQP:
                                max_iter=self.p.max_iter, polishing=False, warm_starting=True)
         else:
             self._solver.update(Px=Px, q=c, Ax=Ax, l=l, u=u)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         if res.info.status != "solved":
             return None
         return np.asarray(res.x, float)
@@ -175,7 +184,7 @@ class WholeBodyQP:
     def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through."""
         for lim, limit in ((slice(0, 3), self.p.max_linear_speed), (slice(3, 6), self.p.max_angular_speed)):
-            speed = float(np.linalg.norm(jacobian[lim] @ dq))
+            speed = norm(jacobian[lim] @ dq)
             if speed > limit:
                 self.stats.speed_clamps += 1
                 dq = np.clip(dq * (limit / speed) * (1 - 1e-9), lo, hi)

@@ -1,7 +1,7 @@
 """Public planning API: ``Planner.plan(belief, observation) -> Plan``, usable without the simulator.
 
 The planner picks the primitive with the lowest expected cost under the belief:
-tilt-pour (NLP over target tilt and stop time) or stop while the stream
+tilt-pour (NLP over extra tilt past the onset and stop time) or stop while the stream
 flows; shake or tap (NLPs over their parameters) when the stream has stalled
 while tilted. The skill posterior enters as a prior: ``cost - w log p(skill)``.
 If a solve fails, the last good plan is kept (or stop, if there is none).
@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from planner.mpc import SCALE_G, Candidate, MPCParams, PourMPC
-from planner.pour_model import PourModelParams, onset_tilt
+from planner.pour_model import PourModelParams, mass_rate
 from planner.primitives import Hold, Shake, Stop, Tap, TiltPour
 
 
@@ -49,8 +49,9 @@ class Plan:
     def name(self) -> str:
         return self.primitive.name
 
-    def twist(self, t: float, tilt: float) -> np.ndarray:
-        return self.primitive.twist(t - self.t0, tilt)
+    def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
+        """Reference twist at absolute time ``t`` for the measured tilt and estimated contents."""
+        return self.primitive.twist(t - self.t0, tilt, cup_kg)
 
 
 @dataclass
@@ -102,7 +103,7 @@ class Planner:
 
     def _primitive(self, c: Candidate) -> Any:
         if c.name == "tilt_pour" and c.params["stop_s"] > 0.05:
-            return TiltPour(c.params["target_tilt"], c.params["stop_s"], self.model)
+            return TiltPour(c.params["extra_tilt"], c.params["stop_s"], self.model)
         if c.name == "shake":
             return Shake(c.params["frequency_hz"], c.params["amplitude_m"], c.params["duration_s"])
         if c.name == "tap":
@@ -138,8 +139,9 @@ class PourObserver:
     Two exponential averages of the scale (time constants ``fast_s`` < ``slow_s``) lag a ramp of
     slope r by r*tau each, so their difference over (slow_s - fast_s) is the pour rate with little
     noise. poured = fast average + rate * (fast_s + scale lag + time in flight). A stall is flagged
-    when the cup is tilted past the model's onset but the rate stays below ``stall_rate_g_s`` for
-    ``stall_s``. A NaN reading (dropout) holds the last value and is counted.
+    when the robot's model expects a stream of at least ``stall_model_rate_g_s`` at this tilt but the
+    measured rate stays below ``stall_rate_g_s`` for ``stall_s`` (longer than the scale's lag). A NaN
+    reading (dropout) holds the last value and is counted.
     """
 
     model: PourModelParams
@@ -149,7 +151,8 @@ class PourObserver:
     fast_s: float = 0.05
     slow_s: float = 0.2
     stall_rate_g_s: float = 1.0
-    stall_s: float = 0.6
+    stall_s: float = 1.0
+    stall_model_rate_g_s: float = 3.0
     scale_g: float = 0.0
     dropouts: int = 0
     _fast: float = 0.0
@@ -163,8 +166,9 @@ class PourObserver:
         self.scale_g = scale_g
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)
-        tilted = tilt > onset_tilt(self.model, self.cup_g / 1000.0) + 0.05 and self.cup_g > 10.0
-        self._stall_time = self._stall_time + dt if (tilted and self.rate_g_s < self.stall_rate_g_s) else 0.0
+        expected = 1000.0 * float(mass_rate(self.model, self.cup_g / 1000.0, tilt, 0.0)) if self.cup_g > 10.0 else 0.0
+        starved = expected > self.stall_model_rate_g_s and self.rate_g_s < self.stall_rate_g_s
+        self._stall_time = self._stall_time + dt if starved else 0.0
 
     @property
     def rate_g_s(self) -> float:

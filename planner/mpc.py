@@ -99,7 +99,7 @@ class PourMPC:
         p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights)
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
-        poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, onset + z[0], stop_s)
+        poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, z[0], stop_s)
         final = x0 + 1000.0 * poured
         cost = (self._expected_cost(final, betas, weights) + self.p.time_weight * stop_s
                 + self.p.tilt_weight * z[0] ** 2)
@@ -110,6 +110,10 @@ class PourMPC:
         self.tilt_solver = _solver("tilt_pour", nlp, self.p.max_iter, self.p.solver)
         self.tilt_lbx = [0.0, 0.0]
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
+        d, t = np.meshgrid(np.linspace(0.03, self.p.max_extra_tilt, 6), np.linspace(0.02, self.tilt_ubx[1], 8))
+        self._grid = np.vstack([d.ravel(), t.ravel()])
+        self._grid_cost = self.tilt_cost.map(self._grid.shape[1])
+        self._grid_rate = self.tilt_rate.map(self._grid.shape[1])
 
     def _build_unjam(self) -> None:
         m = self.model
@@ -169,12 +173,19 @@ class PourMPC:
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights])
 
+    def _grid_start(self, p: np.ndarray) -> list[float]:
+        """Best feasible point of a coarse grid: the cold start (the NLP is non-convex in its two variables)."""
+        cost, _ = self._grid_cost(self._grid, ca.repmat(ca.DM(p), 1, self._grid.shape[1]))
+        rate = self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, self._grid.shape[1]))
+        c = np.asarray(cost).ravel()
+        c[np.asarray(rate).ravel() > float(p[4])] = np.inf
+        return self._grid[:, int(np.argmin(c))].tolist()
+
     def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
-        """Best tilt-pour: warm start and one fixed long-pour start (the NLP is flat at stop_s = 0
-        when the cup is below its onset, so a warm start from a finished pour can get stuck there)."""
+        """Best tilt-pour from two starts: the last solution (warm) and the best point of a coarse grid."""
         best = None
-        for key, guess in (("tilt", [0.15, 0.3]), ("tilt_long", [0.2, 0.8])):
-            if key == "tilt_long":
+        for key, guess in (("tilt", [0.15, 0.3]), ("tilt_grid", self._grid_start(p))):
+            if key == "tilt_grid":
                 self._warm.pop(key, None)
             z = self._solve(key, self.tilt_solver, guess, self.tilt_lbx, self.tilt_ubx, p,
                             lbg=-np.inf, ubg=0.0)
@@ -187,9 +198,9 @@ class PourMPC:
             return None
         cost, final, z = best
         self._warm["tilt"] = z
-        onset, reach = float(p[3]), float(p[5])
-        return Candidate("tilt_pour", {"target_tilt": onset + float(z[0]),
-                                       "stop_s": reach + STOP_UNIT_S * float(z[1])}, cost, final)
+        reach = float(p[5])
+        return Candidate("tilt_pour", {"extra_tilt": float(z[0]), "stop_s": reach + STOP_UNIT_S * float(z[1])},
+                         cost, final)
 
     def stop_candidate(self, p: np.ndarray) -> Candidate:
         """Return upright now: the tilt-pour model with zero stop time."""

@@ -1,7 +1,7 @@
 """The robot's own model of pouring: the world's flow laws with nominal parameters.
 
 ``simulate_tilt_pour`` rolls the tilt-pour primitive forward (approach the
-target tilt, hold until the stop time, return upright) with the same tilt
+onset tilt plus an extra tilt, hold until the stop time, return upright) with the same tilt
 dynamics the primitive generator produces, and integrates the outflow from
 ``sim.flow_laws``. It is written once and runs on floats (for checks) or on
 CasADi symbols (inside the MPC's NLP).
@@ -51,7 +51,8 @@ def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None =
     return fl.weir_mass_rate(head, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, s)
 
 
-def onset_tilt(p: PourModelParams, cup_kg: float) -> float:
+def onset_tilt(p: PourModelParams, cup_kg: Any) -> Any:
+    """Nominal onset tilt (rad) for contents ``cup_kg`` (float or CasADi symbol)."""
     return fl.onset_tilt(cup_kg / p.density_kg_m3, p.cup_radius_m, p.cup_height_m, p.repose_rad)
 
 
@@ -67,14 +68,15 @@ def return_rate(p: PourModelParams, tilt: Any) -> Any:
     return -p.return_rate_max * ops.tanh(tilt / (p.return_rate_max * p.return_tau_s))
 
 
-def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, target: Any, t_stop: Any,
+def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: Any, t_stop: Any,
                        n_hold: int = 40, n_return: int = 16, return_s: float = 2.4,
                        smooth: float | None = None) -> Any:
-    """Mass (kg) poured by: approach ``target`` from ``tilt0`` for ``t_stop`` s, then return upright."""
+    """Mass (kg) poured by: approach ``onset(fill) + extra_tilt`` from ``tilt0`` for ``t_stop`` s (the target
+    follows the onset as the cup empties, so the stream stays steady), then return upright."""
     ops = fl.backend(cup_kg) if not isinstance(cup_kg, (int, float)) else fl.backend(t_stop)
     # Total on all inputs (the NLP's line search may probe outside the bounds).
     t_stop = ops.fmax(t_stop, 0.0)
-    target = ops.fmin(ops.fmax(target, 0.0), 3.0)
+    extra_tilt = ops.fmin(ops.fmax(extra_tilt, -1.0), 1.5)
     dt_hold = t_stop / n_hold
     dt_ret = return_s / n_return
     poured = 0.0 * cup_kg
@@ -85,6 +87,6 @@ def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, target: Any,
         dm = ops.fmin(mass_rate(p, m, tilt, smooth) * dt, ops.fmax(m, 0.0))
         poured = poured + dm
         m = m - dm
-        rate = approach_rate(p, tilt, target) if k < n_hold else return_rate(p, tilt)
+        rate = approach_rate(p, tilt, onset_tilt(p, m) + extra_tilt) if k < n_hold else return_rate(p, tilt)
         tilt = tilt + rate * dt
     return poured

@@ -15,21 +15,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.pour_model import PourModelParams, approach_rate, return_rate
+from planner.pour_model import PourModelParams, approach_rate, onset_tilt, return_rate
 
 
 @dataclass(frozen=True)
 class TiltPour:
-    """Approach ``target_tilt`` (rad), hold it until ``stop_s``, then return upright."""
+    """Tilt to ``extra_tilt`` (rad) past the onset of the current fill, keep following the onset as the cup
+    empties (a steady stream) until ``stop_s``, then return upright."""
 
-    target_tilt: float
+    extra_tilt: float
     stop_s: float
     model: PourModelParams
     name: str = "tilt_pour"
-    BOUNDS = {"target_tilt": (0.0, 2.2), "stop_s": (0.0, 25.0)}
+    BOUNDS = {"extra_tilt": (0.0, 0.45), "stop_s": (0.0, 28.0)}
 
-    def twist(self, t: float, tilt: float) -> np.ndarray:
-        w = approach_rate(self.model, tilt, self.target_tilt) if t < self.stop_s else return_rate(self.model, tilt)
+    def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
+        if t < self.stop_s:
+            w = approach_rate(self.model, tilt, onset_tilt(self.model, cup_kg) + self.extra_tilt)
+        else:
+            w = return_rate(self.model, tilt)
         return np.array([0.0, 0.0, 0.0, float(w), 0.0, 0.0])
 
 
@@ -40,7 +44,7 @@ class Stop:
     model: PourModelParams
     name: str = "stop"
 
-    def twist(self, t: float, tilt: float) -> np.ndarray:
+    def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
         return np.array([0.0, 0.0, 0.0, float(return_rate(self.model, tilt)), 0.0, 0.0])
 
 
@@ -54,7 +58,7 @@ class Shake:
     name: str = "shake"
     BOUNDS = {"frequency_hz": (1.5, 5.0), "amplitude_m": (0.002, 0.008), "duration_s": (0.5, 3.0)}
 
-    def twist(self, t: float, tilt: float) -> np.ndarray:
+    def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
         if t >= self.duration_s:
             return np.zeros(6)
         w = 2.0 * math.pi * self.frequency_hz
@@ -77,7 +81,7 @@ class Tap:
     name: str = "tap"
     BOUNDS = {"count": (1, 6), "period_s": (0.25, 0.6), "strength_mps": (0.04, 0.15)}
 
-    def twist(self, t: float, tilt: float) -> np.ndarray:
+    def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
         k, phase = divmod(t, self.period_s)
         if k >= self.count or phase >= self.pulse_s:
             return np.zeros(6)
@@ -94,7 +98,7 @@ class Hold:
 
     name: str = "hold"
 
-    def twist(self, t: float, tilt: float) -> np.ndarray:
+    def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
         return np.zeros(6)
 
 

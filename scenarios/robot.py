@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from control.vec3 import cross, norm
 import pinocchio as pin
 
 from belief.actions import ClassifierParams, PushClassifier
@@ -46,6 +48,7 @@ class RobotConfig:
     slew_rot: float = 8.0                 # rad/s^2
     tracking_band_rad: float = 0.05       # q_ref never runs further than this from the measured q
     evidence_repeat_s: float = 1.0        # a held push counts again as evidence after this long
+    upright_rad: float = 0.2              # tilt below which the cup counts as upright
 
 
 @dataclass
@@ -108,6 +111,7 @@ class RobotStack:
         self.updates: list[tuple[float, str, float]] = []
         self._push_action: str | None = None
         self._last_evidence_t = -math.inf
+        self._done_since: float | None = None
         self.last_push_t = -math.inf
         self.pour_start_t = 0.0
 
@@ -126,7 +130,7 @@ class RobotStack:
         """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free)."""
         c = self.cfg
         v = c.hold_gain_lin * (self.home_lip - lip_pos)
-        n = float(np.linalg.norm(v))
+        n = norm(v)
         if n > c.hold_speed_max:
             v *= c.hold_speed_max / n
         r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
@@ -142,7 +146,7 @@ class RobotStack:
         along = float(u_plan @ uh)
         if n2 == 0.0 or along >= 0.0:
             return u_plan
-        firm = min(1.0, max(float(np.linalg.norm(uh[:3])) / 0.05, float(np.linalg.norm(uh[3:])) / 0.1))
+        firm = min(1.0, max(norm(uh[:3]) / 0.05, norm(uh[3:]) / 0.1))
         return u_plan - firm * (along / n2) * uh
 
     def _slew(self, target: np.ndarray) -> np.ndarray:
@@ -154,6 +158,7 @@ class RobotStack:
         self.observer.refill(fill_g)
         self.pour_start_t = t
         self._next_plan_t = t
+        self._done_since = None
 
     # ------------------------------------------------------------------- tick
     def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
@@ -192,7 +197,7 @@ class RobotStack:
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior())
             self.plan = self._keep_running(self.planner.plan(self.belief, obs))
             self.counters.replans += 1
-        ur = self._slew(self._yield(self.plan.twist(t, tilt), uh) + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
+        ur = self._slew(self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh) + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         res = self.qp.solve(q, kin.jacobian, ur + uh, self.dt)
         band = self.cfg.tracking_band_rad
         self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)
@@ -222,11 +227,17 @@ class RobotStack:
         return new
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:
-        """The robot's own view that the pour is over: upright, no stream, nobody pushing for a while."""
-        if self.observer.scale_g < 1.0 or t - self.last_push_t < quiet_s or t - self.pour_start_t < quiet_s:
+        """The robot's own view that the pour is over: it chose to stop, the cup has been upright with no
+        stream for ``quiet_s`` and nobody pushed meanwhile (so the person had time to object)."""
+        tilt = tilt_angle(self.model.data.oMf[self.model.cup_frame].rotation)
+        if self.planner is not None:       # our policy brings the cup upright itself
+            resting = self.plan.name == "stop" and tilt < self.cfg.upright_rad
+        else:                              # the baseline holds where the person left it: below the onset will do
+            resting = tilt < onset_tilt(self.pour_model, self.observer.cup_g / 1000.0) - 0.1
+        done = self.observer.scale_g >= 1.0 and abs(self.observer.rate_g_s) < 0.5 and resting
+        if not done:
+            self._done_since = None
             return False
-        onset = onset_tilt(self.pour_model, self.observer.cup_g / 1000.0)
-        upright = tilt_angle(self.model.kinematics(self.q_ref).cup_rot) < onset - 0.1
-        settled = abs(self.observer.rate_g_s) < 0.5
-        planner_done = self.planner is None or self.plan.name == "stop"
-        return upright and settled and planner_done
+        if self._done_since is None:
+            self._done_since = t
+        return t - self._done_since >= quiet_s and t - self.last_push_t >= quiet_s

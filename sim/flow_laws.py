@@ -105,10 +105,10 @@ def head_over_lip(volume_m3: Any, tilt_rad: Any, radius_m: float, height_m: floa
     return (h_c - height_m) * ops.cos(eff) + radius_m * ops.sin(eff)
 
 
-def onset_tilt(volume_m3: float, radius_m: float, height_m: float, repose_rad: float = 0.0) -> float:
-    """Tilt (rad) at which the head over the lip is zero: flow starts above it."""
-    h_c = float(fill_height(volume_m3, radius_m))
-    return repose_rad + math.atan2(height_m - h_c, radius_m)
+def onset_tilt(volume_m3: Any, radius_m: float, height_m: float, repose_rad: float = 0.0) -> Any:
+    """Tilt (rad) at which the head over the lip is zero: flow starts above it; grows as the fill drops."""
+    h_c = fill_height(volume_m3, radius_m)
+    return repose_rad + backend(h_c).arctan2(height_m - h_c, radius_m + 0.0 * h_c)
 
 
 def weir_mass_rate(head_m: Any, density_kg_m3: float, discharge_coeff: float, lip_width_m: float,

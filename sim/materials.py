@@ -50,8 +50,8 @@ BUILTIN: dict[str, Material] = {
                      beverloo_k=1.5, grain_diameter_m=0.0025, jam_rate_per_s=0.5, jam_scale=2.0,
                      shake_threshold_mps2=2.5, tap_threshold_mps2=5.0),
     "beans": Material(name="beans", kind="granular", density_kg_m3=750.0, repose_deg=25.0, beverloo_c=0.58,
-                      beverloo_k=1.4, grain_diameter_m=0.009, jam_rate_per_s=0.8, jam_scale=1.0,
-                      shake_threshold_mps2=3.0, tap_threshold_mps2=6.0),
+                      beverloo_k=1.4, grain_diameter_m=0.009, jam_rate_per_s=0.4, jam_scale=1.5,
+                      shake_threshold_mps2=2.0, tap_threshold_mps2=4.0),
 }
 
 FIELDS = {f.name: f.type for f in dataclasses.fields(Material)}

@@ -1,0 +1,127 @@
+"""``pour bench``: timing of the hot paths, median/p95/p99 after a warm-up (mink-style rows).
+
+- qp:     one control step (kinematics + QP build/update + solve) along a recorded-style pouring
+          motion (a tilt sweep with a push), for the persistent OSQP workspace and for daqp via qpsolvers.
+- belief: one particle update vs particle count (10^2 .. 10^6).
+- mpc:    one full replan (all candidates) for sqpmethod+qrqp and ipopt on a set of beliefs.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from typing import Callable
+
+import numpy as np
+
+
+def _stats(name: str, samples_s: list[float], **extra) -> dict:
+    us = np.array(samples_s) * 1e6
+    return {"name": name, "median_us": round(float(np.median(us)), 2), "p95_us": round(float(np.percentile(us, 95)), 2),
+            "p99_us": round(float(np.percentile(us, 99)), 2), "n": int(len(us)), **extra}
+
+
+def _time(fn: Callable[[int], None], n: int, warmup: int = 50) -> list[float]:
+    for i in range(warmup):
+        fn(i)
+    out = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn(i)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def machine() -> dict:
+    return {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(), "system": platform.system()}
+
+
+def bench_qp(steps: int) -> list[dict]:
+    from control.robot_model import ToolMount, panda_urdf_path
+    from control.wbqp import QPParams, WholeBodyQP
+    from sim.cup import CupGeometry
+    from sim.scene import SceneLayout
+
+    layout = SceneLayout(cup=CupGeometry())
+    from control.robot_model import RobotModel
+
+    model = RobotModel(panda_urdf_path(), ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()))
+    home = np.array(layout.home_q)
+    rows = []
+    for backend in ("osqp", "daqp"):
+        qp = WholeBodyQP(model.q_min, model.q_max, model.dq_max, model.ddq_max, home, QPParams(backend=backend))
+        q = home.copy()
+        dt = 0.001
+
+        def step(i: int) -> None:
+            nonlocal q
+            t = i * dt
+            twist = np.array([0.0, 0.02 * np.sin(3 * t), 0.0, 0.5 * np.sin(0.5 * t), 0.0, 0.0])
+            kin = model.kinematics(q)
+            res = qp.solve(q, kin.jacobian, twist, dt)
+            q = q + res.dq * dt
+
+        rows.append(_stats(f"qp_step_{backend}", _time(step, steps), fallbacks=qp.stats.fallbacks))
+    return rows
+
+
+def bench_belief(steps: int) -> list[dict]:
+    from belief.observation import SigmoidGapModel
+    from belief.particles import ParticleBelief
+
+    model = SigmoidGapModel()
+    rows = []
+    for n in (100, 1000, 10_000, 100_000, 1_000_000):
+        b = ParticleBelief(50.0, 350.0, n, np.random.default_rng(0))
+        actions = ("more", "less", "resume")
+        k = max(20, min(steps, 2_000_000 // n))
+        rows.append(_stats(f"belief_update_{n}", _time(lambda i: b.update(model, actions[i % 3], 100.0 + i % 50), k,
+                                                      warmup=5), particles=n))
+    return rows
+
+
+def bench_mpc(steps: int) -> list[dict]:
+    from belief.particles import ParticleBelief
+    from planner.api import Observation, Planner
+    from planner.mpc import MPCParams
+    from scenarios.runner import robot_pour_model
+    from scenarios.schema import default_scenario_path, load
+    from sim.cup import CupGeometry
+
+    pm = robot_pour_model(load(default_scenario_path()), CupGeometry())
+    rng = np.random.default_rng(0)
+    rows = []
+    for solver in ("sqpmethod", "ipopt"):
+        planner = Planner(pm, MPCParams(solver=solver))
+        beliefs = [ParticleBelief(50, 350, 500, rng) for _ in range(4)]
+        obs = [Observation(0.0, x, 400.0 - x, tilt) for x, tilt in ((0.0, 0.0), (40.0, 1.5), (90.0, 1.6), (130.0, 1.0))]
+        n = max(20, min(steps, 300))
+        rows.append(_stats(f"mpc_replan_{solver}", _time(lambda i: planner.plan(beliefs[i % 4], obs[i % 4]), n,
+                                                        warmup=8), failures=planner.mpc.stats.failures))
+    return rows
+
+
+BENCHES = {"qp": (bench_qp, 3000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200)}
+
+
+def run(which: str, steps: int | None = None) -> list[dict]:
+    names = list(BENCHES) if which == "all" else [which]
+    rows = []
+    for name in names:
+        fn, default = BENCHES[name]
+        rows += fn(steps or default)
+    return rows
+
+
+def print_table(rows: list[dict]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="pour bench")
+    for col in ("name", "median_us", "p95_us", "p99_us", "n"):
+        table.add_column(col, justify="right" if col != "name" else "left")
+    for r in rows:
+        table.add_row(r["name"], f"{r['median_us']:.1f}", f"{r['p95_us']:.1f}", f"{r['p99_us']:.1f}", str(r["n"]))
+    Console().print(table)

@@ -1,0 +1,167 @@
+"""The ``pour`` command line: run, validate, list, bench.
+
+Errors in what the user gave (a scenario file, a flag) print one line and
+exit 2; a run that fails writes nothing into the output folder (files are
+written to a temporary folder first and moved in when complete).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from scenarios.schema import SCHEMA, ScenarioError, default_scenario_path, load, shipped_scenarios
+
+EXIT_USAGE = 2
+EXIT_FAILED = 1
+
+
+def _fail(msg: str, code: int = EXIT_USAGE) -> int:
+    print(f"pour: error: {msg}", file=sys.stderr)
+    return code
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from scenarios.runner import run_episode
+    from scenarios.summary import summarise
+
+    path = Path(args.file) if args.file else default_scenario_path()
+    scenario = load(path)
+    if args.policy:
+        scenario = scenario.replace("robot", policy=args.policy)
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        result = _run_with_progress(scenario, run_episode, quiet=args.quiet)
+        summary = summarise(result)
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        written = ["summary.json"]
+        if scenario["record"]["trace"] and not args.no_trace:
+            result.trace.write_csv(tmp / "trace.csv")
+            written.append("trace.csv")
+        if scenario["record"]["plots"] and not args.no_plots:
+            from scenarios.plots import write_plots
+
+            written += write_plots(result, tmp)
+        out.mkdir(parents=True, exist_ok=True)
+        for name in written:
+            os.replace(tmp / name, out / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if not args.quiet:
+        _print_summary(summary, out, written)
+    return 0
+
+
+def _run_with_progress(scenario, run_episode, quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return run_episode(scenario)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[sim]}"),
+                  TimeElapsedColumn(), transient=True) as bar:
+        task = bar.add_task(scenario.name, total=1.0, sim="")
+
+        def progress(done: float, total: float) -> None:
+            bar.update(task, completed=done / total, sim=f"{done:5.1f}/{total:.0f} s sim")
+
+        return run_episode(scenario, progress=progress)
+
+
+def _print_summary(s: dict, out: Path, written: list[str]) -> None:
+    conv = "never" if s["convergence_s"] is None else f"{s['convergence_s']:.1f} s"
+    print(f"{s['name']} [{s['policy']}, person {s['person_model']}]: poured {s['poured_g']:.1f} g of "
+          f"{s['target_g']:.1f} g (error {100 * s['rel_error']:.2f} %), spill {s['spill_g']:.1f} g")
+    print(f"  interaction {s['interaction_s']:.2f} s, human work {s['human_work_j']:.2f} J, belief converged "
+          f"{conv}, task {s['task_s']:.1f} s")
+    sol = s["solver"]
+    mpc = "" if sol["mpc_median_ms"] is None else f", MPC {sol['mpc_median_ms']:.2f}/{sol['mpc_p99_ms']:.2f} ms"
+    print(f"  QP {sol['qp_median_us']:.0f}/{sol['qp_p99_us']:.0f} us (median/p99){mpc}, fallbacks "
+          f"{sol['fallbacks']}, realtime x{s['realtime_factor']:.2f}")
+    for row in s["pours"][1:] if len(s["pours"]) > 1 else []:
+        print(f"  pour {row['pour']}: {row['poured_g']:.1f}/{row['target_g']:.1f} g, interaction "
+              f"{row['interaction_s']:.2f} s")
+    print(f"  wrote {', '.join(written)} to {out}")
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    for f in args.files:
+        s = load(f)
+        print(f"{f}: ok ({s.name})")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    for p in shipped_scenarios():
+        s = load(p)
+        print(f"{p.name:28s} {s.name:24s} {s[''].get('description', '')}")
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    for section, keys in SCHEMA.items():
+        print(f"[{section}]" if section else "(top level)")
+        for k, spec in keys.items():
+            rng = f" in [{spec.lo:g}, {spec.hi:g}]" if spec.lo is not None else ""
+            ch = f" one of {', '.join(spec.choices)}" if spec.choices else ""
+            print(f"  {k:22s} default {spec.default!r}{rng}{ch}  {spec.doc}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from scenarios import bench
+
+    rows = bench.run(args.which, steps=args.steps)
+    bench.print_table(rows)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({"rows": rows, "machine": bench.machine()}, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pour", description="A simulated Panda that learns a pouring target from "
+                                                         "a person's pushes.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run one scenario and write summary.json, trace.csv and plots")
+    r.add_argument("file", nargs="?", help="scenario TOML (default: the shipped rice_150g.toml)")
+    r.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    r.add_argument("--policy", choices=("belief_mpc", "admittance_only"), help="override [robot] policy")
+    r.add_argument("--no-trace", action="store_true", help="skip trace.csv")
+    r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary print")
+    r.set_defaults(fn=cmd_run)
+    v = sub.add_parser("validate", help="check scenario files without running them")
+    v.add_argument("files", nargs="+")
+    v.set_defaults(fn=cmd_validate)
+    sub.add_parser("list", help="list the shipped scenarios").set_defaults(fn=cmd_list)
+    sub.add_parser("schema", help="print every scenario key with its default and range").set_defaults(fn=cmd_schema)
+    b = sub.add_parser("bench", help="timing benchmarks (median/p95/p99)")
+    b.add_argument("which", choices=("qp", "belief", "mpc", "all"))
+    b.add_argument("--json", help="write {'rows': [...]} here")
+    b.add_argument("--steps", type=int, default=None, help="samples per row (default per benchmark)")
+    b.set_defaults(fn=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except ScenarioError as exc:
+        return _fail(str(exc))
+    except KeyboardInterrupt:
+        return _fail("interrupted", EXIT_FAILED)
+    except Exception as exc:  # a run-time failure: one line, non-zero, nothing half-written
+        return _fail(f"{type(exc).__name__}: {exc}".splitlines()[0], EXIT_FAILED)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""summary.json: the figures of one run, per pour and overall (DESIGN.md section 6)."""
+
+from __future__ import annotations
+
+from importlib import metadata
+from typing import Any
+
+import numpy as np
+
+from scenarios.runner import EpisodeResult, PourResult
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return round(float(np.percentile(values, q)), 3) if values else None
+
+
+def version() -> str:
+    try:
+        return metadata.version("phri-pour")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def pour_row(p: PourResult) -> dict[str, Any]:
+    err = p.poured_g - p.target_g
+    return {
+        "pour": p.index, "target_g": round(p.target_g, 3), "poured_g": round(p.poured_g, 3),
+        "abs_error_g": round(abs(err), 3), "rel_error": round(abs(err) / p.target_g, 5),
+        "spill_g": round(p.spill_g, 3), "interaction_s": round(p.interaction_s, 3),
+        "human_work_j": round(p.human_work_j, 4),
+        "convergence_s": None if p.convergence_s is None else round(p.convergence_s, 3),
+        "task_s": round(p.end_s - p.start_s, 3), "finished": p.finished,
+    }
+
+
+def summarise(res: EpisodeResult) -> dict[str, Any]:
+    s = res.scenario
+    rows = [pour_row(p) for p in res.pours]
+    first = rows[0]
+    robot, trace = res.robot, res.trace
+    qp = robot.qp.stats
+    mpc = robot.planner.mpc.stats if robot.planner is not None else None
+    q = trace.rows[:, 2:9]
+    qmin, qmax = robot.model.q_min, robot.model.q_max
+    sim_s = float(trace.rows[-1, 0]) if trace.n else 0.0
+    return {
+        "name": s.name, "seed": s[""]["seed"], "policy": robot.cfg.policy, "person_model": s["person"]["model"],
+        "material": s["material"]["name"],
+        **{k: first[k] for k in ("target_g", "poured_g", "abs_error_g", "rel_error", "spill_g", "convergence_s")},
+        "interaction_s": round(sum(r["interaction_s"] for r in rows), 3),
+        "human_work_j": round(sum(r["human_work_j"] for r in rows), 4),
+        "task_s": round(sum(r["task_s"] for r in rows), 3),
+        "pours": rows,
+        "solver": {
+            "qp_backend": robot.cfg.qp_backend,
+            "qp_median_us": _pct(qp.solve_us, 50), "qp_p99_us": _pct(qp.solve_us, 99),
+            "mpc_solver": robot.cfg.solver if mpc else None,
+            "mpc_median_ms": _pct(mpc.solve_ms, 50) if mpc else None,
+            "mpc_p99_ms": _pct(mpc.solve_ms, 99) if mpc else None,
+            "qp_failures": qp.failures, "mpc_failures": mpc.failures if mpc else 0,
+            "fallbacks": qp.fallbacks + (robot.planner.stats.fallbacks if robot.planner else 0),
+            "qp_fallbacks": qp.fallbacks, "planner_fallbacks": robot.planner.stats.fallbacks if robot.planner else 0,
+        },
+        "safety": {
+            "max_ee_speed_mps": round(float(trace.column("ee_speed_mps").max()), 4) if trace.n else 0.0,
+            "speed_clamps": qp.speed_clamps,
+            "joint_limit_hits": int(np.sum(np.any((q < qmin) | (q > qmax), axis=1))),
+            "ft_samples_rejected": robot.wrench_estimator.rejected,
+            "scale_dropouts": robot.observer.dropouts,
+        },
+        "belief": {"updates": robot.counters.belief_updates, "actions": dict(robot.counters.actions),
+                   "disturbances_flagged_ticks": robot.counters.disturbances,
+                   "final_mean_g": round(robot.belief.mean(), 3), "final_p05_g": round(robot.belief.quantile(0.05), 3),
+                   "final_p95_g": round(robot.belief.quantile(0.95), 3)},
+        "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
+        "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
+        "realtime_factor": round(sim_s / res.wall_s, 3) if res.wall_s > 0 else None,
+        "wall_s": round(res.wall_s, 3),
+        "version": version(),
+    }

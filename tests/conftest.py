@@ -1,0 +1,29 @@
+"""Shared fixtures: the Panda URDF, the default scene layout, and models built once per session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from control.robot_model import RobotModel, ToolMount, panda_urdf_path
+from sim.scene import SceneLayout
+
+
+@pytest.fixture(scope="session")
+def urdf():
+    return panda_urdf_path()
+
+
+@pytest.fixture(scope="session")
+def layout():
+    return SceneLayout()
+
+
+@pytest.fixture(scope="session")
+def robot_model(urdf, layout):
+    return RobotModel(urdf, ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1234)

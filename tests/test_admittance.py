@@ -1,0 +1,72 @@
+"""Admittance: wrench shifting, payload compensation, deadband, saturation, fault rejection."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator, shift_wrench
+
+
+def test_shift_wrench_conserves_power(rng):
+    w = rng.normal(size=6)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    v_b, omega = rng.normal(size=3), rng.normal(size=3)
+    v_a = v_b + np.cross(omega, a - b)           # rigid-body velocity at a from the twist at b
+    wa = w
+    wb = shift_wrench(w, a, b)
+    assert abs((wa[:3] @ v_a + wa[3:] @ omega) - (wb[:3] @ v_b + wb[3:] @ omega)) < 1e-12
+
+
+def test_static_payload_reads_zero_external_wrench(rng):
+    est = WrenchEstimator(AdmittanceParams(bias_samples=5))
+    payload = Payload(0.45, np.array([0.0, 0.01, -0.02]))
+    bias = np.array([0.7, -0.4, 1.1, 0.03, -0.02, 0.01])
+    for k in range(50):
+        angle = 0.03 * k
+        c, s = np.cos(angle), np.sin(angle)
+        rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+        reading = est.static_load(rot, payload) + bias         # what a perfect sensor reads at rest
+        w = est.estimate(reading, rot, np.zeros(3), np.array([0, -0.04, 0.05]), payload, np.zeros(3))
+        np.testing.assert_allclose(w, 0.0, atol=1e-9)
+
+
+def test_pushes_become_twists_with_deadband_and_saturation():
+    p = AdmittanceParams()
+    adm = Admittance(p, 0.001)
+    small = np.array([0.5 * p.force_deadband_n, 0, 0, 0, 0, 0])
+    for _ in range(500):
+        u = adm.step(small)
+    assert np.all(u == 0.0)
+    big = np.array([0.0, 0.0, 1000.0, 50.0, 0.0, 0.0])
+    for _ in range(2000):
+        u = adm.step(big)
+    assert np.linalg.norm(u[:3]) <= p.max_linear_speed + 1e-12
+    assert np.linalg.norm(u[3:]) <= p.max_angular_speed + 1e-12
+    push = np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0])
+    adm.reset()
+    for _ in range(3000):
+        u = adm.step(push)
+    # Steady state of M du/dt + D u = w - deadband: u = (1.5 - deadband) / D.
+    assert abs(u[3] - (1.5 - p.torque_deadband_nm) / p.damping[3]) < 1e-6
+
+
+def test_nan_and_spike_samples_are_rejected_and_counted():
+    est = WrenchEstimator(AdmittanceParams(bias_samples=1))
+    payload = Payload(0.3, np.zeros(3))
+    rot = np.eye(3)
+    rest = est.static_load(rot, payload)
+    est.estimate(rest, rot, np.zeros(3), np.zeros(3), payload, np.zeros(3))
+    for bad in (np.full(6, np.nan), rest + np.array([1000.0, 0, 0, 0, 0, 0])):
+        w = est.estimate(bad, rot, np.zeros(3), np.zeros(3), payload, np.zeros(3))
+        assert np.all(np.isfinite(w)) and np.linalg.norm(w) < 1e-9
+    assert est.rejected == 2
+
+
+def test_short_strong_bump_is_flagged_as_disturbance():
+    adm = Admittance(AdmittanceParams(), 0.001)
+    flags = []
+    for k in range(300):
+        f = 80.0 if 100 <= k < 150 else 0.0
+        adm.step(np.array([f, 0, 0, 0, 0, 0]))
+        flags.append(adm.disturbance)
+    assert any(flags[100:160]) and not any(flags[:100])

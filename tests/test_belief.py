@@ -1,0 +1,116 @@
+"""Belief: the particle filter against exact grid Bayes, no-push invariance, robustness, actions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from belief.actions import ClassifierParams, PushClassifier
+from belief.observation import SigmoidGapModel
+from belief.particles import GridBelief, ParticleBelief
+
+
+def _tv(a: ParticleBelief | GridBelief, b: GridBelief, bins: np.ndarray) -> float:
+    ha, _ = np.histogram(a.beta, bins=bins, weights=a.weights)
+    hb, _ = np.histogram(b.beta, bins=bins, weights=b.weights)
+    return 0.5 * float(np.abs(ha - hb).sum())
+
+
+SEQUENCE = [("more", 10.0), ("more", 40.0), ("less", 110.0), ("less", 125.0), ("stop", 148.0), ("stop", 149.0)]
+
+
+def test_grid_posterior_is_exact_bayes():
+    model = SigmoidGapModel()
+    grid = GridBelief(50.0, 350.0, 3001)
+    for a, x in SEQUENCE:
+        grid.update(model, a, x)
+    # Independent truth: multiply the likelihoods directly on the same grid, normalise once.
+    post = np.ones_like(grid.beta)
+    for a, x in SEQUENCE:
+        post = post * model.likelihood(a, grid.beta, x)
+    post /= post.sum()
+    np.testing.assert_allclose(grid.weights, post, rtol=1e-9, atol=1e-15)
+
+
+def test_particles_match_grid_posterior():
+    model = SigmoidGapModel()
+    grid = GridBelief(50.0, 350.0, 3001)
+    pf = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(7), prior_mix=0.0)
+    for a, x in SEQUENCE[:4]:
+        grid.update(model, a, x)
+        pf.update(model, a, x)
+    bins = np.linspace(50, 350, 31)
+    assert _tv(pf, grid, bins) < 0.05
+    assert abs(pf.mean() - grid.mean()) < 3.0
+
+
+def test_no_push_leaves_weights_bit_identical(rng):
+    model = SigmoidGapModel()
+    pf = ParticleBelief(50.0, 350.0, 500, rng)
+    pf.update(model, "more", 20.0)
+    before_w, before_b = pf.logw.copy(), pf.beta.copy()
+    for x in (0.0, 50.0, 149.9, 1e6):
+        pf.update(model, "none", x)
+    assert np.array_equal(pf.logw, before_w) and np.array_equal(pf.beta, before_b)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_weights_stay_finite_and_normalised_under_extreme_sequences(seed):
+    r = np.random.default_rng(seed)
+    model = SigmoidGapModel(slope=500.0, stop_slope=2000.0, noise=1e-12)
+    pf = ParticleBelief(50.0, 350.0, 300, r)
+    for _ in range(400):
+        a = r.choice(["more", "less", "stop", "resume", "shake", "tap", "none"])
+        pf.update(model, str(a), float(r.uniform(-100, 1000)))
+        w = pf.weights
+        assert np.all(np.isfinite(pf.logw)) and np.all(w >= 0)
+        assert abs(w.sum() - 1.0) < 1e-9
+        assert np.all((pf.beta >= 50.0) & (pf.beta <= 350.0))
+
+
+def test_likelihood_never_zero_and_unknown_action_is_an_error():
+    model = SigmoidGapModel()
+    beta = np.linspace(1, 1000, 200)
+    for a in ("more", "less", "stop", "resume", "shake", "tap"):
+        assert np.all(model.likelihood(a, beta, 150.0) > 0)
+    with pytest.raises(ValueError, match="unknown action"):
+        model.likelihood("wiggle", beta, 10.0)
+
+
+def test_compression_keeps_the_mean(rng):
+    pf = ParticleBelief(50.0, 350.0, 1000, rng)
+    pf.update(SigmoidGapModel(), "less", 120.0)
+    pts, w = pf.compressed(12)
+    assert len(pts) <= 12 and abs(w.sum() - 1) < 1e-12
+    assert abs(float(pts @ w) - pf.mean()) < 1e-9
+
+
+def _classify(signal: np.ndarray, dt: float = 0.001):
+    c = PushClassifier(ClassifierParams(), dt)
+    events = [c.push(u, False) for u in signal]
+    return [e.action for e in events if e is not None]
+
+
+def test_classifier_reads_the_push_patterns():
+    dt, n = 0.001, 1000
+    t = np.arange(n) * dt
+    more = np.zeros((n, 6)); more[:, 3] = 0.25
+    less = np.zeros((n, 6)); less[:, 3] = -0.25
+    stop = np.zeros((n, 6)); stop[:, 2] = 0.2; stop[:, 3] = -0.15
+    shake = np.zeros((n, 6)); shake[:, 1] = 0.12 * np.sin(2 * np.pi * 3.0 * t)
+    assert set(_classify(more)[2:]) == {"more"}
+    assert set(_classify(less)[2:]) == {"less"}
+    assert set(_classify(stop)[2:]) == {"stop"}
+    assert "shake" in _classify(shake)[5:]
+    assert set(_classify(np.zeros((n, 6)))) == {"none"}
+
+
+def test_shake_frequency_is_estimated():
+    dt, n = 0.001, 1200
+    t = np.arange(n) * dt
+    for f in (2.0, 3.0, 4.0):
+        c = PushClassifier(ClassifierParams(), dt)
+        sig = np.zeros((n, 6)); sig[:, 1] = 0.12 * np.sin(2 * np.pi * f * t)
+        events = [c.push(u, False) for u in sig]
+        freqs = [e.frequency_hz for e in events if e is not None and e.action == "shake"]
+        assert freqs and abs(np.median(freqs) - f) <= 0.5

@@ -1,0 +1,60 @@
+"""The whole loop on the simulated Panda: acceptance figures of the foundation issue and run-time faults."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenarios.runner import build, run_episode
+from scenarios.schema import default_scenario_path, load
+from scenarios.summary import summarise
+
+
+@pytest.fixture(scope="module")
+def default_runs():
+    s = load(default_scenario_path())
+    return summarise(run_episode(s)), summarise(run_episode(s, policy="admittance_only"))
+
+
+def test_belief_mpc_pours_the_target_and_learns_it(default_runs):
+    ours, _ = default_runs
+    assert ours["rel_error"] <= 0.05
+    assert ours["interaction_s"] > 0
+    assert ours["convergence_s"] is not None
+    assert ours["safety"]["joint_limit_hits"] == 0
+    assert ours["safety"]["max_ee_speed_mps"] <= 0.25
+    assert ours["solver"]["fallbacks"] == 0
+
+
+def test_admittance_only_finishes_with_more_interaction(default_runs):
+    ours, baseline = default_runs
+    assert baseline["pours"][0]["finished"]
+    assert baseline["interaction_s"] > ours["interaction_s"]
+
+
+def test_ft_nan_and_spike_never_reach_the_joints():
+    s = load(default_scenario_path()).replace("", duration_s=4.0).replace(
+        "faults", ft_nan_at_s=[1.0, 1.5], ft_spike_at_s=[2.0, 2.5])
+    world, robot, _ = build(s)
+    q_ref, dq_ref = world.q, np.zeros(7)
+    dq_max = robot.model.dq_max
+    for _ in range(4000):
+        rd = world.step(q_ref, dq_ref)
+        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+        q_ref, dq_ref = robot.q_ref, info.dq_cmd
+        assert np.all(np.isfinite(q_ref)) and np.all(np.isfinite(dq_ref))
+        assert np.all(np.abs(dq_ref) <= dq_max)
+        assert np.all(np.abs(info.uh) < 0.05)        # a fault sample never turns into a push
+    assert robot.wrench_estimator.rejected == 4
+
+
+def test_no_push_keeps_uh_exactly_zero_while_pouring():
+    s = load(default_scenario_path()).replace("", duration_s=12.0).replace("person", model="passive")
+    world, robot, _ = build(s)
+    q_ref, dq_ref = world.q, np.zeros(7)
+    for _ in range(12000):
+        rd = world.step(q_ref, dq_ref)
+        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+        q_ref, dq_ref = robot.q_ref, info.dq_cmd
+        assert not np.any(info.uh), f"u_h={info.uh} at t={rd.t:.3f} with nobody touching"
+    assert world.pour.bowl_kg > 0.02                 # it did pour meanwhile (the payload changed)

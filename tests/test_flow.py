@@ -1,0 +1,82 @@
+"""Flow laws and the world's ledger: onset, monotonicity, exponents, one law for numpy and CasADi, mass."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from sim import flow_laws as fl
+from sim.cup import CupGeometry, PourState, flow_rate, step_pour
+from sim.materials import BUILTIN
+
+CUP = CupGeometry()
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN))
+def test_no_flow_below_onset_and_monotone_above(name):
+    m = BUILTIN[name]
+    fill = 0.35
+    onset = fl.onset_tilt(fill / m.density_kg_m3, CUP.radius_m, CUP.height_m, m.repose_rad)
+    below = [flow_rate(m, CUP, fill, onset - d)[0] for d in (0.01, 0.1, 0.5)]
+    assert below == [0.0, 0.0, 0.0]
+    tilts = np.linspace(onset + 1e-3, min(onset + 0.6, 2.4), 40)
+    rates = [flow_rate(m, CUP, fill, t)[0] for t in tilts]
+    assert np.all(np.diff(rates) >= 0) and rates[-1] > 0
+
+
+def test_onset_grows_as_fill_drops():
+    m = BUILTIN["water"]
+    onsets = [fl.onset_tilt(kg / m.density_kg_m3, CUP.radius_m, CUP.height_m) for kg in (0.6, 0.4, 0.2, 0.05)]
+    assert np.all(np.diff(onsets) > 0)
+
+
+def test_weir_and_beverloo_exponents():
+    heads = np.geomspace(1e-3, 2e-2, 20)
+    w = fl.weir_mass_rate(heads, 1000.0, 0.6, 0.02)
+    assert abs(np.polyfit(np.log(heads), np.log(w), 1)[0] - 1.5) < 1e-9
+    d, k = 0.0025, 1.5
+    free = np.geomspace(1e-3, 2e-2, 20)
+    b = fl.beverloo_mass_rate(free + k * d, 850.0, 0.58, k, d)
+    assert abs(np.polyfit(np.log(free), np.log(b), 1)[0] - 2.5) < 1e-9
+
+
+def test_one_law_for_numpy_and_casadi():
+    v, t = ca.SX.sym("v"), ca.SX.sym("t")
+    head = fl.head_over_lip(v, t, CUP.radius_m, CUP.height_m, 0.3)
+    f = ca.Function("f", [v, t], [fl.beverloo_mass_rate(head, 850, 0.58, 1.5, 0.0025, 1e-4)])
+    for vol, tilt in ((3e-4, 1.5), (2e-4, 1.7), (4e-4, 1.0)):
+        h = fl.head_over_lip(vol, tilt, CUP.radius_m, CUP.height_m, 0.3)
+        ref = fl.beverloo_mass_rate(h, 850, 0.58, 1.5, 0.0025, 1e-4)
+        assert abs(float(f(vol, tilt)) - ref) <= 1e-12 * max(1.0, abs(ref))
+
+
+def test_mass_is_conserved_over_a_pour_with_spill(rng):
+    m = BUILTIN["rice"]
+    state = PourState(initial_kg=0.4, cup_kg=0.4)
+    bowl = np.array([0.0, -0.13])
+    for i in range(20000):
+        tilt = min(2.0, i * 0.001 * 0.3)
+        lip = np.array([0.0, -0.045 + 0.1 * math.sin(i * 0.002), 0.85])     # the stream sweeps over the rim
+        step_pour(state, m, CUP, tilt, 0.001, lip, np.zeros(3), np.array([0.0, -1.0]), 3.0 * (i % 300 == 0),
+                  bowl, 0.09, 0.55, rng)
+        total = state.cup_kg + state.flight_kg + state.bowl_kg + state.spill_kg
+        assert abs(total - 0.4) <= 1e-9 * 0.4
+    assert state.bowl_kg > 0 and state.spill_kg > 0
+
+
+def test_jammed_stream_restarts_under_shaking(rng):
+    m = BUILTIN["rice"]
+    restarted = 0
+    for trial in range(200):
+        state = PourState(initial_kg=0.35, cup_kg=0.35, jammed=True)
+        for i in range(1000):                                # 1 s of shaking well above threshold
+            step_pour(state, m, CUP, 1.8, 0.001, np.array([0, -0.045, 0.85]), np.zeros(3), np.array([0, -1.0]),
+                      2.0 * m.shake_threshold_mps2, np.array([0, -0.13]), 0.09, 0.55, rng)
+            if not state.jammed:
+                restarted += 1
+                break
+    # Hazard rate*(2-1) = 3/s for 1 s: P = 1 - e^-3 = 0.95; 200 trials: 5 sigma band ~ +-0.08.
+    assert abs(restarted / 200 - (1 - math.exp(-m.shake_rate_per_s))) < 0.08

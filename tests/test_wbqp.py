@@ -1,0 +1,73 @@
+"""Whole-body QP: same answer as a second solver, every limit respected, safe fallbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import qpsolvers
+
+from control.limits import CartesianSpeedLimit, polytope_inflation
+from control.wbqp import QPParams, WholeBodyQP
+
+
+def _qp(robot_model, home, **kw):
+    return WholeBodyQP(robot_model.q_min, robot_model.q_max, robot_model.dq_max, robot_model.ddq_max, home,
+                       QPParams(**kw))
+
+
+def test_matches_daqp_and_respects_limits_on_random_problems(robot_model, layout, rng):
+    home = np.array(layout.home_q)
+    for k in range(30):
+        q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.05, 0.95, 7)
+        twist = rng.normal(0, 1.0, 6) * np.array([0.5, 0.5, 0.5, 2, 2, 2])      # often far over the limits
+        dq_prev = rng.normal(0, 0.3, 7)
+        qp = _qp(robot_model, home)
+        qp.keep_problem = True
+        qp.reset(dq_prev)
+        kin = robot_model.kinematics(q)
+        res = qp.solve(q, kin.jacobian, twist, 0.001)
+        P, c, A, l, u = qp.last_problem
+        ref = qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver="daqp")
+        if res.fallback:
+            assert ref is None or np.max(np.maximum(l - A @ ref, A @ ref - u)) > 1e-6
+            continue
+        np.testing.assert_allclose(res.dq, ref, atol=1e-4)
+        assert np.all(A @ res.dq >= l - 1e-6) and np.all(A @ res.dq <= u + 1e-6)
+        v = kin.jacobian @ res.dq
+        assert np.linalg.norm(v[:3]) <= 0.25 + 1e-9
+        assert np.linalg.norm(v[3:]) <= 1.0 + 1e-9
+        assert np.all(np.abs(res.dq - dq_prev) <= robot_model.ddq_max * 0.001 + 1e-9)
+
+
+def test_polytope_is_inscribed_in_the_speed_ball(rng):
+    lim = CartesianSpeedLimit(0.25, slice(0, 3))
+    C, d = lim.constraint(np.eye(6)[:, :3])          # J_lin = I: the rows are the directions themselves
+    # Any v with |C v| <= d has |v| <= 0.25: check the worst of many random directions scaled to the boundary.
+    u = rng.normal(size=(20000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    scale = d / np.max(np.abs(u @ C.T), axis=1)
+    assert np.max(scale) <= 0.25
+    assert polytope_inflation() > 1.0
+
+
+def test_nan_input_and_forced_failure_give_counted_finite_brake(robot_model, layout):
+    home = np.array(layout.home_q)
+    qp = _qp(robot_model, home)
+    qp.reset(np.full(7, 0.5))
+    kin = robot_model.kinematics(home)
+    res = qp.solve(home, kin.jacobian, np.full(6, np.nan), 0.001)
+    assert res.fallback and np.all(np.isfinite(res.dq))
+    assert np.all(np.abs(res.dq) < 0.5)                       # it brakes
+    res2 = qp.solve(home, kin.jacobian, np.zeros(6), 0.001, force_failure=True)
+    assert res2.fallback and np.all(np.isfinite(res2.dq))
+    assert qp.stats.fallbacks == 2 and qp.stats.failures == 1
+    np.testing.assert_allclose(np.abs(res.dq - res2.dq), robot_model.ddq_max * 0.9 * 0.001, rtol=1e-9)
+
+
+def test_daqp_backend_runs_the_same_interface(robot_model, layout):
+    home = np.array(layout.home_q)
+    a, b = _qp(robot_model, home), _qp(robot_model, home, backend="daqp")
+    kin = robot_model.kinematics(home)
+    twist = np.array([0.05, 0.0, 0.0, 0.3, 0.0, 0.0])
+    for _ in range(20):
+        ra, rb = a.solve(home, kin.jacobian, twist, 0.001), b.solve(home, kin.jacobian, twist, 0.001)
+        np.testing.assert_allclose(ra.dq, rb.dq, atol=1e-4)
