@@ -10,7 +10,7 @@ pours):
   and at least one of them peaks above ``tap_peak`` (a held lift is a stop, not a tap).
 - ``more`` / ``less``: mean tilt rate about x above ``tilt_rate`` / below ``-tilt_rate``.
 - ``none``:  the twist is exactly zero over the latest tick (no push), or nothing above applies.
-A tick flagged as a disturbance by the admittance layer is skipped.
+A window holding a tick flagged as a disturbance by the admittance layer gives ``none``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class PushClassifier:
         self.n = max(2, int(round(params.window_s / dt)))
         self.every = max(1, int(round(params.decision_s / dt)))
         self.buf = np.zeros((self.n, 6))
-        self.valid = np.zeros(self.n, bool)
+        self.valid = np.ones(self.n, bool)
         self.i = 0
         self.count = 0
 
@@ -61,7 +61,8 @@ class PushClassifier:
         if self.count % self.every:
             return None
         recent = np.roll(np.arange(self.n), -self.i)[-self.every:]
-        if not np.any(self.buf[recent]) or not np.all(self.valid[recent]):
+        # No push lately, or a bump anywhere in the window (its after-swing is no correction either).
+        if not np.any(self.buf[recent]) or not np.all(self.valid):
             return ActionEvent("none")
         return self.classify(self.buf[np.roll(np.arange(self.n), -self.i)])
 

@@ -42,14 +42,15 @@ class SigmoidGapModel:
     ``less = s(k (Delta - c_stop)) s(k (c_more - Delta))``, normalised over the
     three, then mixed with the uniform distribution at rate ``noise`` so no
     action ever has probability 0 (a person is not perfectly rational).
-    While no stream flows the only push is "resume" (a more/shake/tap push),
-    with ``P = noise + (1 - noise) s(k (Delta - c_stop))``: "not done yet".
+    While no stream flows (or it stalled) the push is "resume" (a more/shake/tap push),
+    with ``P = noise + (1 - noise) s(k_stop (Delta - c_resume))``: "not done yet".
     """
 
     slope: float = 40.0
     more_offset: float = 0.3
     stop_offset: float = 0.02
     stop_slope: float = 120.0    # a stop is a deliberate, precise signal: sharper than more/less
+    resume_offset: float = 0.005  # "not done yet" is said down to a gap of about half a percent
     noise: float = 0.1
 
     def probabilities(self, beta: np.ndarray, x_e: float) -> dict[str, np.ndarray]:
@@ -72,5 +73,46 @@ class SigmoidGapModel:
         kind = GOAL_EQUIVALENT[action]
         if kind == "resume":
             d = normalised_gap(beta, x_e)
-            return self.noise + (1.0 - self.noise) * _sigmoid(self.slope * (d - self.stop_offset))
+            return self.noise + (1.0 - self.noise) * _sigmoid(self.stop_slope * (d - self.resume_offset))
         return self.probabilities(beta, x_e)[kind]
+
+
+@dataclass(frozen=True)
+class BoltzmannGapModel:
+    """Boltzmann-rational person: P(a | beta, x_e) proportional to exp(rationality * U_a(Delta)).
+
+    Utilities in units of the normalised gap: ``U_more = Delta - c_more``, ``U_stop = c_stop - Delta``,
+    ``U_less = min(Delta - c_stop, c_more - Delta)`` (less is best between the two offsets). A large
+    ``rationality`` approaches a perfectly rational person; ``noise`` mixes in uniform choice.
+    "resume" (a more push with no stream) is ``P = noise + (1 - noise) s(rationality (Delta - c_stop))``.
+    """
+
+    rationality: float = 40.0
+    more_offset: float = 0.3
+    stop_offset: float = 0.02
+    noise: float = 0.1
+
+    def probabilities(self, beta: np.ndarray, x_e: float) -> dict[str, np.ndarray]:
+        d = normalised_gap(np.asarray(beta, float), x_e)
+        u = np.stack([d - self.more_offset, np.minimum(d - self.stop_offset, self.more_offset - d),
+                      self.stop_offset - d])
+        z = self.rationality * (u - u.max(axis=0))
+        p = np.exp(z)
+        p /= p.sum(axis=0)
+        n = len(GOAL_ACTIONS)
+        return {a: self.noise / n + (1.0 - self.noise) * p[i] for i, a in enumerate(GOAL_ACTIONS)}
+
+    def likelihood(self, action: str, beta: np.ndarray, x_e: float) -> np.ndarray:
+        beta = np.asarray(beta, float)
+        if action == "none":
+            return np.ones_like(beta)
+        if action not in GOAL_EQUIVALENT:
+            raise ValueError(f"unknown action {action!r} (allowed: none, {', '.join(GOAL_EQUIVALENT)})")
+        kind = GOAL_EQUIVALENT[action]
+        if kind == "resume":
+            d = normalised_gap(beta, x_e)
+            return self.noise + (1.0 - self.noise) * _sigmoid(self.rationality * (d - self.stop_offset))
+        return self.probabilities(beta, x_e)[kind]
+
+
+MODELS = {"sigmoid": SigmoidGapModel, "boltzmann": BoltzmannGapModel}

@@ -61,17 +61,20 @@ class _WeightedSet:
         return BeliefSummary(self.mean(), self.quantile(0.05), self.quantile(0.95), self.ess)
 
     def compressed(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """K equal-mass bins of the sorted hypotheses: (bin means, bin masses). Exact first moment."""
+        """K equal-mass bins of the sorted hypotheses: (bin means, bin masses). Keeps the mean exactly.
+
+        Within a bin of width ``w_bin`` the points are replaced by their mean, so any expected cost with a
+        Lipschitz-continuous derivative changes by at most ``L/2 * w_bin^2`` times the bin mass.
+        """
         order = np.argsort(self.beta, kind="stable")
         b, w = self.beta[order], self.weights[order]
         cdf = np.cumsum(w)
-        edges = np.searchsorted(cdf, np.linspace(0.0, 1.0, k + 1)[1:-1])
-        points, masses = [], []
-        for chunk_b, chunk_w in zip(np.split(b, edges), np.split(w, edges)):
-            if len(chunk_b) and chunk_w.sum() > 0:
-                masses.append(chunk_w.sum())
-                points.append(np.sum(chunk_b * chunk_w) / chunk_w.sum())
-        pts, ms = np.array(points), np.array(masses)
+        edges = np.unique(np.concatenate([[0], np.searchsorted(cdf, np.linspace(0.0, 1.0, k + 1)[1:-1]) + 1]))
+        edges = edges[edges < len(b)]
+        masses = np.add.reduceat(w, edges)
+        sums = np.add.reduceat(w * b, edges)
+        keep = masses > 0
+        pts, ms = sums[keep] / masses[keep], masses[keep]
         return pts, ms / ms.sum()
 
 

@@ -140,7 +140,7 @@ class PourObserver:
     slope r by r*tau each, so their difference over (slow_s - fast_s) is the pour rate with little
     noise. poured = fast average + rate * (fast_s + scale lag + time in flight). A stall is flagged
     when the robot's model expects a stream of at least ``stall_model_rate_g_s`` at this tilt but the
-    measured rate stays below ``stall_rate_g_s`` for ``stall_s`` (longer than the scale's lag). A NaN
+    measured rate stays below ``stall_fraction`` of it for ``stall_s`` (longer than the scale's lag). A NaN
     reading (dropout) holds the last value and is counted.
     """
 
@@ -150,9 +150,9 @@ class PourObserver:
     flight_s: float = 0.25
     fast_s: float = 0.05
     slow_s: float = 0.2
-    stall_rate_g_s: float = 1.0
+    stall_fraction: float = 0.2
     stall_s: float = 1.0
-    stall_model_rate_g_s: float = 3.0
+    stall_model_rate_g_s: float = 1.5
     scale_g: float = 0.0
     dropouts: int = 0
     _fast: float = 0.0
@@ -167,7 +167,7 @@ class PourObserver:
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)
         expected = 1000.0 * float(mass_rate(self.model, self.cup_g / 1000.0, tilt, 0.0)) if self.cup_g > 10.0 else 0.0
-        starved = expected > self.stall_model_rate_g_s and self.rate_g_s < self.stall_rate_g_s
+        starved = expected > self.stall_model_rate_g_s and self.rate_g_s < self.stall_fraction * expected
         self._stall_time = self._stall_time + dt if starved else 0.0
 
     @property

@@ -7,7 +7,8 @@ particles, which keeps the mean exactly). The objective is the expected
 squared deviation of the final amount from beta, an extra penalty on
 overshoot (pouring cannot be undone), and small time and effort terms, all
 in units of (100 g)^2. The default solver is ``sqpmethod`` + ``qrqp`` with
-eigenvalue clipping (the pour NLPs have indefinite Hessians); ``ipopt`` is
+eigenvalue reflection (the pour NLPs have indefinite Hessians; reflection converged
+from every start on the test beliefs where clipping stalled in a corner); ``ipopt`` is
 selectable. Solves warm-start from the previous solution; a failed solve is
 counted and the caller falls back to the last good plan or to stop.
 """
@@ -33,12 +34,12 @@ STOP_UNIT_S = 10.0     # the NLP's stop-time variable is in units of 10 s (keeps
 class MPCParams:
     belief_points: int = 12
     overshoot_weight: float = 1.0
-    time_weight: float = 2e-3          # per second of pouring
+    time_weight: float = 3e-4          # per second of pouring (1 s weighs like a 1.7 g error)
     tilt_weight: float = 0.05          # per rad^2 above the onset (prefers gentle streams)
     max_extra_tilt: float = 0.45       # rad above the nominal onset
     max_stop_s: float = 25.0
     max_rate_g_s: float = 25.0         # fastest stream at the target tilt
-    min_rate_g_s: float = 4.0
+    min_rate_g_s: float = 8.0          # slower granular streams sit at the jamming threshold
     approach_s: float = 3.0            # the stream may be at most (expected remaining) / approach_s
     effort_weight: float = 0.05
     solver: str = "sqpmethod"          # or "ipopt"
@@ -49,6 +50,7 @@ class MPCParams:
 class MPCStats:
     solves: int = 0
     failures: int = 0
+    not_converged: int = 0
     solve_ms: list[float] = field(default_factory=list)
 
 
@@ -66,7 +68,7 @@ def _solver(name: str, nlp: dict, opts_iter: int, kind: str) -> ca.Function:
                 "ipopt.max_iter": 100, "ipopt.tol": 1e-8}
         return ca.nlpsol(name, "ipopt", nlp, opts)
     opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
-            "print_status": False, "qpsol": "qrqp", "convexify_strategy": "eigen-clip", "max_iter": opts_iter,
+            "print_status": False, "qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": opts_iter,
             "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
                               "error_on_fail": False},
             "error_on_fail": False, "tol_du": 1e-7, "tol_pr": 1e-8, "max_iter_ls": 10}
@@ -110,7 +112,7 @@ class PourMPC:
         self.tilt_solver = _solver("tilt_pour", nlp, self.p.max_iter, self.p.solver)
         self.tilt_lbx = [0.0, 0.0]
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
-        d, t = np.meshgrid(np.linspace(0.03, self.p.max_extra_tilt, 6), np.linspace(0.02, self.tilt_ubx[1], 8))
+        d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
         self._grid_cost = self.tilt_cost.map(self._grid.shape[1])
         self._grid_rate = self.tilt_rate.map(self._grid.shape[1])
@@ -146,6 +148,8 @@ class PourMPC:
 
     # ------------------------------------------------------------------ solves
     def _solve(self, key: str, solver: ca.Function, x0: list[float], lbx, ubx, p, **extra) -> np.ndarray | None:
+        """One NLP solve. A non-converged but finite, feasible iterate is kept (counted in ``not_converged``);
+        a NaN, an exception or an infeasible point is a failure (counted) and returns None."""
         t0 = time.perf_counter()
         self.stats.solves += 1
         guess = self._warm.get(key, np.asarray(x0, float))
@@ -153,13 +157,17 @@ class PourMPC:
             sol = solver(x0=guess, lbx=lbx, ubx=ubx, p=p, **extra)
             ok = bool(solver.stats()["success"])
             z = np.asarray(sol["x"]).ravel()
+            g = np.asarray(sol["g"]).ravel()
         except RuntimeError:
-            ok, z = False, None
+            ok, z, g = False, None, np.zeros(0)
         self.stats.solve_ms.append((time.perf_counter() - t0) * 1e3)
-        if not ok or z is None or not np.all(np.isfinite(z)):
+        ubg = np.asarray(extra.get("ubg", np.inf), float)
+        if z is None or not np.all(np.isfinite(z)) or (g.size and np.any(g > ubg + 1e-6)):
             self.stats.failures += 1
             self._warm.pop(key, None)
             return None
+        if not ok:
+            self.stats.not_converged += 1
         self._warm[key] = z
         return np.clip(z, lbx, ubx)
 
@@ -173,22 +181,26 @@ class PourMPC:
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights])
 
-    def _grid_start(self, p: np.ndarray) -> list[float]:
-        """Best feasible point of a coarse grid: the cold start (the NLP is non-convex in its two variables)."""
-        cost, _ = self._grid_cost(self._grid, ca.repmat(ca.DM(p), 1, self._grid.shape[1]))
-        rate = self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, self._grid.shape[1]))
-        c = np.asarray(cost).ravel()
-        c[np.asarray(rate).ravel() > float(p[4])] = np.inf
-        return self._grid[:, int(np.argmin(c))].tolist()
+    def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
+        """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables)."""
+        cols = ca.repmat(ca.DM(p), 1, self._grid.shape[1])
+        c = np.asarray(self._grid_cost(self._grid, cols)[0]).ravel()
+        c[np.asarray(self._grid_rate(self._grid, cols)).ravel() > float(p[4])] = np.inf
+        i = int(np.argmin(c))
+        return self._grid[:, i].tolist(), float(c[i])
 
     def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
-        """Best tilt-pour from two starts: the last solution (warm) and the best point of a coarse grid."""
+        """Best tilt-pour: solve from the last solution (warm); if that ends worse than the best point of a
+        coarse grid (a different basin), solve again from that grid point. The grid point itself is a
+        candidate too, so the answer is never worse than the grid. None only if every solve failed."""
+        start, grid_cost = self._grid_start(p)
         best = None
-        for key, guess in (("tilt", [0.15, 0.3]), ("tilt_grid", self._grid_start(p))):
+        for key in ("tilt", "tilt_grid"):
             if key == "tilt_grid":
+                if best is not None and best[0] <= grid_cost + 1e-9:
+                    break
                 self._warm.pop(key, None)
-            z = self._solve(key, self.tilt_solver, guess, self.tilt_lbx, self.tilt_ubx, p,
-                            lbg=-np.inf, ubg=0.0)
+            z = self._solve(key, self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p, lbg=-np.inf, ubg=0.0)
             if z is None:
                 continue
             cost, final = (float(v) for v in self.tilt_cost(z, p))
@@ -196,6 +208,9 @@ class PourMPC:
                 best = (cost, final, z)
         if best is None:
             return None
+        if np.isfinite(grid_cost) and grid_cost < best[0]:
+            z = np.asarray(start)
+            best = (grid_cost, float(self.tilt_cost(z, p)[1]), z)
         cost, final, z = best
         self._warm["tilt"] = z
         reach = float(p[5])

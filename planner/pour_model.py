@@ -33,7 +33,7 @@ class PourModelParams:
     shake_rate_per_s: float = 3.0
     tap_threshold_mps2: float = 8.0
     tap_probability: float = 0.5
-    smooth_m: float = 4e-4           # hinge smoothing width used by the NLP
+    smooth_m: float = 1e-4           # hinge smoothing width used by the NLP
     tilt_rate_max: float = 0.5       # rad/s, primitive approach speed
     tilt_tau_s: float = 0.4          # s, time constant near the target tilt
     return_rate_max: float = 0.8     # rad/s, return-upright speed

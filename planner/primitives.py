@@ -88,6 +88,10 @@ class Tap:
         return np.array([0.0, 0.0, -self.strength_mps * math.sin(2.0 * math.pi * phase / self.pulse_s), 0, 0, 0])
 
     @property
+    def duration_s(self) -> float:
+        return self.count * self.period_s
+
+    @property
     def peak_accel(self) -> float:
         return self.strength_mps * 2.0 * math.pi / self.pulse_s
 

@@ -222,9 +222,8 @@ class RobotStack:
     def _keep_running(self, new: Plan) -> Plan:
         """A running shake or tap is finished before a replan may replace it by the same primitive anew."""
         old = self.plan
-        if old.name in ("shake", "tap") and new.name == old.name:
-            return old
-        return new
+        running = old.name in ("shake", "tap") and new.t0 - old.t0 < old.primitive.duration_s
+        return old if running and new.name == old.name else new
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:
         """The robot's own view that the pour is over: it chose to stop, the cup has been upright with no

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from belief.actions import ClassifierParams, PushClassifier
-from belief.observation import SigmoidGapModel
+from belief.observation import BoltzmannGapModel, SigmoidGapModel
 from belief.particles import GridBelief, ParticleBelief
 
 
@@ -108,9 +108,71 @@ def test_classifier_reads_the_push_patterns():
 def test_shake_frequency_is_estimated():
     dt, n = 0.001, 1200
     t = np.arange(n) * dt
-    for f in (2.0, 3.0, 4.0):
+    for f in (2.0, 2.5, 3.0, 3.5, 4.0):
         c = PushClassifier(ClassifierParams(), dt)
         sig = np.zeros((n, 6)); sig[:, 1] = 0.12 * np.sin(2 * np.pi * f * t)
         events = [c.push(u, False) for u in sig]
         freqs = [e.frequency_hz for e in events if e is not None and e.action == "shake"]
-        assert freqs and abs(np.median(freqs) - f) <= 0.5
+        assert freqs and abs(np.median(freqs) - f) <= 0.3
+
+
+@pytest.mark.parametrize("model", [SigmoidGapModel(), BoltzmannGapModel()])
+def test_action_probabilities_sum_to_one(model):
+    beta = np.linspace(50, 350, 301)
+    for x in (0.0, 100.0, 200.0, 400.0):
+        p = model.probabilities(beta, x)
+        np.testing.assert_allclose(sum(p.values()), 1.0, atol=1e-12)
+
+
+def _sample_actions(model, beta_true, x_e, r):
+    p = model.probabilities(np.array([beta_true]), x_e)
+    names = list(p)
+    return names[r.choice(len(names), p=np.array([p[a][0] for a in names]))]
+
+
+def test_change_of_mind_is_followed_within_five_seconds():
+    model = SigmoidGapModel()
+    r = np.random.default_rng(3)
+    pf = ParticleBelief(50.0, 350.0, 1000, r)
+    # 10 s of pushing at 10 Hz while the bowl fills at 8 g/s; target 200 g, then 120 g from t = 5 s.
+    means = []
+    for k in range(100):
+        t, x = 0.1 * k, 0.8 * k
+        target = 200.0 if t < 5.0 else 120.0
+        pf.update(model, _sample_actions(model, target, x, r), x)
+        means.append(pf.mean())
+    assert abs(means[49] - 200.0) < 0.1 * 200.0          # it had learnt the first target
+    assert abs(means[-1] - 120.0) < 0.1 * 120.0          # and follows the new one by t = 10 s
+
+
+def test_disturbance_ticks_do_not_reach_the_belief():
+    dt = 0.001
+    c = PushClassifier(ClassifierParams(), dt)
+    actions = []
+    for k in range(600):
+        bump = 100 <= k < 150
+        u = np.array([0.2, 0, 0, 0.5, 0, 0]) if bump else np.zeros(6)
+        e = c.push(u, disturbance=bump)
+        if e is not None:
+            actions.append(e.action)
+    assert set(actions) == {"none"}
+
+
+def test_bump_is_flagged_and_leaves_the_belief_untouched(rng):
+    from control.admittance import Admittance, AdmittanceParams
+
+    dt = 0.001
+    adm = Admittance(AdmittanceParams(), dt)
+    c = PushClassifier(ClassifierParams(), dt)
+    pf = ParticleBelief(50.0, 350.0, 500, rng)
+    before = pf.logw.copy()
+    flagged = False
+    for k in range(1500):
+        f = 80.0 if 200 <= k < 250 else 0.0                 # 50 ms, 80 N, sideways
+        uh = adm.step(np.array([0.0, f, 0.0, 0.0, 0.0, 0.0]))
+        flagged |= adm.disturbance
+        e = c.push(uh, adm.disturbance)
+        if e is not None:
+            pf.update(SigmoidGapModel(), e.action, 100.0)
+    assert flagged
+    assert np.array_equal(pf.logw, before)

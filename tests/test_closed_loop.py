@@ -11,9 +11,14 @@ from scenarios.summary import summarise
 
 
 @pytest.fixture(scope="module")
-def default_runs():
+def episodes():
     s = load(default_scenario_path())
-    return summarise(run_episode(s)), summarise(run_episode(s, policy="admittance_only"))
+    return run_episode(s), run_episode(s, policy="admittance_only")
+
+
+@pytest.fixture(scope="module")
+def default_runs(episodes):
+    return tuple(summarise(e) for e in episodes)
 
 
 def test_belief_mpc_pours_the_target_and_learns_it(default_runs):
@@ -58,3 +63,20 @@ def test_no_push_keeps_uh_exactly_zero_while_pouring():
         q_ref, dq_ref = robot.q_ref, info.dq_cmd
         assert not np.any(info.uh), f"u_h={info.uh} at t={rd.t:.3f} with nobody touching"
     assert world.pour.bowl_kg > 0.02                 # it did pour meanwhile (the payload changed)
+
+
+def test_reference_twist_has_no_jumps_across_replans(episodes):
+    ours, _ = episodes
+    ur = np.column_stack([ours.trace.column(f"ur_{a}") for a in ("vx", "vy", "vz", "wx", "wy", "wz")])
+    steps = np.abs(np.diff(ur, axis=0))
+    cfg = ours.robot.cfg
+    dt = ours.world.dt
+    assert np.max(steps[:, :3]) <= cfg.slew_lin * dt + 1e-12
+    assert np.max(steps[:, 3:]) <= cfg.slew_rot * dt + 1e-12
+    assert ours.robot.counters.replans > 100          # it did replan, many times
+
+
+def test_mass_is_conserved_in_the_full_loop(episodes):
+    for e in episodes:
+        p = e.world.pour
+        assert abs(p.cup_kg + p.flight_kg + p.bowl_kg + p.spill_kg - p.initial_kg) <= 1e-9 * p.initial_kg
