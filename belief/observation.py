@@ -34,8 +34,30 @@ def _sigmoid(z: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * z))
 
 
+class GapModel:
+    """Shared ``likelihood`` of the gap models: subclasses give ``probabilities`` (more/less/stop while a
+    stream flows) and ``resume`` (a more/shake/tap push while none flows)."""
+
+    def probabilities(self, beta: np.ndarray, x_e: float) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def resume(self, d: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def likelihood(self, action: str, beta: np.ndarray, x_e: float) -> np.ndarray:
+        beta = np.asarray(beta, float)
+        if action == "none":
+            return np.ones_like(beta)
+        if action not in GOAL_EQUIVALENT:
+            raise ValueError(f"unknown action {action!r} (allowed: none, {', '.join(GOAL_EQUIVALENT)})")
+        kind = GOAL_EQUIVALENT[action]
+        if kind == "resume":
+            return self.resume(normalised_gap(beta, x_e))
+        return self.probabilities(beta, x_e)[kind]
+
+
 @dataclass(frozen=True)
-class SigmoidGapModel:
+class SigmoidGapModel(GapModel):
     """The paper's g: sigmoids of the gap with a noise floor.
 
     Scores: ``more = s(k (Delta - c_more))``, ``stop = s(k_stop (c_stop - Delta))``,
@@ -64,21 +86,12 @@ class SigmoidGapModel:
         return {a: self.noise / n + (1.0 - self.noise) * s / total
                 for a, s in zip(GOAL_ACTIONS, (more, less, stop))}
 
-    def likelihood(self, action: str, beta: np.ndarray, x_e: float) -> np.ndarray:
-        beta = np.asarray(beta, float)
-        if action == "none":
-            return np.ones_like(beta)
-        if action not in GOAL_EQUIVALENT:
-            raise ValueError(f"unknown action {action!r} (allowed: none, {', '.join(GOAL_EQUIVALENT)})")
-        kind = GOAL_EQUIVALENT[action]
-        if kind == "resume":
-            d = normalised_gap(beta, x_e)
-            return self.noise + (1.0 - self.noise) * _sigmoid(self.stop_slope * (d - self.resume_offset))
-        return self.probabilities(beta, x_e)[kind]
+    def resume(self, d: np.ndarray) -> np.ndarray:
+        return self.noise + (1.0 - self.noise) * _sigmoid(self.stop_slope * (d - self.resume_offset))
 
 
 @dataclass(frozen=True)
-class BoltzmannGapModel:
+class BoltzmannGapModel(GapModel):
     """Boltzmann-rational person: P(a | beta, x_e) proportional to exp(rationality * U_a(Delta)).
 
     Utilities in units of the normalised gap: ``U_more = Delta - c_more``, ``U_stop = c_stop - Delta``,
@@ -102,17 +115,8 @@ class BoltzmannGapModel:
         n = len(GOAL_ACTIONS)
         return {a: self.noise / n + (1.0 - self.noise) * p[i] for i, a in enumerate(GOAL_ACTIONS)}
 
-    def likelihood(self, action: str, beta: np.ndarray, x_e: float) -> np.ndarray:
-        beta = np.asarray(beta, float)
-        if action == "none":
-            return np.ones_like(beta)
-        if action not in GOAL_EQUIVALENT:
-            raise ValueError(f"unknown action {action!r} (allowed: none, {', '.join(GOAL_EQUIVALENT)})")
-        kind = GOAL_EQUIVALENT[action]
-        if kind == "resume":
-            d = normalised_gap(beta, x_e)
-            return self.noise + (1.0 - self.noise) * _sigmoid(self.rationality * (d - self.stop_offset))
-        return self.probabilities(beta, x_e)[kind]
+    def resume(self, d: np.ndarray) -> np.ndarray:
+        return self.noise + (1.0 - self.noise) * _sigmoid(self.rationality * (d - self.stop_offset))
 
 
 MODELS = {"sigmoid": SigmoidGapModel, "boltzmann": BoltzmannGapModel}

@@ -21,7 +21,7 @@ class JointVelocityLimit:
     dq_max: np.ndarray
 
     def box(self, q: np.ndarray, dq_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        return -self.dq_max, self.dq_max.copy()
+        return -self.dq_max, self.dq_max
 
 
 @dataclass(frozen=True)
@@ -35,27 +35,30 @@ class JointAccelerationLimit:
         return dq_prev - step, dq_prev + step
 
 
-@dataclass(frozen=True)
 class JointPositionLimit:
     """Braking-distance velocity damper: dq is at most what can still stop before the limit.
 
     With deceleration ``a`` and a margin ``m`` inside the URDF limits, the
-    bound ``sqrt(2 a (q_max - m - q))`` keeps the joint inside the limits
-    whatever happens next, as long as the acceleration limit allows braking.
+    discrete-time bound ``v dt + v^2 / (2 a) <= distance`` gives
+    ``v <= -a dt + sqrt((a dt)^2 + 2 a distance)``: the joint stays inside the
+    limits whatever happens next, as long as the acceleration limit allows braking.
     """
 
-    q_min: np.ndarray
-    q_max: np.ndarray
-    ddq_brake: np.ndarray
-    margin: float = 0.03
+    def __init__(self, q_min: np.ndarray, q_max: np.ndarray, ddq_brake: np.ndarray, margin: float = 0.03) -> None:
+        self.q_min, self.q_max, self.ddq_brake, self.margin = q_min, q_max, ddq_brake, margin
+        self._hi_q = q_max - margin
+        self._lo_q = q_min + margin
+        self._two_a = 2.0 * ddq_brake
+        self._dt = None
 
     def box(self, q: np.ndarray, dq_prev: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        up = np.maximum(self.q_max - self.margin - q, 0.0)
-        down = np.maximum(q - self.q_min - self.margin, 0.0)
-        # Discrete-time braking: v dt + v^2 / (2a) <= distance.
-        a = self.ddq_brake
-        hi = -a * dt + np.sqrt((a * dt) ** 2 + 2.0 * a * up)
-        lo = a * dt - np.sqrt((a * dt) ** 2 + 2.0 * a * down)
+        if dt != self._dt:
+            self._dt, self._adt = dt, self.ddq_brake * dt
+            self._adt2 = self._adt * self._adt
+        up = np.maximum(self._hi_q - q, 0.0)
+        down = np.maximum(q - self._lo_q, 0.0)
+        hi = np.sqrt(self._adt2 + self._two_a * up) - self._adt
+        lo = self._adt - np.sqrt(self._adt2 + self._two_a * down)
         return lo, hi
 
 
@@ -78,17 +81,19 @@ def polytope_inflation() -> float:
     return float(np.max(1.0 / worst)) * 1.005
 
 
-@dataclass(frozen=True)
 class CartesianSpeedLimit:
     """|J_part dq| <= speed, as 13 two-sided linear rows inscribed in the ball of that radius."""
 
-    speed: float
-    rows: slice            # slice(0, 3) for linear, slice(3, 6) for angular
+    def __init__(self, speed: float, rows: slice) -> None:
+        self.speed = speed
+        self.rows = rows                   # slice(0, 3) for linear, slice(3, 6) for angular
+        self.directions = _directions()
+        self.bound = speed / polytope_inflation()
 
     @property
     def count(self) -> int:
-        return len(_directions())
+        return len(self.directions)
 
     def constraint(self, jacobian: np.ndarray) -> tuple[np.ndarray, float]:
         """(C, d): rows C dq within [-d, d] guarantee |J_part dq| <= speed."""
-        return _directions() @ jacobian[self.rows], self.speed / polytope_inflation()
+        return self.directions @ jacobian[self.rows], self.bound

@@ -14,12 +14,14 @@ joint to zero within the acceleration limit. A NaN is never returned.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from control.vec3 import cross, norm
 import osqp
+from osqp.interface import SolverStatus
 import scipy.sparse as sp
 
 from control.limits import CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit
@@ -99,17 +101,14 @@ class WholeBodyQP:
     # ----------------------------------------------------------------- problem
     def bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Joint velocity box for the next tick; the acceleration box wins where they clash."""
-        lo, hi = -np.inf * np.ones(self.n), np.inf * np.ones(self.n)
-        for lim in self.joint_limits:
-            a, b = lim.box(q, self._dq_prev, dt)
-            lo, hi = np.maximum(lo, a), np.minimum(hi, b)
+        (lo, hi), (plo, phi) = (lim.box(q, self._dq_prev, dt) for lim in self.joint_limits)
+        lo, hi = np.maximum(lo, plo), np.minimum(hi, phi)
         alo, ahi = self.accel_limit.box(q, self._dq_prev, dt)
         lo2, hi2 = np.maximum(lo, alo), np.minimum(hi, ahi)
         empty = lo2 > hi2
-        if np.any(empty):
+        if empty.any():
             # Move as far towards the allowed box as the acceleration limit lets.
-            target = np.clip(self._dq_prev, lo, hi)
-            pick = np.clip(target, alo, ahi)
+            pick = np.clip(np.clip(self._dq_prev, lo, hi), alo, ahi)
             lo2 = np.where(empty, pick, lo2)
             hi2 = np.where(empty, pick, hi2)
         return lo2, hi2
@@ -134,23 +133,20 @@ class WholeBodyQP:
     def solve(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
               force_failure: bool = False) -> QPResult:
         """One tick: joint velocity command that tracks ``twist`` (6,) at the lip within all limits."""
-        import time
-
         t0 = time.perf_counter()
         self.stats.solves += 1
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(jacobian)) and np.all(np.isfinite(twist))):
+        if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
             return self._fallback(dt)
         P, c, A, l, u = self.build(q, jacobian, twist, dt)
         if self.keep_problem:
             self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
         dq = None if force_failure else self._solve_backend(P, c, A, l, u)
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-        if dq is None or not np.all(np.isfinite(dq)):
+        if dq is None or not np.isfinite(dq.sum()):
             self.stats.failures += 1
             return self._fallback(dt)
-        tol = 1e-4
-        viol = max(np.max(l - A @ dq), np.max(A @ dq - u))
-        if viol > tol:
+        Adq = A @ dq
+        if (l - Adq).max() > 1e-4 or (Adq - u).max() > 1e-4:
             self.stats.failures += 1
             return self._fallback(dt)
         dq = np.clip(dq, l[: self.n], u[: self.n])
@@ -174,12 +170,14 @@ class WholeBodyQP:
             self._solver = osqp.OSQP()
             self._solver.setup(Ps, c, As, l, u, verbose=False, eps_abs=self.p.eps, eps_rel=self.p.eps,
                                max_iter=self.p.max_iter, polishing=False, warm_starting=True)
+            self._ext = self._solver._solver          # the compiled workspace, no Python-side bookkeeping
         else:
-            self._solver.update(Px=Px, q=c, Ax=Ax, l=l, u=u)
-        res = self._solver.solve(raise_error=False)
-        if res.info.status != "solved":
+            self._ext.update_data_vec(q=c, l=l, u=u)
+            self._ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        self._ext.solve()
+        if self._ext.info.status_val != SolverStatus.OSQP_SOLVED:
             return None
-        return np.asarray(res.x, float)
+        return np.array(self._ext.solution.x, float)
 
     def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through."""

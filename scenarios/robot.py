@@ -17,7 +17,7 @@ from control.vec3 import cross, norm
 import pinocchio as pin
 
 from belief.actions import ClassifierParams, PushClassifier
-from belief.observation import SigmoidGapModel
+from belief.observation import MODELS as OBSERVATION_MODELS
 from belief.particles import GridBelief, ParticleBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
@@ -36,6 +36,7 @@ class RobotConfig:
     prior_max_g: float = 350.0
     particles: int = 500
     belief: str = "particles"             # particles | grid
+    observation: str = "sigmoid"          # sigmoid | boltzmann
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
@@ -92,7 +93,7 @@ class RobotStack:
             self.belief = GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200))
         else:
             self.belief = ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng)
-        self.obs_model = SigmoidGapModel()
+        self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief()
         self.pour_model = pour_model
         self.planner = Planner(pour_model, MPCParams(solver=cfg.solver)) if cfg.policy == "belief_mpc" else None

@@ -99,7 +99,8 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
                   faults=SensorFaults(nan_at_s=tuple(f["ft_nan_at_s"]), spike_at_s=tuple(f["ft_spike_at_s"])))
     r = s["robot"]
     cfg = RobotConfig(policy=policy or r["policy"], prior_min_g=r["prior_min_g"], prior_max_g=r["prior_max_g"],
-                      particles=r["particles"], belief=r["belief"], mpc_hz=r["mpc_hz"], solver=r["solver"],
+                      particles=r["particles"], belief=r["belief"], observation=r["observation"],
+                      mpc_hz=r["mpc_hz"], solver=r["solver"],
                       qp_backend=r["qp_backend"], cup_empty_kg=cup.empty_mass_kg,
                       cup_com_in_cup=(0.0, 0.0, -0.3 * cup.height_m))
     mount = ToolMount(rotation=layout.mount_rotation, lip_in_cup=cup.lip_in_cup())
