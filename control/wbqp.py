@@ -37,8 +37,9 @@ class QPParams:
     damping_weight: float = 1e-4
     max_linear_speed: float = 0.25       # m/s, collaborative limit (ISO/TS 15066 style)
     max_angular_speed: float = 1.0       # rad/s
+    speed_margin: float = 0.06           # commands stay this fraction below the limits: servo tracking error
     velocity_scale: float = 0.9          # fraction of the URDF joint velocity limit used
-    acceleration_scale: float = 0.9      # fraction of the datasheet acceleration limit used
+    acceleration_scale: float = 0.75     # fraction of the datasheet acceleration limit used (servo overshoot)
     position_margin: float = 0.03        # rad inside the URDF limits
     eps: float = 1e-6
     max_iter: int = 4000
@@ -76,8 +77,10 @@ class WholeBodyQP:
                                self.p.position_margin),
         )
         self.accel_limit = JointAccelerationLimit(self.ddq_max)
-        self.speed_limits = (CartesianSpeedLimit(self.p.max_linear_speed, slice(0, 3)),
-                             CartesianSpeedLimit(self.p.max_angular_speed, slice(3, 6)))
+        keep = 1.0 - self.p.speed_margin
+        self.v_cmd_max, self.w_cmd_max = keep * self.p.max_linear_speed, keep * self.p.max_angular_speed
+        self.speed_limits = (CartesianSpeedLimit(self.v_cmd_max, slice(0, 3)),
+                             CartesianSpeedLimit(self.w_cmd_max, slice(3, 6)))
         self.m = self.n + sum(lim.count for lim in self.speed_limits)
         self._w = np.asarray(self.p.task_weight, float)
         self._reg = (self.p.posture_weight + self.p.damping_weight) * np.eye(self.n)
@@ -180,12 +183,16 @@ class WholeBodyQP:
         return np.array(self._ext.solution.x, float)
 
     def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through."""
-        for lim, limit in ((slice(0, 3), self.p.max_linear_speed), (slice(3, 6), self.p.max_angular_speed)):
+        """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through.
+        The speed limit is for people and wins over the acceleration box if the two ever disagree."""
+        for lim, limit in ((slice(0, 3), self.v_cmd_max), (slice(3, 6), self.w_cmd_max)):
             speed = norm(jacobian[lim] @ dq)
             if speed > limit:
                 self.stats.speed_clamps += 1
                 dq = np.clip(dq * (limit / speed) * (1 - 1e-9), lo, hi)
+                speed = norm(jacobian[lim] @ dq)
+                if speed > limit:                 # the box pushed it back out: speed wins
+                    dq = dq * (limit / speed) * (1 - 1e-9)
         return dq
 
     def _fallback(self, dt: float) -> QPResult:

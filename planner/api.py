@@ -10,6 +10,7 @@ If a solve fails, the last good plan is kept (or stop, if there is none).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -64,7 +65,7 @@ class PlannerStats:
 class Planner:
     """Receding-horizon choice of primitive and parameters."""
 
-    def __init__(self, model: PourModelParams, params: MPCParams | None = None, skill_weight: float = 0.002) -> None:
+    def __init__(self, model: PourModelParams, params: MPCParams | None = None, skill_weight: float = 0.01) -> None:
         self.model = model
         self.mpc = PourMPC(model, params)
         self.skill_weight = skill_weight
@@ -139,8 +140,9 @@ class PourObserver:
     Two exponential averages of the scale (time constants ``fast_s`` < ``slow_s``) lag a ramp of
     slope r by r*tau each, so their difference over (slow_s - fast_s) is the pour rate with little
     noise. poured = fast average + rate * (fast_s + scale lag + time in flight). A stall is flagged
-    when the robot's model expects a stream of at least ``stall_model_rate_g_s`` at this tilt but the
-    measured rate stays below ``stall_fraction`` of it for ``stall_s`` (longer than the scale's lag). A NaN
+    when the stream the robot's model expected ``measure_delay_s`` ago (what should be arriving on the
+    scale now) is at least ``stall_model_rate_g_s`` but the measured rate stays below ``stall_fraction``
+    of it for ``stall_s``. A NaN
     reading (dropout) holds the last value and is counted.
     """
 
@@ -151,13 +153,15 @@ class PourObserver:
     fast_s: float = 0.05
     slow_s: float = 0.2
     stall_fraction: float = 0.2
-    stall_s: float = 1.0
+    stall_s: float = 0.4
     stall_model_rate_g_s: float = 1.5
+    measure_delay_s: float = 0.45      # stream in flight + scale lag + rate filter: when a change shows
     scale_g: float = 0.0
     dropouts: int = 0
     _fast: float = 0.0
     _slow: float = 0.0
     _stall_time: float = 0.0
+    _expected: deque = field(default_factory=deque)
 
     def update(self, scale_g: float, tilt: float, dt: float) -> None:
         if not math.isfinite(scale_g):
@@ -166,7 +170,13 @@ class PourObserver:
         self.scale_g = scale_g
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)
-        expected = 1000.0 * float(mass_rate(self.model, self.cup_g / 1000.0, tilt, 0.0)) if self.cup_g > 10.0 else 0.0
+        # Compare with what the model expected when the material now reaching the scale left the cup.
+        self._expected.append(1000.0 * float(mass_rate(self.model, self.cup_g / 1000.0, tilt, 0.0))
+                              if self.cup_g > 10.0 else 0.0)
+        if len(self._expected) * dt > self.measure_delay_s:
+            expected = self._expected.popleft()
+        else:
+            expected = 0.0
         starved = expected > self.stall_model_rate_g_s and self.rate_g_s < self.stall_fraction * expected
         self._stall_time = self._stall_time + dt if starved else 0.0
 
@@ -191,3 +201,4 @@ class PourObserver:
         self.fill_g = fill_g
         self.scale_g = self._fast = self._slow = 0.0
         self._stall_time = 0.0
+        self._expected.clear()

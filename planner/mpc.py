@@ -124,7 +124,8 @@ class PourMPC:
         # Shake: z = [frequency, amplitude, duration].
         z = ca.SX.sym("z", 3)
         omega = 2 * math.pi * z[0]
-        p_un = fl.unjam_probability_shake(z[1] * omega ** 2, z[2], m.shake_threshold_mps2, m.shake_rate_per_s)
+        p_un = fl.unjam_probability_shake(z[1] * omega ** 2, z[2], m.shake_threshold_mps2, m.shake_rate_per_s,
+                                          smooth=0.05)
         cost = ((1 - p_un) * c_stall + p_un * c_go + self.p.effort_weight * (z[1] * omega) ** 2 * z[2]
                 + self.p.time_weight * z[2])
         g = z[1] * omega                           # peak lateral speed
@@ -227,7 +228,7 @@ class PourMPC:
     def plan_unjam(self, c_stall: float, c_go: float) -> list[Candidate]:
         p = [c_stall, c_go]
         out = []
-        z = self._solve("shake", self.shake_solver, [3.0, 0.006, 1.5], self.shake_lbx, self.shake_ubx, p,
+        z = self._solve("shake", self.shake_solver, [4.0, 0.006, 1.5], self.shake_lbx, self.shake_ubx, p,
                         lbg=0.0, ubg=0.2)
         if z is not None:
             cost, _ = (float(v) for v in self.shake_cost(z, p))

@@ -47,7 +47,7 @@ class RobotConfig:
     hold_speed_max: float = 0.1
     slew_lin: float = 6.0                 # m/s^2, rate limit of the reference twist
     slew_rot: float = 8.0                 # rad/s^2
-    tracking_band_rad: float = 0.05       # q_ref never runs further than this from the measured q
+    tracking_band_rad: float = 0.003       # q_ref never runs further than this from the measured q
     evidence_repeat_s: float = 1.0        # a held push counts again as evidence after this long
     upright_rad: float = 0.2              # tilt below which the cup counts as upright
 
@@ -59,6 +59,7 @@ class TickInfo:
     uh: np.ndarray
     ur: np.ndarray
     dq_cmd: np.ndarray
+    tau_ff: np.ndarray
     tilt: float
     primitive: int
     fallback: bool
@@ -79,10 +80,13 @@ class RobotStack:
     """Everything on the robot side, stepped once per control tick."""
 
     def __init__(self, cfg: RobotConfig, urdf_path: str, mount: ToolMount, home_q: np.ndarray,
-                 pour_model: PourModelParams, fill_g: float, dt: float, rng: np.random.Generator) -> None:
+                 pour_model: PourModelParams, fill_g: float, dt: float, rng: np.random.Generator,
+                 armature: np.ndarray | None = None) -> None:
         self.cfg = cfg
         self.dt = dt
         self.model = RobotModel(urdf_path, mount)
+        if armature is not None:
+            self.model.set_armature(armature)
         self.adm_params = AdmittanceParams()
         self.wrench_estimator = WrenchEstimator(self.adm_params)
         self.admittance = Admittance(self.adm_params, dt)
@@ -107,6 +111,7 @@ class RobotStack:
         self._next_plan_t = 0.0
         self._ur = np.zeros(6)
         self._prev_twist = np.zeros(6)
+        self._dq_cmd = np.zeros(7)
         self._accel = np.zeros(3)
         self.counters = RobotCounters()
         self.updates: list[tuple[float, str, float]] = []
@@ -202,8 +207,11 @@ class RobotStack:
         res = self.qp.solve(q, kin.jacobian, ur + uh, self.dt)
         band = self.cfg.tracking_band_rad
         self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)
-        return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tilt=tilt, primitive=PRIMITIVE_CODES[self.plan.name],
-                        fallback=res.fallback, pushing_action=action, disturbance=self.admittance.disturbance)
+        tau_ff = self.model.feedforward_torque(q, (res.dq - self._dq_cmd) / self.dt)
+        self._dq_cmd = res.dq
+        return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tau_ff=tau_ff, tilt=tilt,
+                        primitive=PRIMITIVE_CODES[self.plan.name], fallback=res.fallback, pushing_action=action,
+                        disturbance=self.admittance.disturbance)
 
     def _evidence(self, t: float, action: str) -> str | None:
         """Turn the classifier's 10 Hz actions into belief evidence: one observation when a push starts
@@ -233,7 +241,7 @@ class RobotStack:
         if self.planner is not None:       # our policy brings the cup upright itself
             resting = self.plan.name == "stop" and tilt < self.cfg.upright_rad
         else:                              # the baseline holds where the person left it: below the onset will do
-            resting = tilt < onset_tilt(self.pour_model, self.observer.cup_g / 1000.0) - 0.1
+            resting = tilt < onset_tilt(self.pour_model, self.observer.cup_g / 1000.0) - 0.03
         done = self.observer.scale_g >= 1.0 and abs(self.observer.rate_g_s) < 0.5 and resting
         if not done:
             self._done_since = None

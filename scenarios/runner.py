@@ -23,7 +23,7 @@ from sim.cup import CupGeometry
 from sim.materials import BUILTIN, Material, material
 from sim.person import Person, PersonParams
 from sim.scale import ScaleParams
-from sim.scene import SceneLayout
+from sim.scene import ARMATURE, SceneLayout
 from sim.world import SensorFaults, World
 
 CONTACT_FORCE_N = 1.0
@@ -105,7 +105,7 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
                       cup_com_in_cup=(0.0, 0.0, -0.3 * cup.height_m))
     mount = ToolMount(rotation=layout.mount_rotation, lip_in_cup=cup.lip_in_cup())
     robot = RobotStack(cfg, str(urdf), mount, np.array(layout.home_q), robot_pour_model(s, cup), c["fill_g"],
-                       world.dt, robot_rng)
+                       world.dt, robot_rng, armature=np.array(ARMATURE))
     return world, robot, person
 
 
@@ -132,7 +132,7 @@ def run_episode(s: Scenario, policy: str | None = None,
     b_times, b_hist = [], []
     results: list[PourResult] = []
     wall0 = time.perf_counter()
-    q_ref, dq_ref = world.q, np.zeros(7)
+    q_ref, dq_ref, tau_ff = world.q, np.zeros(7), np.zeros(7)
     t_global = 0.0
     for k in range(pours_n):
         if k > 0:
@@ -145,10 +145,10 @@ def run_episode(s: Scenario, policy: str | None = None,
         finished = False
         ticks = int(round(duration / dt))
         for i in range(ticks):
-            rd = world.step(q_ref, dq_ref)
+            rd = world.step(q_ref, dq_ref, tau_ff)
             t_global = start + (i + 1) * dt
             info = robot.tick(t_global, rd.q, rd.dq, rd.ft, rd.scale_g)
-            q_ref, dq_ref = robot.q_ref, info.dq_cmd
+            q_ref, dq_ref, tau_ff = robot.q_ref, info.dq_cmd, info.tau_ff
             w = rd.person_wrench
             touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM
             if touching:

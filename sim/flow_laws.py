@@ -141,13 +141,13 @@ def jam_rate(opening_m: Any, grain_diameter_m: float, jam_rate0_per_s: float, ja
 
 
 def unjam_probability_shake(accel_amplitude_mps2: Any, duration_s: Any, threshold_mps2: float,
-                            rate_per_s: float) -> Any:
+                            rate_per_s: float, smooth: float = 0.0) -> Any:
     """Probability that shaking at the given acceleration amplitude for ``duration_s`` un-jams a stream.
 
     The hazard is ``rate * max(a / a_th - 1, 0)``: shaking below the threshold does nothing.
     """
     ops = backend(accel_amplitude_mps2)
-    hazard = rate_per_s * hinge(accel_amplitude_mps2 / threshold_mps2 - 1.0)
+    hazard = rate_per_s * hinge(accel_amplitude_mps2 / threshold_mps2 - 1.0, smooth)
     return 1.0 - ops.exp(-hazard * duration_s)
 
 

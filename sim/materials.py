@@ -48,10 +48,10 @@ BUILTIN: dict[str, Material] = {
     "water": Material(name="water", kind="liquid", density_kg_m3=1000.0, discharge_coeff=0.6, lip_width_m=0.02),
     "rice": Material(name="rice", kind="granular", density_kg_m3=850.0, repose_deg=32.0, beverloo_c=0.58,
                      beverloo_k=1.5, grain_diameter_m=0.0025, jam_rate_per_s=0.5, jam_scale=2.0,
-                     shake_threshold_mps2=2.5, tap_threshold_mps2=5.0),
+                     shake_threshold_mps2=2.0, tap_threshold_mps2=5.0),
     "beans": Material(name="beans", kind="granular", density_kg_m3=750.0, repose_deg=25.0, beverloo_c=0.58,
                       beverloo_k=1.4, grain_diameter_m=0.009, jam_rate_per_s=0.4, jam_scale=1.5,
-                      shake_threshold_mps2=2.0, tap_threshold_mps2=4.0),
+                      shake_threshold_mps2=1.6, tap_threshold_mps2=4.0),
 }
 
 FIELDS = {f.name: f.type for f in dataclasses.fields(Material)}

@@ -47,7 +47,7 @@ class PersonParams:
     shake_force_n: float = 14.0
     shake_hz: float = 3.0
     shake_s: float = 1.5
-    stall_s: float = 0.8             # a stalled stream is tolerated this long
+    stall_s: float = 1.5             # a stalled stream is tolerated this long (the robot may fix it)
     decision_s: float = 0.05
 
 
@@ -124,13 +124,10 @@ class Person:
             return "none"
         stalled = granular and seen.head_m > 0.002 and seen.jammed
         if stalled:
+            # Tilting further does not help a jammed stream: wait a moment for the robot, then shake.
             self._stall_since = t if self._stall_since is None else self._stall_since
-            if t - self._stall_since >= p.stall_s:
-                return "shake"
-        else:
-            self._stall_since = None
-        if self.mode == "shake" and t - self._mode_since < p.shake_s and stalled:
-            return "shake"
+            return "shake" if t - self._stall_since >= p.stall_s else "none"
+        self._stall_since = None
         want = self.wanted_rate(gap, target)
         rate = seen.rate_g_s
         if self.mode == "more":

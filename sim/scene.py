@@ -6,9 +6,10 @@ so both models share kinematics. The cup hangs below ``panda_hand_tcp``; a
 force/torque sensor sits at the cup mount, so the person's push and the cup's
 load are both measured there.
 
-Joint execution: each arm joint has a position servo (kp) and a velocity servo
-(kv); the robot sends ``q_ref`` (integrated QP velocity) and ``dq_ref``, so the
-joint torque is ``kp (q_ref - q) + kv (dq_ref - dq)``. Arm links are
+Joint execution: each arm joint has a position servo (kp), a velocity servo
+(kv) and a torque input; the robot sends ``q_ref`` (integrated QP velocity),
+``dq_ref`` and the feed-forward ``tau_ff = M(q) ddq_ref`` from its own model, so
+the joint torque is ``kp (q_ref - q) + kv (dq_ref - dq) + tau_ff``. Arm links are
 gravity-compensated (as the Franka controller does); the cup and contents are
 not, so the F/T sensor sees their weight.
 """
@@ -25,8 +26,8 @@ import numpy as np
 from sim.cup import CupGeometry
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
-KP = (4000.0, 4000.0, 3000.0, 3000.0, 1200.0, 1000.0, 600.0)     # N m / rad
-KV = (120.0, 120.0, 90.0, 90.0, 40.0, 30.0, 20.0)               # N m s / rad
+KP = (6000.0, 6000.0, 4500.0, 4500.0, 2000.0, 2000.0, 1500.0)  # N m / rad
+KV = (300.0, 300.0, 200.0, 200.0, 120.0, 120.0, 100.0)         # N m s / rad
 ARMATURE = (0.3, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1)                   # kg m^2, reflected rotor inertia
 
 
@@ -108,13 +109,17 @@ def build_spec(urdf_path: str | Path, layout: SceneLayout, home_cup_pos: np.ndar
     spec.add_sensor(name="ft_torque", type=mujoco.mjtSensor.mjSENS_TORQUE,
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname="ft_sensor")
 
-    # ctrl[0:7] = q_ref (position servos), ctrl[7:14] = dq_ref (velocity servos).
+    # ctrl[0:7] = q_ref (position servos), ctrl[7:14] = dq_ref (velocity servos),
+    # ctrl[14:21] = feed-forward joint torque (the robot's M(q) ddq_ref). The joint's total actuator
+    # torque is clamped by MuJoCo to the URDF effort limit (87 N m joints 1-4, 12 N m joints 5-7).
     for name, kp in zip(ARM_JOINTS, KP):
         spec.add_actuator(name=f"{name}_pos", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT).set_to_position(kp=kp)
     for name, kv in zip(ARM_JOINTS, KV):
         spec.add_actuator(name=f"{name}_vel", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT).set_to_velocity(kv=kv)
+    for name in ARM_JOINTS:
+        spec.add_actuator(name=f"{name}_ff", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT).set_to_motor()
     spec.add_key(name="home", qpos=list(layout.home_q),
-                 ctrl=list(layout.home_q) + [0.0] * 7)
+                 ctrl=list(layout.home_q) + [0.0] * 14)
     return spec
 
 

@@ -139,7 +139,7 @@ class World:
         return np.concatenate([vel[3:], vel[:3]])
 
     # ------------------------------------------------------------------- step
-    def step(self, q_ref: np.ndarray, dq_ref: np.ndarray) -> Readout:
+    def step(self, q_ref: np.ndarray, dq_ref: np.ndarray, tau_ff: np.ndarray | None = None) -> Readout:
         m, d = self.model, self.data
         cup_rot = self.cup_rotation()
         tilt = cup_tilt(cup_rot)
@@ -150,6 +150,7 @@ class World:
         d.xfrc_applied[self._cup, :] = wrench
         d.ctrl[:7] = q_ref
         d.ctrl[7:14] = dq_ref
+        d.ctrl[14:21] = 0.0 if tau_ff is None else tau_ff
         mujoco.mj_step(m, d)
         self.t += self.dt
         self.tick += 1

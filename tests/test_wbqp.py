@@ -31,11 +31,15 @@ def test_matches_daqp_and_respects_limits_on_random_problems(robot_model, layout
             assert ref is None or np.max(np.maximum(l - A @ ref, A @ ref - u)) > 1e-6
             continue
         np.testing.assert_allclose(res.dq, ref, atol=1e-4)
-        assert np.all(A @ res.dq >= l - 1e-6) and np.all(A @ res.dq <= u + 1e-6)
+        n = len(res.dq)
+        # The joint box holds exactly (the solution is clipped into it); the speed polytope rows to the
+        # solver's tolerance, and the exact speed norms below (they are what the limit is about).
+        assert np.all(res.dq >= l[:n]) and np.all(res.dq <= u[:n])
+        assert np.all(A[n:] @ res.dq >= l[n:] - 1e-5) and np.all(A[n:] @ res.dq <= u[n:] + 1e-5)
         v = kin.jacobian @ res.dq
         assert np.linalg.norm(v[:3]) <= 0.25 + 1e-9
         assert np.linalg.norm(v[3:]) <= 1.0 + 1e-9
-        assert np.all(np.abs(res.dq - dq_prev) <= robot_model.ddq_max * 0.001 + 1e-9)
+        assert np.all(np.abs(res.dq - dq_prev) <= qp.ddq_max * 0.001 + 1e-9)
 
 
 def test_polytope_is_inscribed_in_the_speed_ball(rng):
@@ -60,7 +64,7 @@ def test_nan_input_and_forced_failure_give_counted_finite_brake(robot_model, lay
     res2 = qp.solve(home, kin.jacobian, np.zeros(6), 0.001, force_failure=True)
     assert res2.fallback and np.all(np.isfinite(res2.dq))
     assert qp.stats.fallbacks == 2 and qp.stats.failures == 1
-    np.testing.assert_allclose(np.abs(res.dq - res2.dq), robot_model.ddq_max * 0.9 * 0.001, rtol=1e-9)
+    np.testing.assert_allclose(np.abs(res.dq - res2.dq), qp.ddq_max * 0.001, rtol=1e-9)
 
 
 def test_daqp_backend_runs_the_same_interface(robot_model, layout):

@@ -1,0 +1,90 @@
+"""Hard limits hold on the MuJoCo joint states under random pushes and absurd planner twists.
+
+The shove is up to 40 N / 4 N m: the Panda's wrist joints have a 12 N m torque limit (URDF effort,
+enforced by MuJoCo), so a 100 N shove at the hand back-drives joint 6 whatever the controller commands;
+a real Franka would trigger its collision reflex there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scenarios.runner import build
+from scenarios.schema import default_scenario_path, load
+
+
+class RandomShover:
+    """A 'person' who shoves the cup with a random wrench (up to ``force`` N and ``torque`` N m), new every 50 ms."""
+
+    def __init__(self, rng: np.random.Generator, force: float = 40.0, torque: float = 4.0) -> None:
+        self.rng = rng
+        self.force, self.torque = force, torque
+        self.w = np.zeros(6)
+        self.next_t = 0.0
+
+    def wrench(self, seen, granular: bool) -> np.ndarray:
+        if seen.t >= self.next_t:
+            self.next_t = seen.t + 0.05
+            f = self.rng.normal(size=3)
+            tau = self.rng.normal(size=3)
+            self.w = np.concatenate([f / np.linalg.norm(f) * self.rng.uniform(0, self.force),
+                                     tau / np.linalg.norm(tau) * self.rng.uniform(0, self.torque)])
+        return self.w.copy()
+
+    def target_g(self, t: float) -> float:
+        return 150.0
+
+
+def _run(shove: bool, seconds: float = 5.0):
+    s = load(default_scenario_path()).replace("", duration_s=10.0)
+    world, robot, _ = build(s)
+    rng = np.random.default_rng(99)
+    world.person = RandomShover(rng) if shove else RandomShover(rng, 0.0, 0.0)
+    model, qp, dt = robot.model, robot.qp, world.dt
+    q_ref, dq_ref, tau = world.q, np.zeros(7), np.zeros(7)
+    prev_dq = world.dq
+    out = {"speed": 0.0, "ang": 0.0, "cmd_speed": 0.0, "cmd_ang": 0.0, "acc": np.zeros(7)}
+    crazy = np.zeros(6)
+    for i in range(int(seconds / dt)):
+        rd = world.step(q_ref, dq_ref, tau)
+        kin = model.kinematics(rd.q)
+        wrench = robot.wrench_estimator.estimate(rd.ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, robot.payload(),
+                                                 np.zeros(3))
+        uh = robot.admittance.step(wrench)
+        if i % 200 == 0:                       # the "planner" asks for 10x the speed limits
+            crazy = rng.normal(size=6)
+            crazy[:3] *= 2.5 / np.linalg.norm(crazy[:3])
+            crazy[3:] *= 10.0 / np.linalg.norm(crazy[3:])
+        res = qp.solve(rd.q, kin.jacobian, crazy + uh, dt)
+        band = robot.cfg.tracking_band_rad
+        q_ref = np.clip(q_ref + res.dq * dt, rd.q - band, rd.q + band)
+        tau = model.feedforward_torque(rd.q, (res.dq - dq_ref) / dt)
+        dq_ref = res.dq
+        # Joint limits checked on what MuJoCo reports, not on the commands.
+        assert np.all(rd.q >= model.q_min) and np.all(rd.q <= model.q_max), f"position limit at t={rd.t:.3f}"
+        assert np.all(np.abs(rd.dq) <= model.dq_max), f"velocity limit at t={rd.t:.3f}: {rd.dq}"
+        out["acc"] = np.maximum(out["acc"], np.abs(rd.dq - prev_dq) / dt)
+        prev_dq = rd.dq
+        v, vc = kin.jacobian @ rd.dq, kin.jacobian @ res.dq
+        out["speed"] = max(out["speed"], float(np.linalg.norm(v[:3])))
+        out["ang"] = max(out["ang"], float(np.linalg.norm(v[3:])))
+        out["cmd_speed"] = max(out["cmd_speed"], float(np.linalg.norm(vc[:3])))
+        out["cmd_ang"] = max(out["cmd_ang"], float(np.linalg.norm(vc[3:])))
+        assert np.all(np.isfinite(res.dq))
+    return out, robot
+
+
+def test_planner_asking_10x_never_moves_the_hand_too_fast():
+    out, robot = _run(shove=False)
+    assert out["speed"] <= 0.25, out["speed"]
+    assert out["ang"] <= 1.0, out["ang"]
+    assert np.all(out["acc"] <= robot.model.ddq_max), out["acc"] / robot.model.ddq_max
+
+
+def test_joint_limits_hold_under_random_shoves_and_10x_twists():
+    out, robot = _run(shove=True)
+    # Commands never exceed the hand speed limits; the shove itself may move the hand further (it is a
+    # force the arm yields to within its servo stiffness and torque limits, as a real arm would).
+    assert out["cmd_speed"] <= 0.25 + 1e-9 and out["cmd_ang"] <= 1.0 + 1e-9
+    # When a shove leaves no command inside every limit, the safe brake is sent (counted, finite).
+    assert robot.qp.stats.fallbacks < 0.05 * robot.qp.stats.solves
