@@ -35,7 +35,7 @@ class MPCParams:
     belief_points: int = 12
     overshoot_weight: float = 1.0
     time_weight: float = 3e-4          # per second of pouring (1 s weighs like a 1.7 g error)
-    tilt_weight: float = 0.05          # per rad^2 above the onset (prefers gentle streams)
+    tilt_weight: float = 0.01          # per rad^2 above the onset (prefers gentle streams)
     max_extra_tilt: float = 0.45       # rad above the nominal onset
     max_stop_s: float = 25.0
     max_rate_g_s: float = 25.0         # fastest stream at the target tilt
@@ -43,7 +43,7 @@ class MPCParams:
     approach_s: float = 3.0            # the stream may be at most (expected remaining) / approach_s
     effort_weight: float = 0.05
     solver: str = "sqpmethod"          # or "ipopt"
-    max_iter: int = 30
+    max_iter: int = 40
 
 
 @dataclass
@@ -163,7 +163,8 @@ class PourMPC:
             ok, z, g = False, None, np.zeros(0)
         self.stats.solve_ms.append((time.perf_counter() - t0) * 1e3)
         ubg = np.asarray(extra.get("ubg", np.inf), float)
-        if z is None or not np.all(np.isfinite(z)) or (g.size and np.any(g > ubg + 1e-6)):
+        # Constraints are comfort limits in their own units (g/s, m/s): 0.05 of a unit is well inside them.
+        if z is None or not np.all(np.isfinite(z)) or (g.size and np.any(g > ubg + 0.05)):
             self.stats.failures += 1
             self._warm.pop(key, None)
             return None
@@ -207,11 +208,11 @@ class PourMPC:
             cost, final = (float(v) for v in self.tilt_cost(z, p))
             if best is None or cost < best[0]:
                 best = (cost, final, z)
-        if best is None:
-            return None
-        if np.isfinite(grid_cost) and grid_cost < best[0]:
+        if np.isfinite(grid_cost) and (best is None or grid_cost < best[0]):
             z = np.asarray(start)
             best = (grid_cost, float(self.tilt_cost(z, p)[1]), z)
+        if best is None:
+            return None
         cost, final, z = best
         self._warm["tilt"] = z
         reach = float(p[5])

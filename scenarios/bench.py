@@ -1,7 +1,9 @@
 """``pour bench``: timing of the hot paths, median/p95/p99 after a warm-up (mink-style rows).
 
-- qp:     one control step (kinematics + QP build/update + solve) along a recorded-style pouring
-          motion (a tilt sweep with a push), for the persistent OSQP workspace and for daqp via qpsolvers.
+- qp:     one control step (kinematics + QP build/update + solve) along a pouring-like motion (a
+          tilt sweep with a lateral wobble), for the persistent OSQP workspace, for daqp via qpsolvers,
+          and for pink's solve_ik with daqp on the same model and targets (pink tracks the twist as a
+          moving frame target; it has its own limits, not our acceleration and speed limits).
 - belief: one particle update vs particle count (10^2 .. 10^6).
 - mpc:    one full replan (all candidates) for sqpmethod+qrqp and ipopt on a set of beliefs.
 """
@@ -64,7 +66,31 @@ def bench_qp(steps: int) -> list[dict]:
             q = q + res.dq * dt
 
         rows.append(_stats(f"qp_step_{backend}", _time(step, steps), fallbacks=qp.stats.fallbacks))
+    rows.append(_bench_pink(model, home, steps))
     return rows
+
+
+def _bench_pink(model, home: np.ndarray, steps: int) -> dict:
+    """pink's solve_ik (daqp) on the same Panda + lip frame, tracking the same twist as a moving frame target."""
+    import pink
+    import pinocchio as pin
+    from pink.tasks import FrameTask, PostureTask
+
+    conf = pink.Configuration(model.model, model.model.createData(), home.copy())
+    task = FrameTask("cup_lip", position_cost=1.0, orientation_cost=0.3)
+    posture = PostureTask(cost=1e-3)
+    posture.set_target(home)
+    dt = 0.001
+
+    def step(i: int) -> None:
+        t = i * dt
+        twist = np.array([0.0, 0.02 * np.sin(3 * t), 0.0, 0.5 * np.sin(0.5 * t), 0.0, 0.0])
+        pose = conf.get_transform_frame_to_world("cup_lip")
+        task.set_target(pin.SE3(pin.exp3(twist[3:] * dt) @ pose.rotation, pose.translation + twist[:3] * dt))
+        v = pink.solve_ik(conf, [task, posture], dt, solver="daqp")
+        conf.integrate_inplace(v, dt)
+
+    return _stats("qp_step_pink_daqp", _time(step, steps))
 
 
 def bench_belief(steps: int) -> list[dict]:
