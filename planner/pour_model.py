@@ -38,6 +38,7 @@ class PourModelParams:
     tilt_tau_s: float = 0.4          # s, time constant near the target tilt
     return_rate_max: float = 0.8     # rad/s, return-upright speed
     return_tau_s: float = 0.25
+    blend_s: float = 0.3             # s, pour-to-return blend of the tilt rate
 
 
 def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None) -> Any:
@@ -68,6 +69,12 @@ def return_rate(p: PourModelParams, tilt: Any) -> Any:
     return -p.return_rate_max * ops.tanh(tilt / (p.return_rate_max * p.return_tau_s))
 
 
+def return_share(p: PourModelParams, since_stop_s: float) -> float:
+    """How far the switch from pouring to returning has gone: a linear blend over ``blend_s``, so the
+    reference tilt rate stays continuous at the stop time."""
+    return min(1.0, max(0.0, since_stop_s / p.blend_s))
+
+
 def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: Any, t_stop: Any,
                        n_hold: int = 40, n_return: int = 16, return_s: float = 2.4,
                        smooth: float | None = None) -> Any:
@@ -87,6 +94,10 @@ def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: 
         dm = ops.fmin(mass_rate(p, m, tilt, smooth) * dt, ops.fmax(m, 0.0))
         poured = poured + dm
         m = m - dm
-        rate = approach_rate(p, tilt, onset_tilt(p, m) + extra_tilt) if k < n_hold else return_rate(p, tilt)
+        if k < n_hold:
+            rate = approach_rate(p, tilt, onset_tilt(p, m) + extra_tilt)
+        else:   # the same blend as the primitive: share = time since the stop / blend_s
+            share = return_share(p, (k - n_hold + 1) * dt_ret)
+            rate = (1 - share) * approach_rate(p, tilt, onset_tilt(p, m) + extra_tilt) + share * return_rate(p, tilt)
         tilt = tilt + rate * dt
     return poured

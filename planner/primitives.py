@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.pour_model import PourModelParams, approach_rate, onset_tilt, return_rate
+from planner.pour_model import PourModelParams, approach_rate, onset_tilt, return_rate, return_share
 
 
 @dataclass(frozen=True)
@@ -30,10 +30,12 @@ class TiltPour:
     BOUNDS = {"extra_tilt": (0.0, 0.45), "stop_s": (0.0, 28.0)}
 
     def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
-        if t < self.stop_s:
-            w = approach_rate(self.model, tilt, onset_tilt(self.model, cup_kg) + self.extra_tilt)
-        else:
-            w = return_rate(self.model, tilt)
+        share = return_share(self.model, t - self.stop_s)       # 0 while pouring, 1 once returning
+        w = 0.0
+        if share < 1.0:
+            w += (1.0 - share) * approach_rate(self.model, tilt, onset_tilt(self.model, cup_kg) + self.extra_tilt)
+        if share > 0.0:
+            w += share * return_rate(self.model, tilt)
         return np.array([0.0, 0.0, 0.0, float(w), 0.0, 0.0])
 
 

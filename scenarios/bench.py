@@ -109,7 +109,7 @@ def bench_belief(steps: int) -> list[dict]:
 
 
 def bench_mpc(steps: int) -> list[dict]:
-    from belief.particles import ParticleBelief
+    from belief.particles import GridBelief, ParticleBelief
     from planner.api import Observation, Planner
     from planner.mpc import MPCParams
     from scenarios.runner import robot_pour_model
@@ -124,9 +124,37 @@ def bench_mpc(steps: int) -> list[dict]:
         beliefs = [ParticleBelief(50, 350, 500, rng) for _ in range(4)]
         obs = [Observation(0.0, x, 400.0 - x, tilt) for x, tilt in ((0.0, 0.0), (40.0, 1.5), (90.0, 1.6), (130.0, 1.0))]
         n = max(20, min(steps, 300))
-        rows.append(_stats(f"mpc_replan_{solver}", _time(lambda i: planner.plan(beliefs[i % 4], obs[i % 4]), n,
-                                                        warmup=8), failures=planner.mpc.stats.failures))
+        times = _time(lambda i: planner.plan(beliefs[i % 4], obs[i % 4]), n, warmup=8)
+        rows.append(_stats(f"mpc_replan_{solver}", times, failures=planner.mpc.stats.failures,
+                           gap_pct_max=round(_optimality_gap(planner, GridBelief), 3)))
     return rows
+
+
+def _optimality_gap(planner, grid_belief) -> float:
+    """Largest relative gap (%) of the tilt-pour NLP against a 91 x 126 grid over its two parameters,
+    on narrow, wide and bimodal beliefs from two starting states."""
+    worst = 0.0
+    for centers, width in (((160.0,), 5.0), ((200.0,), 60.0), ((120.0, 260.0), 8.0)):
+        b = grid_belief(50.0, 350.0, 1501)
+        b.logw = np.log(sum(np.exp(-0.5 * ((b.beta - c) / width) ** 2) for c in centers) + 1e-300)
+        b.logw -= np.log(np.exp(b.logw).sum())
+        for x0, tilt in ((0.0, 0.0), (60.0, 1.5)):
+            from planner.api import Observation
+
+            planner.plan(b, Observation(0.0, x0, 400.0 - x0, tilt))
+            pts, w = b.compressed(planner.mpc.K)
+            p = planner.mpc.tilt_parameters(x0, 400.0 - x0, tilt, pts, w)
+            cand = planner.mpc.plan_tilt_pour(p)
+            d, t = np.meshgrid(np.linspace(0, planner.mpc.tilt_ubx[0], 91), np.linspace(0, planner.mpc.tilt_ubx[1], 126))
+            z = np.vstack([d.ravel(), t.ravel()])
+            import casadi as ca
+
+            cols = ca.repmat(ca.DM(p), 1, z.shape[1])
+            cost = np.asarray(planner.mpc.tilt_cost.map(z.shape[1])(z, cols)[0]).ravel()
+            rate = np.asarray(planner.mpc.tilt_rate.map(z.shape[1])(z, cols)).ravel()
+            best = float(np.min(cost[rate <= float(p[4]) + 1e-9]))
+            worst = max(worst, 100.0 * (cand.cost - best) / max(best, 1e-12))
+    return worst
 
 
 BENCHES = {"qp": (bench_qp, 3000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200)}

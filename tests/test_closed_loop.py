@@ -80,3 +80,13 @@ def test_mass_is_conserved_in_the_full_loop(episodes):
     for e in episodes:
         p = e.world.pour
         assert abs(p.cup_kg + p.flight_kg + p.bowl_kg + p.spill_kg - p.initial_kg) <= 1e-9 * p.initial_kg
+
+
+def test_passive_person_narrow_prior_pours_within_two_percent():
+    from scenarios.schema import shipped_scenarios
+
+    path = next(p for p in shipped_scenarios() if p.name == "rice_passive_narrow_prior.toml")
+    out = summarise(run_episode(load(path)))
+    assert out["interaction_s"] == 0.0
+    assert out["rel_error"] <= 0.02, out["poured_g"]
+    assert out["pours"][0]["finished"]

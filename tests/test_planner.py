@@ -87,3 +87,45 @@ def test_stalled_granular_stream_chooses_an_unjam_skill(model):
     b = _belief("wide")
     plan = planner.plan(b, Observation(0.0, 50.0, 350.0, 1.6, stalled=True))
     assert plan.name in ("shake", "tap")
+
+
+def test_compression_error_is_bounded(model):
+    """Equal-mass bins keep the mean; the expected quadratic cost changes by exactly the within-bin
+    variance, which is at most (bin width)^2 / 4 per bin: check both against the full particle set."""
+    from belief.particles import ParticleBelief
+
+    b = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(5))
+    from belief.observation import SigmoidGapModel
+
+    for a, x in (("less", 120.0), ("more", 40.0)):
+        b.update(SigmoidGapModel(), a, x)
+    pts, w = b.compressed(12)
+    order = np.argsort(b.beta)
+    beta, wt = b.beta[order], b.weights[order]
+    for x_final in (80.0, 130.0, 200.0):
+        full = float(np.sum(wt * (x_final - beta) ** 2))
+        comp = float(np.sum(w * (x_final - pts) ** 2))
+        assert comp <= full + 1e-9                       # compression drops the within-bin variance only
+        # Bound: sum over bins of mass * (width/2)^2.
+        cdf = np.cumsum(wt)
+        edges = np.searchsorted(cdf, np.linspace(0, 1, 13)[1:-1]) + 1
+        bound = sum(float(np.sum(c_w)) * (float(c_b.max() - c_b.min()) / 2) ** 2
+                    for c_b, c_w in zip(np.split(beta, edges), np.split(wt, edges)) if len(c_b))
+        assert full - comp <= bound + 1e-9
+
+
+def test_point_mass_plan_never_predicts_overshoot(model):
+    planner = Planner(model)
+    for target, x0, tilt in ((120.0, 0.0, 0.0), (150.0, 100.0, 1.5), (200.0, 180.0, 1.6)):
+        b = GridBelief(target - 0.5, target + 0.5, 11)
+        plan = planner.plan(b, Observation(0.0, x0, 400.0 - x0, tilt))
+        assert plan.predicted_final_g <= target + 1.0
+
+
+def test_tilt_pour_reference_is_continuous_at_the_stop_time(model):
+    from planner.primitives import TiltPour
+
+    prim = TiltPour(0.2, 2.0, model)
+    ts = np.arange(1.5, 2.6, 0.001)
+    w = np.array([prim.twist(t, 1.6, 0.3)[3] for t in ts])
+    assert np.max(np.abs(np.diff(w))) < 0.01           # no jump: at most ~3 rad/s^2 at 1 kHz
