@@ -1,6 +1,6 @@
 """Whole-body velocity QP on one persistent OSQP workspace.
 
-    min_dq  |J dq - v|_W^2 + w_post |dq - k_post (q_home - q)|^2 + w_damp |dq|^2
+    min_dq  |J dq - v|_W^2 + w_post |dq - k_post (q_home - q)|^2 + w_damp |dq|^2   (control.tasks)
     s.t.    lo <= dq <= hi                      (joint position, velocity, acceleration)
             |d_k . J_lin dq| <= v_lin / c       (end-effector linear speed, 13 directions)
             |d_k . J_ang dq| <= w_ang / c       (end-effector angular speed)
@@ -18,13 +18,13 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from control.vec3 import cross, norm
 import osqp
 from osqp.interface import SolverStatus
 import scipy.sparse as sp
 
 from control.limits import CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit
+from control.tasks import DampingTask, PostureTask, TwistTask
+from control.vec3 import norm
 
 
 @dataclass(frozen=True)
@@ -82,8 +82,9 @@ class WholeBodyQP:
         self.speed_limits = (CartesianSpeedLimit(self.v_cmd_max, slice(0, 3)),
                              CartesianSpeedLimit(self.w_cmd_max, slice(3, 6)))
         self.m = self.n + sum(lim.count for lim in self.speed_limits)
-        self._w = np.asarray(self.p.task_weight, float)
-        self._reg = (self.p.posture_weight + self.p.damping_weight) * np.eye(self.n)
+        self.twist_task = TwistTask(np.asarray(self.p.task_weight, float))
+        self.posture_task = PostureTask(self.q_home, self.p.posture_weight, self.p.posture_gain)
+        self._damping = DampingTask(self.p.damping_weight).cost(self.n)[0]
         self._A = np.zeros((self.m, self.n))
         self._A[: self.n] = np.eye(self.n)
         self._l = np.zeros(self.m)
@@ -118,9 +119,10 @@ class WholeBodyQP:
 
     def build(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
         """Dense (P, c, A, l, u) of this tick's QP (A, l, u are reused buffers: copy them to keep them)."""
-        wj = jacobian.T * self._w
-        P = wj @ jacobian + self._reg
-        c = -(wj @ twist) - self.p.posture_weight * self.p.posture_gain * (self.q_home - q)
+        h_twist, g_twist = self.twist_task.cost(jacobian, twist)
+        h_post, g_post = self.posture_task.cost(q)
+        P = h_twist + h_post + self._damping
+        c = g_twist + g_post
         lo, hi = self.bounds(q, dt)
         n, r = self.n, self.n
         for lim in self.speed_limits:

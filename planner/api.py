@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from planner.mpc import SCALE_G, Candidate, MPCParams, PourMPC
+from planner.mpc import Candidate, MPCParams, PourMPC
 from planner.pour_model import PourModelParams, mass_rate
 from planner.primitives import Hold, Shake, Stop, Tap, TiltPour
 

@@ -12,8 +12,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from control.vec3 import cross, norm
 import pinocchio as pin
 
 from belief.actions import ClassifierParams, PushClassifier
@@ -22,6 +20,7 @@ from belief.particles import GridBelief, ParticleBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.robot_model import RobotModel, ToolMount, tilt_angle
+from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
 from planner.mpc import MPCParams

@@ -7,7 +7,6 @@ import pytest
 
 from belief.particles import GridBelief
 from planner.api import Observation, Planner
-from planner.mpc import STOP_UNIT_S
 from planner.pour_model import simulate_tilt_pour
 from scenarios.runner import robot_pour_model
 from scenarios.schema import default_scenario_path, load

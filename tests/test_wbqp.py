@@ -75,3 +75,23 @@ def test_daqp_backend_runs_the_same_interface(robot_model, layout):
     for _ in range(20):
         ra, rb = a.solve(home, kin.jacobian, twist, 0.001), b.solve(home, kin.jacobian, twist, 0.001)
         np.testing.assert_allclose(ra.dq, rb.dq, atol=1e-4)
+
+
+def test_task_costs_match_their_least_squares_definition(robot_model, layout, rng):
+    """Each task's (H, g) is the gradient/Hessian of its least-squares term: check by finite differences."""
+    from control.tasks import DampingTask, PostureTask, TwistTask
+
+    q = np.array(layout.home_q) + rng.normal(0, 0.1, 7)
+    jac = robot_model.kinematics(q).jacobian
+    twist = rng.normal(size=6)
+    w = np.array([1, 1, 1, 0.3, 0.3, 0.3])
+    terms = [
+        (TwistTask(w).cost(jac, twist), lambda dq: 0.5 * np.sum(w * (jac @ dq - twist) ** 2)),
+        (PostureTask(np.array(layout.home_q), 1e-2, 2.0).cost(q),
+         lambda dq: 0.5 * 1e-2 * np.sum((dq - 2.0 * (np.array(layout.home_q) - q)) ** 2)),
+        (DampingTask(1e-3).cost(7), lambda dq: 0.5 * 1e-3 * np.sum(dq ** 2)),
+    ]
+    for (H, g), f in terms:
+        dq0 = rng.normal(size=7)
+        grad_fd = np.array([(f(dq0 + e) - f(dq0 - e)) / 2e-6 for e in np.eye(7) * 1e-6])
+        np.testing.assert_allclose(H @ dq0 + g, grad_fd, atol=1e-6)
