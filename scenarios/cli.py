@@ -114,6 +114,16 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_flowplot(args: argparse.Namespace) -> int:
+    from scenarios.plots import plot_flow_curves
+
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plot_flow_curves(out)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from scenarios import bench
 
@@ -143,6 +153,9 @@ def parser() -> argparse.ArgumentParser:
     v.set_defaults(fn=cmd_validate)
     sub.add_parser("list", help="list the shipped scenarios").set_defaults(fn=cmd_list)
     sub.add_parser("schema", help="print every scenario key with its default and range").set_defaults(fn=cmd_schema)
+    f = sub.add_parser("flowplot", help="plot outflow vs tilt of every built-in material")
+    f.add_argument("--out", default="out/flow_vs_tilt.png")
+    f.set_defaults(fn=cmd_flowplot)
     b = sub.add_parser("bench", help="timing benchmarks (median/p95/p99)")
     b.add_argument("which", choices=("qp", "belief", "mpc", "all"))
     b.add_argument("--json", help="write {'rows': [...]} here")

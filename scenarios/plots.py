@@ -113,3 +113,33 @@ def write_plots(res: EpisodeResult, out: Path) -> list[str]:
         fn(res, out / name)
         names.append(name)
     return names
+
+
+def plot_flow_curves(path: Path, fills: tuple[float, ...] = (0.75, 0.5, 0.25)) -> None:
+    """Outflow vs tilt for every built-in material at several fill levels (share of the cup volume)."""
+    from sim.cup import CupGeometry, flow_rate
+    from sim.materials import BUILTIN
+
+    cup = CupGeometry()
+    names = sorted(BUILTIN)
+    cols = 4
+    rows = (len(names) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    tilts = np.linspace(0.0, 2.4, 481)
+    for ax, name in zip(axes.flat, names):
+        m = BUILTIN[name]
+        for share in fills:
+            kg = share * cup.volume_m3 * m.density_kg_m3
+            rate = [1000.0 * flow_rate(m, cup, kg, t)[0] for t in tilts]
+            ax.plot(np.degrees(tilts), rate, label=f"{1000 * kg:.0f} g ({share:.0%} full)")
+        ax.set_title(f"{name} ({m.kind})")
+        ax.set_xlabel("tilt (deg)")
+        ax.set_ylabel("outflow (g/s)")
+        ax.set_ylim(0, 80)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(names):]:
+        ax.axis("off")
+    fig.suptitle(f"unjammed outflow vs tilt, cup r={cup.radius_m * 100:.1f} cm h={cup.height_m * 100:.0f} cm")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

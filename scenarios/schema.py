@@ -189,6 +189,11 @@ def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
         raise ScenarioError(f"{path}: [person] change_target_g and change_at_s go together")
     if v["material"]["name"] not in BUILTIN:
         raise ScenarioError(f"{path}: [material] name: unknown (allowed: {', '.join(sorted(BUILTIN))})")
+    density = v["material"].get("density_kg_m3") or BUILTIN[v["material"]["name"]].density_kg_m3
+    capacity_g = 1000.0 * density * math.pi * c["radius_m"] ** 2 * c["height_m"]
+    if c["fill_g"] > 0.95 * capacity_g:
+        raise ScenarioError(f"{path}: [cup] fill_g: {c['fill_g']:g} g of {v['material']['name']} does not fit "
+                            f"(at most {0.95 * capacity_g:.0f} g, 95 % of the cup)")
 
 
 def load(path: str | Path) -> Scenario:

@@ -40,18 +40,33 @@ class Material:
         return self.kind == "granular"
 
 
-# Sources: water density and a sharp-crested weir C_d ~ 0.6 (standard hydraulics);
-# rice bulk density 750-900 kg/m^3, repose 30-35 deg, grain ~2-3 mm (grain handling
-# tables); Beverloo C 0.55-0.65 and k 1.3-3 (Beverloo 1961, Nedderman 1992);
-# dry beans bulk density ~750 kg/m^3, grain ~10 mm, repose ~25 deg.
+# Values and reasons (SI). Densities: handbook values (water 1000, vegetable oil ~920 kg/m^3) and
+# bulk densities of loose-poured foods from grain-handling tables (rice 750-900, lentils ~800,
+# dried beans ~750, granulated sugar ~850, corn flakes 100-150 kg/m^3). Weir C_d ~0.6 for a sharp
+# crest (standard hydraulics); oil's viscosity lowers it at the small heads of a cup lip (0.45 is an
+# estimate, not a measurement). Angles of repose: rice 30-35, lentils ~28, beans ~25, sugar ~35,
+# flakes ~40 deg (typical published ranges). Beverloo C 0.55-0.65 and k 1.3-3 (Beverloo et al. 1961;
+# Nedderman 1992); flakes get the low C and high k of non-spherical particles. Grain sizes are the
+# typical smallest dimension. Jam hazards and shake/tap thresholds are this project's modelling choices
+# (no source): large or flat grains arch more (beans, flakes), fine sugar hardly ever jams.
 BUILTIN: dict[str, Material] = {
     "water": Material(name="water", kind="liquid", density_kg_m3=1000.0, discharge_coeff=0.6, lip_width_m=0.02),
+    "oil": Material(name="oil", kind="liquid", density_kg_m3=920.0, discharge_coeff=0.45, lip_width_m=0.02),
     "rice": Material(name="rice", kind="granular", density_kg_m3=850.0, repose_deg=32.0, beverloo_c=0.58,
                      beverloo_k=1.5, grain_diameter_m=0.0025, jam_rate_per_s=0.5, jam_scale=2.0,
                      shake_threshold_mps2=2.0, tap_threshold_mps2=5.0),
+    "lentils": Material(name="lentils", kind="granular", density_kg_m3=800.0, repose_deg=28.0, beverloo_c=0.58,
+                        beverloo_k=1.5, grain_diameter_m=0.005, jam_rate_per_s=0.4, jam_scale=1.8,
+                        shake_threshold_mps2=1.8, tap_threshold_mps2=4.5),
     "beans": Material(name="beans", kind="granular", density_kg_m3=750.0, repose_deg=25.0, beverloo_c=0.58,
                       beverloo_k=1.4, grain_diameter_m=0.009, jam_rate_per_s=0.4, jam_scale=1.5,
                       shake_threshold_mps2=1.6, tap_threshold_mps2=4.0),
+    "sugar": Material(name="sugar", kind="granular", density_kg_m3=850.0, repose_deg=35.0, beverloo_c=0.6,
+                      beverloo_k=1.5, grain_diameter_m=0.0005, jam_rate_per_s=0.05, jam_scale=3.0,
+                      shake_threshold_mps2=2.0, tap_threshold_mps2=5.0),
+    "cereal": Material(name="cereal", kind="granular", density_kg_m3=130.0, repose_deg=40.0, beverloo_c=0.5,
+                       beverloo_k=2.5, grain_diameter_m=0.004, jam_rate_per_s=1.0, jam_scale=1.0,
+                       shake_threshold_mps2=1.5, tap_threshold_mps2=3.5),
 }
 
 FIELDS = {f.name: f.type for f in dataclasses.fields(Material)}

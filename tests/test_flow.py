@@ -18,7 +18,7 @@ CUP = CupGeometry()
 @pytest.mark.parametrize("name", sorted(BUILTIN))
 def test_no_flow_below_onset_and_monotone_above(name):
     m = BUILTIN[name]
-    fill = 0.35
+    fill = min(0.35, 0.7 * CUP.volume_m3 * m.density_kg_m3)
     onset = fl.onset_tilt(fill / m.density_kg_m3, CUP.radius_m, CUP.height_m, m.repose_rad)
     below = [flow_rate(m, CUP, fill, onset - d)[0] for d in (0.01, 0.1, 0.5)]
     assert below == [0.0, 0.0, 0.0]

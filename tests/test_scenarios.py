@@ -41,6 +41,7 @@ def test_shipped_scenarios_validate():
     (GOOD + "[robots]\nx = 1\n", "unknown section [robots]"),
     (GOOD + "[robot]\nprior_min_g = 300.0\nprior_max_g = 200.0\n", "prior_min_g: must be below prior_max_g"),
     ("name = \n", "not valid TOML"),
+    (GOOD + "[material]\nname = 'cereal'\n[cup]\nfill_g = 400.0\n", "[cup] fill_g: 400 g of cereal does not fit"),
 ])
 def test_bad_files_name_file_key_and_range(tmp_path, text, needle):
     p = _write(tmp_path, text)
@@ -64,3 +65,45 @@ def test_console_script_exit_code(tmp_path):
     p = _write(tmp_path, "duration_s = 0.1\n" + GOOD)
     r = subprocess.run([sys.executable, "-m", "scenarios.cli", "validate", str(p)], capture_output=True, text=True)
     assert r.returncode == 2 and "duration_s" in r.stderr and "[1, 600]" in r.stderr
+
+
+SUMMARY_KEYS = {"name", "seed", "policy", "person_model", "target_g", "poured_g", "abs_error_g", "rel_error",
+                "spill_g", "interaction_s", "human_work_j", "convergence_s", "task_s", "pours", "solver", "safety",
+                "realtime_factor", "version"}
+SOLVER_KEYS = {"qp_median_us", "qp_p99_us", "mpc_median_ms", "mpc_p99_ms", "qp_failures", "mpc_failures",
+               "fallbacks"}
+SAFETY_KEYS = {"max_ee_speed_mps", "speed_clamps", "joint_limit_hits"}
+TRACE_COLUMNS = (["t", "pour"] + [f"q{i}" for i in range(7)] + [f"dq{i}" for i in range(7)]
+                 + ["fx", "fy", "fz", "tx", "ty", "tz"] + [f"uh_{a}" for a in ("vx", "vy", "vz", "wx", "wy", "wz")]
+                 + [f"ur_{a}" for a in ("vx", "vy", "vz", "wx", "wy", "wz")]
+                 + ["scale_g", "bowl_g", "cup_g", "spill_g", "tilt_rad", "primitive", "belief_mean_g",
+                    "belief_p05_g", "belief_p95_g", "ess", "person_pushing"])
+
+
+def test_run_writes_the_documented_files(tmp_path):
+    import csv
+    import json
+
+    from scenarios.schema import default_scenario_path
+
+    src = default_scenario_path().read_text().replace("duration_s = 60.0", "duration_s = 3.0")
+    p = _write(tmp_path, src + "\n[faults]\nscale_dropout = 0.2\nft_nan_at_s = [1.0]\n")
+    out = tmp_path / "run"
+    assert main(["run", str(p), "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary) and SOLVER_KEYS <= set(summary["solver"])
+    assert SAFETY_KEYS <= set(summary["safety"])
+    assert summary["safety"]["scale_dropouts"] > 0 and summary["safety"]["ft_samples_rejected"] == 1
+    with open(out / "trace.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert set(TRACE_COLUMNS) <= set(rows[0]) and len(rows) == 3000
+    assert all(r["primitive"] in {"hold", "tilt_pour", "shake", "tap", "stop"} for r in rows)
+    for name in ("amount.png", "belief.png", "wrench.png", "primitives.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [f for f in tmp_path.iterdir() if f.name.startswith(".run")]     # no temporary folder left
+
+
+def test_flowplot_writes_a_png(tmp_path):
+    out = tmp_path / "flow.png"
+    assert main(["flowplot", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
