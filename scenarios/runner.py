@@ -23,7 +23,7 @@ from sim.cup import CupGeometry
 from sim.materials import BUILTIN, Material, material
 from sim.person import Person, PersonParams
 from sim.scale import ScaleParams
-from sim.scene import ARMATURE, SceneLayout
+from sim.scene import ARMATURE, TIMESTEP_S, SceneLayout
 from sim.world import SensorFaults, World
 
 CONTACT_FORCE_N = 1.0
@@ -92,7 +92,7 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
     cup = CupGeometry(radius_m=c["radius_m"], height_m=c["height_m"], empty_mass_kg=c["empty_mass_kg"])
     layout = SceneLayout(cup=cup)
     urdf = panda_urdf_path()
-    person = Person(person_params(s), 0.001, world_rng)
+    person = Person(person_params(s), TIMESTEP_S, world_rng)
     f = s["faults"]
     world = World(urdf, layout, world_material(s), c["fill_g"], person, world_rng,
                   scale=ScaleParams(dropout_prob=f["scale_dropout"]),

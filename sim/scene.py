@@ -26,6 +26,7 @@ import numpy as np
 from sim.cup import CupGeometry
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+TIMESTEP_S = 0.001                                              # one MuJoCo step = one 1 kHz control tick
 KP = (6000.0, 6000.0, 4500.0, 4500.0, 2000.0, 2000.0, 1500.0)  # N m / rad
 KV = (300.0, 300.0, 200.0, 200.0, 120.0, 120.0, 100.0)         # N m s / rad
 ARMATURE = (0.3, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1)                   # kg m^2, reflected rotor inertia
@@ -65,7 +66,7 @@ def build_spec(urdf_path: str | Path, layout: SceneLayout, home_cup_pos: np.ndar
             spec.delete(joint)
     for eq in list(spec.equalities):
         spec.delete(eq)
-    spec.option.timestep = 0.001
+    spec.option.timestep = TIMESTEP_S
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
