@@ -145,7 +145,10 @@ class WholeBodyQP:
         P, c, A, l, u = self.build(q, jacobian, twist, dt)
         if self.keep_problem:
             self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
-        dq = None if force_failure else self._solve_backend(P, c, A, l, u)
+        try:
+            dq = None if force_failure else self._solve_backend(P, c, A, l, u)
+        except Exception:          # a solver that raises is a failed solve: brake, count, carry on
+            dq = None
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
         if dq is None or not np.isfinite(dq.sum()):
             self.stats.failures += 1

@@ -59,6 +59,7 @@ class Plan:
 class PlannerStats:
     plans: int = 0
     fallbacks: int = 0
+    errors: int = 0
     chosen: dict[str, int] = field(default_factory=dict)
 
 
@@ -74,7 +75,15 @@ class Planner:
         self.force_failure = False      # test hook: make every solve count as failed
 
     def plan(self, belief: Belief, obs: Observation) -> Plan:
+        """Best primitive under the belief; never raises (any error gives the counted fallback)."""
         self.stats.plans += 1
+        try:
+            return self._plan(belief, obs)
+        except Exception:          # a planner bug or a numerical corner must not stop the control loop
+            self.stats.errors += 1
+            return self._fallback(obs, None)
+
+    def _plan(self, belief: Belief, obs: Observation) -> Plan:
         betas, weights = belief.compressed(self.mpc.K)
         betas, weights = _pad(betas, weights, self.mpc.K)
         p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights)
@@ -111,13 +120,14 @@ class Planner:
             return Tap(int(c.params["count"]), c.params["period_s"], c.params["strength_mps"])
         return Stop(self.model)
 
-    def _fallback(self, obs: Observation, stop: Candidate) -> Plan:
+    def _fallback(self, obs: Observation, stop: Candidate | None) -> Plan:
         """Keep the last good plan if there is one, else stop; count it."""
         self.stats.fallbacks += 1
         if self.last is not None and self.last.name != "hold":
             return Plan(self.last.primitive, self.last.t0, self.last.cost, self.last.predicted_final_g,
                         fallback=True)
-        return Plan(Stop(self.model), obs.t, stop.cost, stop.predicted_final_g, fallback=True)
+        cost, final = (stop.cost, stop.predicted_final_g) if stop is not None else (float("nan"), obs.poured_g)
+        return Plan(Stop(self.model), obs.t, cost, final, fallback=True)
 
 
 def _pad(betas: np.ndarray, weights: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -202,7 +202,8 @@ class RobotStack:
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior())
             self.plan = self._keep_running(self.planner.plan(self.belief, obs))
             self.counters.replans += 1
-        ur = self._slew(self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh) + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
+        u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
+        ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         res = self.qp.solve(q, kin.jacobian, ur + uh, self.dt)
         band = self.cfg.tracking_band_rad
         self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)

@@ -60,6 +60,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "qp_failures": qp.failures, "mpc_failures": mpc.failures if mpc else 0,
             "fallbacks": qp.fallbacks + (robot.planner.stats.fallbacks if robot.planner else 0),
             "qp_fallbacks": qp.fallbacks, "planner_fallbacks": robot.planner.stats.fallbacks if robot.planner else 0,
+            "planner_errors": robot.planner.stats.errors if robot.planner else 0,
         },
         "safety": {
             "max_ee_speed_mps": round(float(trace.column("ee_speed_mps").max()), 4) if trace.n else 0.0,

@@ -128,3 +128,14 @@ def test_tilt_pour_reference_is_continuous_at_the_stop_time(model):
     ts = np.arange(1.5, 2.6, 0.001)
     w = np.array([prim.twist(t, 1.6, 0.3)[3] for t in ts])
     assert np.max(np.abs(np.diff(w))) < 0.01           # no jump: at most ~3 rad/s^2 at 1 kHz
+
+
+def test_a_planner_error_never_escapes(model):
+    class Broken:
+        def compressed(self, k):
+            raise ValueError("degenerate belief")
+
+    planner = Planner(model)
+    plan = planner.plan(Broken(), Observation(0.0, 10.0, 390.0, 0.5))
+    assert plan.fallback and plan.name == "stop"
+    assert planner.stats.errors == 1 and planner.stats.fallbacks == 1
