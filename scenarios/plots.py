@@ -14,6 +14,12 @@ from planner.primitives import PRIMITIVE_CODES  # noqa: E402
 from scenarios.runner import EpisodeResult  # noqa: E402
 
 
+def _shade_pushing(ax, t: np.ndarray, pushing: np.ndarray, alpha: float, label: str | None = None) -> None:
+    """Shade the spans where the person's wrench is above the contact threshold."""
+    ax.fill_between(t, 0, 1, where=pushing, transform=ax.get_xaxis_transform(), color="C1", alpha=alpha,
+                    label=label)
+
+
 def _pour_spans(ax, res: EpisodeResult) -> None:
     for p in res.pours[1:]:
         ax.axvline(p.start_s, color="0.5", lw=0.8, ls=":")
@@ -30,9 +36,7 @@ def plot_amount(res: EpisodeResult, path: Path) -> None:
     ax.plot(t, tr.column("bowl_g"), color="C2", lw=0.8, ls="--", label="bowl (truth)")
     for p in res.pours:
         ax.hlines(p.target_g, p.start_s, p.end_s, color="C3", lw=1.5, label="target β*" if p.index == 0 else None)
-    pushing = tr.column("person_pushing") > 0
-    ax.fill_between(t, 0, 1, where=pushing, transform=ax.get_xaxis_transform(), color="C1", alpha=0.15,
-                    label="person pushing")
+    _shade_pushing(ax, t, tr.column("person_pushing") > 0, 0.15, "person pushing")
     _pour_spans(ax, res)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("grams")
@@ -70,9 +74,8 @@ def plot_wrench(res: EpisodeResult, path: Path) -> None:
     a1b = a1.twinx()
     a1b.plot(t, tr.column("person_tx"), color="C4", lw=0.8, label="person tx")
     a1b.set_ylabel("torque (N m)")
-    pushing = tr.column("person_pushing") > 0
     for ax in (a1, a2):
-        ax.fill_between(t, 0, 1, where=pushing, transform=ax.get_xaxis_transform(), color="C1", alpha=0.12)
+        _shade_pushing(ax, t, tr.column("person_pushing") > 0, 0.12)
     a1.legend(loc="upper left", fontsize=8)
     a2.plot(t, tr.column("uh_wx"), lw=0.8, label="u_h wx (rad/s)")
     a2.plot(t, tr.column("uh_vz"), lw=0.8, label="u_h vz (m/s)")

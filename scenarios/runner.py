@@ -182,7 +182,3 @@ def _histogram(belief, edges: np.ndarray) -> np.ndarray:
     h, _ = np.histogram(np.clip(belief.beta, edges[0], edges[-1]), bins=edges, weights=belief.weights)
     return h
 
-
-def percentile(values: list[float], q: float) -> float | None:
-    return float(np.percentile(values, q)) if values else None
-

@@ -217,7 +217,3 @@ def default_scenario_path() -> Path:
 def shipped_scenarios() -> list[Path]:
     return sorted(Path(__file__).parent.glob("*.toml"))
 
-
-def as_dict(s: Scenario) -> dict[str, Any]:
-    return {k: dict(v) for k, v in s.values.items()}
-
