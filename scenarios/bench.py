@@ -179,3 +179,33 @@ def print_table(rows: list[dict]) -> None:
     for r in rows:
         table.add_row(r["name"], f"{r['median_us']:.1f}", f"{r['p95_us']:.1f}", f"{r['p99_us']:.1f}", str(r["n"]))
     Console().print(table)
+
+
+def compare(old: list[dict], new: list[dict], threshold: float = 0.10) -> list[dict]:
+    """Rows present in both runs with the new/old ratio of median and p99; ``regressed`` when the
+    median got slower by more than ``threshold`` (a fraction)."""
+    before = {r["name"]: r for r in old}
+    out = []
+    for r in new:
+        if r["name"] not in before:
+            continue
+        b = before[r["name"]]
+        ratio = r["median_us"] / b["median_us"] if b["median_us"] else float("inf")
+        out.append({"name": r["name"], "old_median_us": b["median_us"], "new_median_us": r["median_us"],
+                    "median_ratio": round(ratio, 3),
+                    "p99_ratio": round(r["p99_us"] / b["p99_us"], 3) if b["p99_us"] else float("inf"),
+                    "regressed": ratio > 1.0 + threshold})
+    return out
+
+
+def print_compare(rows: list[dict]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="pour bench compare (new / old)")
+    for col in ("name", "old median_us", "new median_us", "median x", "p99 x", ""):
+        table.add_column(col, justify="left" if col == "name" else "right")
+    for r in rows:
+        table.add_row(r["name"], f"{r['old_median_us']:.1f}", f"{r['new_median_us']:.1f}", f"{r['median_ratio']:.2f}",
+                      f"{r['p99_ratio']:.2f}", "slower" if r["regressed"] else "")
+    Console().print(table)

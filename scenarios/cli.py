@@ -136,6 +136,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from scenarios import bench
+
+    def rows(path: str) -> list[dict]:
+        try:
+            return json.loads(Path(path).read_text())["rows"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ScenarioError(f"{path}: not a 'pour bench --json' file ({type(exc).__name__})") from None
+
+    result = bench.compare(rows(args.old), rows(args.new), args.threshold)
+    bench.print_compare(result)
+    return 1 if any(r["regressed"] for r in result) else 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pour", description="A simulated Panda that learns a pouring target from "
                                                          "a person's pushes.")
@@ -161,6 +175,11 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--json", help="write {'rows': [...]} here")
     b.add_argument("--steps", type=int, default=None, help="samples per row (default per benchmark)")
     b.set_defaults(fn=cmd_bench)
+    c = sub.add_parser("compare", help="compare two 'pour bench --json' files (exit 1 if a median regressed)")
+    c.add_argument("old")
+    c.add_argument("new")
+    c.add_argument("--threshold", type=float, default=0.10, help="allowed median slow-down (fraction)")
+    c.set_defaults(fn=cmd_compare)
     return p
 
 

@@ -107,3 +107,18 @@ def test_flowplot_writes_a_png(tmp_path):
     out = tmp_path / "flow.png"
     assert main(["flowplot", "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bench_compare_flags_a_slower_median(tmp_path):
+    import json
+
+    old = {"rows": [{"name": "a", "median_us": 10.0, "p95_us": 12.0, "p99_us": 20.0, "n": 5},
+                    {"name": "b", "median_us": 10.0, "p95_us": 12.0, "p99_us": 20.0, "n": 5}]}
+    new = {"rows": [{"name": "a", "median_us": 10.5, "p95_us": 12.0, "p99_us": 21.0, "n": 5},
+                    {"name": "b", "median_us": 13.0, "p95_us": 12.0, "p99_us": 30.0, "n": 5}]}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    (tmp_path / "new.json").write_text(json.dumps(new))
+    assert main(["compare", str(tmp_path / "old.json"), str(tmp_path / "new.json")]) == 1     # b is 30 % slower
+    assert main(["compare", str(tmp_path / "old.json"), str(tmp_path / "old.json")]) == 0
+    (tmp_path / "bad.json").write_text("[]")
+    assert main(["compare", str(tmp_path / "bad.json"), str(tmp_path / "old.json")]) == 2
