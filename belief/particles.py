@@ -49,16 +49,22 @@ class _WeightedSet:
         return float(np.sum(self.weights * self.beta))
 
     def quantile(self, q: float) -> float:
+        return self.quantiles((q,))[0]
+
+    def quantiles(self, qs: tuple[float, ...]) -> list[float]:
+        """Weighted quantiles from one sort."""
         order = np.argsort(self.beta, kind="stable")
         cdf = np.cumsum(self.weights[order])
-        return float(self.beta[order][min(np.searchsorted(cdf, q), len(cdf) - 1)])
+        b = self.beta[order]
+        return [float(b[min(np.searchsorted(cdf, q), len(cdf) - 1)]) for q in qs]
 
     def mass_within(self, center: float, rel: float) -> float:
         """Posterior mass with |beta - center| <= rel * center."""
         return float(np.sum(self.weights[np.abs(self.beta - center) <= rel * center]))
 
     def summary(self) -> BeliefSummary:
-        return BeliefSummary(self.mean(), self.quantile(0.05), self.quantile(0.95), self.ess)
+        p05, p95 = self.quantiles((0.05, 0.95))
+        return BeliefSummary(self.mean(), p05, p95, self.ess)
 
     def compressed(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """K equal-mass bins of the sorted hypotheses: (bin means, bin masses). Keeps the mean exactly.

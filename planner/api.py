@@ -100,10 +100,17 @@ class Planner:
             candidates.append(tilt)
         prior = obs.skill_prior or {}
         best = min(candidates, key=lambda c: c.cost + self._skill_bias(c.name, prior))
+        self.stats.chosen[best.name] = self.stats.chosen.get(best.name, 0) + 1
+        if self._still_running(best.name, obs.t):
+            return self.last            # a shake or tap is finished before it may start anew
         plan = Plan(self._primitive(best), obs.t, best.cost, best.predicted_final_g, tuple(candidates))
         self.last = plan
-        self.stats.chosen[best.name] = self.stats.chosen.get(best.name, 0) + 1
         return plan
+
+    def _still_running(self, name: str, t: float) -> bool:
+        last = self.last
+        return (last is not None and last.name == name and name in ("shake", "tap")
+                and t - last.t0 < last.primitive.duration_s)
 
     def _skill_bias(self, name: str, prior: dict[str, float]) -> float:
         """-w log p(skill) for the un-jamming skills; pour-or-stop is the goal belief's call alone."""

@@ -148,12 +148,13 @@ class PourMPC:
         self.tap_ubx = [bt["count"][1], bt["strength_mps"][1]]
 
     # ------------------------------------------------------------------ solves
-    def _solve(self, key: str, solver: ca.Function, x0: list[float], lbx, ubx, p, **extra) -> np.ndarray | None:
+    def _solve(self, key: str, solver: ca.Function, x0: list[float], lbx, ubx, p, warm: bool = True,
+               **extra) -> np.ndarray | None:
         """One NLP solve. A non-converged but finite, feasible iterate is kept (counted in ``not_converged``);
         a NaN, an exception or an infeasible point is a failure (counted) and returns None."""
         t0 = time.perf_counter()
         self.stats.solves += 1
-        guess = self._warm.get(key, np.asarray(x0, float))
+        guess = self._warm.get(key, np.asarray(x0, float)) if warm else np.asarray(x0, float)
         try:
             sol = solver(x0=guess, lbx=lbx, ubx=ubx, p=p, **extra)
             ok = bool(solver.stats()["success"])
@@ -192,32 +193,26 @@ class PourMPC:
         return self._grid[:, i].tolist(), float(c[i])
 
     def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
-        """Best tilt-pour: solve from the last solution (warm); if that ends worse than the best point of a
-        coarse grid (a different basin), solve again from that grid point. The grid point itself is a
-        candidate too, so the answer is never worse than the grid. None only if every solve failed."""
+        """Best tilt-pour: solve warm-started from the last solution; if that ends worse than the best point
+        of a coarse grid (a different basin), solve again cold from that grid point. The grid point itself
+        is a candidate too, so the answer is never worse than the grid. None only if nothing is feasible."""
         start, grid_cost = self._grid_start(p)
-        best = None
-        for key in ("tilt", "tilt_grid"):
-            if key == "tilt_grid":
-                if best is not None and best[0] <= grid_cost + 1e-9:
-                    break
-                self._warm.pop(key, None)
-            z = self._solve(key, self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p, lbg=-np.inf, ubg=0.0)
-            if z is None:
-                continue
-            cost, final = (float(v) for v in self.tilt_cost(z, p))
-            if best is None or cost < best[0]:
-                best = (cost, final, z)
-        if np.isfinite(grid_cost) and (best is None or grid_cost < best[0]):
-            z = np.asarray(start)
-            best = (grid_cost, float(self.tilt_cost(z, p)[1]), z)
-        if best is None:
+        cost = lambda z: float(self.tilt_cost(z, p)[0])  # noqa: E731
+        found = [z for z in [self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p,
+                                         lbg=-np.inf, ubg=0.0)] if z is not None]
+        if not found or cost(found[0]) > grid_cost + 1e-9:
+            z = self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p, lbg=-np.inf, ubg=0.0,
+                            warm=False)
+            found += [] if z is None else [z]
+        if np.isfinite(grid_cost):
+            found.append(np.asarray(start))
+        if not found:
             return None
-        cost, final, z = best
+        z = min(found, key=cost)
         self._warm["tilt"] = z
         reach = float(p[5])
         return Candidate("tilt_pour", {"extra_tilt": float(z[0]), "stop_s": reach + STOP_UNIT_S * float(z[1])},
-                         cost, final)
+                         cost(z), float(self.tilt_cost(z, p)[1]))
 
     def stop_candidate(self, p: np.ndarray) -> Candidate:
         """Return upright now: the tilt-pour model with zero stop time."""

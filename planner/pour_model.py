@@ -46,10 +46,8 @@ def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None =
     s = p.smooth_m if smooth is None else smooth
     volume = cup_kg / p.density_kg_m3
     head = fl.head_over_lip(volume, tilt, p.cup_radius_m, p.cup_height_m, p.repose_rad)
-    if p.granular:
-        return fl.beverloo_mass_rate(fl.hinge(head, s), p.density_kg_m3, p.beverloo_c, p.beverloo_k,
-                                     p.grain_diameter_m, s)
-    return fl.weir_mass_rate(head, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, s)
+    return fl.outflow(head, p.granular, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, p.beverloo_c,
+                      p.beverloo_k, p.grain_diameter_m, s)
 
 
 def onset_tilt(p: PourModelParams, cup_kg: Any) -> Any:

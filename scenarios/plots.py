@@ -14,6 +14,12 @@ from planner.primitives import PRIMITIVE_CODES  # noqa: E402
 from scenarios.runner import EpisodeResult  # noqa: E402
 
 
+def _save(fig, path: Path, dpi: int = 110) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
 def _shade_pushing(ax, t: np.ndarray, pushing: np.ndarray, alpha: float, label: str | None = None) -> None:
     """Shade the spans where the person's wrench is above the contact threshold."""
     ax.fill_between(t, 0, 1, where=pushing, transform=ax.get_xaxis_transform(), color="C1", alpha=alpha,
@@ -42,9 +48,7 @@ def plot_amount(res: EpisodeResult, path: Path) -> None:
     ax.set_ylabel("grams")
     ax.set_title(f"{res.scenario.name}: poured amount vs target")
     ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_belief(res: EpisodeResult, path: Path) -> None:
@@ -59,9 +63,7 @@ def plot_belief(res: EpisodeResult, path: Path) -> None:
     ax.set_xlabel("time (s)")
     ax.set_ylabel("beta (g)")
     ax.set_title("belief over the target (column-normalised posterior)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_wrench(res: EpisodeResult, path: Path) -> None:
@@ -83,9 +85,7 @@ def plot_wrench(res: EpisodeResult, path: Path) -> None:
     a2.set_xlabel("time (s)")
     a2.legend(loc="upper left", fontsize=8)
     a1.set_title("person's wrench (shaded: interaction) and the twists")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_primitives(res: EpisodeResult, path: Path) -> None:
@@ -101,9 +101,7 @@ def plot_primitives(res: EpisodeResult, path: Path) -> None:
     a2.set_ylabel("tilt (deg)")
     a2.set_xlabel("time (s)")
     _pour_spans(a2, res)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 PLOTS = {"amount.png": plot_amount, "belief.png": plot_belief, "wrench.png": plot_wrench,
@@ -143,6 +141,4 @@ def plot_flow_curves(path: Path, fills: tuple[float, ...] = (0.75, 0.5, 0.25)) -
     for ax in list(axes.flat)[len(names):]:
         ax.axis("off")
     fig.suptitle(f"unjammed outflow vs tilt, cup r={cup.radius_m * 100:.1f} cm h={cup.height_m * 100:.0f} cm")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, dpi=100)

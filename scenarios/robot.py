@@ -9,7 +9,7 @@ joint states, the raw F/T sample and the scale; never the world's truth.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -68,11 +68,8 @@ class TickInfo:
 
 @dataclass
 class RobotCounters:
-    belief_updates: int = 0
     disturbances: int = 0
     replans: int = 0
-    planner_fallbacks: int = 0
-    actions: dict[str, int] = field(default_factory=dict)
 
 
 class RobotStack:
@@ -109,11 +106,12 @@ class RobotStack:
         self.plan: Plan = hold_plan(0.0)
         self._next_plan_t = 0.0
         self._ur = np.zeros(6)
+        self._slew_step = np.array([cfg.slew_lin] * 3 + [cfg.slew_rot] * 3) * dt
         self._prev_twist = np.zeros(6)
         self._dq_cmd = np.zeros(7)
         self._accel = np.zeros(3)
         self.counters = RobotCounters()
-        self.updates: list[tuple[float, str, float]] = []
+        self.evidence: list[tuple[float, str, float]] = []     # (t, action, poured estimate) of every update
         self._push_action: str | None = None
         self._last_evidence_t = -math.inf
         self._done_since: float | None = None
@@ -155,7 +153,7 @@ class RobotStack:
         return u_plan - firm * (along / n2) * uh
 
     def _slew(self, target: np.ndarray) -> np.ndarray:
-        step = np.array([self.cfg.slew_lin] * 3 + [self.cfg.slew_rot] * 3) * self.dt
+        step = self._slew_step
         self._ur = self._ur + np.clip(target - self._ur, -step, step)
         return self._ur
 
@@ -187,12 +185,10 @@ class RobotStack:
             action = self._evidence(t, event.action)
             if action is not None:
                 self.belief.update(self.obs_model, action, self.observer.poured_g)
-                self.updates.append((t, action, self.observer.poured_g))
+                self.evidence.append((t, action, self.observer.poured_g))
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
-                self.counters.belief_updates += 1
                 self._next_plan_t = t              # new evidence: replan now
-                self.counters.actions[action] = self.counters.actions.get(action, 0) + 1
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
@@ -200,7 +196,7 @@ class RobotStack:
             self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
             obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior())
-            self.plan = self._keep_running(self.planner.plan(self.belief, obs))
+            self.plan = self.planner.plan(self.belief, obs)
             self.counters.replans += 1
         u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
@@ -227,12 +223,6 @@ class RobotStack:
             self._last_evidence_t = t
             return action
         return None
-
-    def _keep_running(self, new: Plan) -> Plan:
-        """A running shake or tap is finished before a replan may replace it by the same primitive anew."""
-        old = self.plan
-        running = old.name in ("shake", "tap") and new.t0 - old.t0 < old.primitive.duration_s
-        return old if running and new.name == old.name else new
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:
         """The robot's own view that the pour is over: it chose to stop, the cup has been upright with no

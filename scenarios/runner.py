@@ -153,7 +153,7 @@ def run_episode(s: Scenario, policy: str | None = None,
             touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM
             if touching:
                 interaction += dt
-            work += abs(float(w @ world.cup_twist())) * dt
+            work += abs(float(w @ rd.cup_twist)) * dt
             trace.add(t_global, k, rd, info, robot, touching)
             if i % 100 == 0:
                 target = person.target_g(t_global - start)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from importlib import metadata
 from typing import Any
 
@@ -69,7 +70,8 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "ft_samples_rejected": robot.wrench_estimator.rejected,
             "scale_dropouts": robot.observer.dropouts,
         },
-        "belief": {"updates": robot.counters.belief_updates, "actions": dict(robot.counters.actions),
+        "belief": {"updates": len(robot.evidence), "actions": dict(Counter(a for _, a, _ in robot.evidence)),
+                   "evidence": [{"t": round(t, 3), "action": a, "poured_g": round(x, 2)} for t, a, x in robot.evidence],
                    "disturbances_flagged_ticks": robot.counters.disturbances,
                    "final_mean_g": round(robot.belief.mean(), 3), "final_p05_g": round(robot.belief.quantile(0.05), 3),
                    "final_p95_g": round(robot.belief.quantile(0.95), 3)},

@@ -96,15 +96,10 @@ def flow_rate(material: Material, cup: CupGeometry, cup_kg: float, tilt_rad: flo
     """(mass rate kg/s, head m, opening m) of an unjammed stream from the flow laws."""
     volume = cup_kg / material.density_kg_m3
     head = float(fl.head_over_lip(volume, tilt_rad, cup.radius_m, cup.height_m, material.repose_rad))
-    if material.granular:
-        opening = max(head, 0.0)
-        rate = float(fl.beverloo_mass_rate(opening, material.density_kg_m3, material.beverloo_c,
-                                           material.beverloo_k, material.grain_diameter_m, smooth))
-    else:
-        opening = max(head, 0.0)
-        rate = float(fl.weir_mass_rate(head, material.density_kg_m3, material.discharge_coeff,
-                                       material.lip_width_m, smooth))
-    return rate, head, opening
+    m = material
+    rate = float(fl.outflow(head, m.granular, m.density_kg_m3, m.discharge_coeff, m.lip_width_m, m.beverloo_c,
+                            m.beverloo_k, m.grain_diameter_m, smooth))
+    return rate, head, max(head, 0.0)
 
 
 def step_pour(state: PourState, material: Material, cup: CupGeometry, tilt_rad: float, dt: float,

@@ -128,6 +128,16 @@ def beverloo_mass_rate(opening_m: Any, bulk_density_kg_m3: float, beverloo_c: fl
     return beverloo_c * bulk_density_kg_m3 * math.sqrt(G) * free * free * ops.sqrt(ops.fmax(free, 0.0))
 
 
+def outflow(head_m: Any, granular: bool, density_kg_m3: float, discharge_coeff: float, lip_width_m: float,
+            beverloo_c: float, beverloo_k: float, grain_diameter_m: float, smooth: float = 0.0) -> Any:
+    """Mass outflow (kg/s) of an unjammed stream for a head over the lip: Beverloo with the head as the
+    opening for granular material, weir flow for liquids. The world and the robot's model both call this."""
+    if granular:
+        return beverloo_mass_rate(hinge(head_m, smooth), density_kg_m3, beverloo_c, beverloo_k, grain_diameter_m,
+                                  smooth)
+    return weir_mass_rate(head_m, density_kg_m3, discharge_coeff, lip_width_m, smooth)
+
+
 def jam_rate(opening_m: Any, grain_diameter_m: float, jam_rate0_per_s: float, jam_scale: float) -> Any:
     """Hazard (1/s) that a flowing granular stream jams.
 

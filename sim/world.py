@@ -55,6 +55,7 @@ class Readout:
     person_wrench: np.ndarray
     flow: FlowSample
     lip_vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    cup_twist: np.ndarray = field(default_factory=lambda: np.zeros(6))   # [v; w] of the cup centre, world axes
 
 
 def cup_tilt(cup_rot: np.ndarray) -> float:
@@ -99,6 +100,8 @@ class World:
         self._prev_center_vel = np.zeros(3)
         self._vel6 = np.zeros(6)
         self._last_flow = FlowSample(0.0, -1.0, 0.0, False, (0.0, 0.0))
+        self._tilt = cup_tilt(self.cup_rotation())
+        self._ft_noise = np.array([self.ft.noise_n] * 3 + [self.ft.noise_nm] * 3)
         self.t = 0.0
         self._fault_ticks = {round(s / self.dt) for s in self.faults.nan_at_s}
         self._spike_ticks = {round(s / self.dt) for s in self.faults.spike_at_s}
@@ -132,20 +135,12 @@ class World:
         self.scale.reset()
         self._set_contents()
 
-    def cup_twist(self) -> np.ndarray:
-        """[v; w] of the cup centre in world axes (where the person's hand is)."""
-        vel = np.zeros(6)
-        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self._center, vel, 0)
-        return np.concatenate([vel[3:], vel[:3]])
-
     # ------------------------------------------------------------------- step
     def step(self, q_ref: np.ndarray, dq_ref: np.ndarray, tau_ff: np.ndarray | None = None) -> Readout:
         m, d = self.model, self.data
-        cup_rot = self.cup_rotation()
-        tilt = cup_tilt(cup_rot)
-        last = self._last_flow
+        last = self._last_flow                  # the person sees the state the last tick left
         seen = Perception(t=self.t, bowl_g=1000.0 * self.pour.bowl_kg, rate_g_s=1000.0 * last.rate_kg_s,
-                          tilt=tilt, jammed=last.jammed, head_m=last.head_m)
+                          tilt=self._tilt, jammed=last.jammed, head_m=last.head_m)
         wrench = self.person.wrench(seen, self.material.granular)
         d.xfrc_applied[self._cup, :] = wrench
         d.ctrl[:7] = q_ref
@@ -157,8 +152,10 @@ class World:
 
         cup_rot = self.cup_rotation()
         tilt = cup_tilt(cup_rot)
+        self._tilt = tilt
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._center, self._vel6, 0)
         center_vel = self._vel6[3:].copy()
+        cup_twist = np.concatenate([center_vel, self._vel6[:3]])
         accel = float(np.linalg.norm(center_vel - self._prev_center_vel) / self.dt)
         self._prev_center_vel = center_vel
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._lip, self._vel6, 0)
@@ -171,7 +168,7 @@ class World:
         self._set_contents()
 
         ft = np.concatenate([d.sensordata[self._f_adr:self._f_adr + 3], d.sensordata[self._t_adr:self._t_adr + 3]])
-        ft = ft + self.ft_bias + self.rng.standard_normal(6) * np.array([self.ft.noise_n] * 3 + [self.ft.noise_nm] * 3)
+        ft = ft + self.ft_bias + self.rng.standard_normal(6) * self._ft_noise
         if self.tick in self._fault_ticks:
             ft[:] = np.nan
         if self.tick in self._spike_ticks:
@@ -179,5 +176,4 @@ class World:
         scale_g = self.scale.read(self.pour.bowl_kg, self.dt)
         return Readout(t=self.t, q=self.q, dq=self.dq, ft=ft, scale_g=scale_g, bowl_g=1000.0 * self.pour.bowl_kg,
                        cup_g=1000.0 * self.pour.cup_kg, spill_g=1000.0 * self.pour.spill_kg,
-                       tilt=tilt, person_wrench=wrench, flow=flow,
-                       lip_vel=lip_vel)
+                       tilt=tilt, person_wrench=wrench, flow=flow, lip_vel=lip_vel, cup_twist=cup_twist)
