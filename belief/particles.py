@@ -1,6 +1,7 @@
 """Weighted-particle belief over the target amount beta (grams), and an exact grid twin.
 
-Both keep log-weights, normalise after every update and expose the same
+The grid keeps log-weights (exact reference); the particles keep linear weights (fast). Both
+normalise after every update and expose the same
 summaries (mean, quantiles, mass in a band, ESS), so either can sit under
 the planner. The particle filter resamples systematically with a small
 jitter when ESS < N/2 and mixes a small share of the prior back in, so a
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from belief.kernels import ExactKernel, SigmoidKernel, kernel_for
 from belief.observation import ObservationModel
 
 
@@ -85,7 +87,13 @@ class _WeightedSet:
 
 
 class ParticleBelief(_WeightedSet):
-    """Particles beta_i on [lo, hi] with log-weights."""
+    """Particles beta_i on [lo, hi] with normalised linear weights (float64).
+
+    Linear weights need one product and one sum per update instead of a log-sum-exp; they stay
+    normalised after every update, so the largest is >= 1/N and the floor of the observation model keeps
+    the sum positive. An update whose weights would not sum to a positive finite number (a model that
+    returns NaN or all zeros) is rejected and counted in ``rejected_updates``; the weights are unchanged.
+    """
 
     def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01,
                  prior_mix: float = 0.01) -> None:
@@ -95,30 +103,85 @@ class ParticleBelief(_WeightedSet):
         self.rng = rng
         self.jitter_rel = jitter_rel
         self.prior_mix = prior_mix
-        self.beta = rng.uniform(lo, hi, n)
-        self.logw = np.full(n, -np.log(n))
+        self._set_particles(rng.uniform(lo, hi, n))
         self.resamples = 0
+        self.rejected_updates = 0
+        self._kernels: dict[int, tuple[ObservationModel, ExactKernel | SigmoidKernel]] = {}
+        self._spare = np.empty(n)
+
+    def _set_particles(self, beta: np.ndarray) -> None:
+        self.beta = beta
+        self.inv_beta = (1.0 / beta).astype(np.float32)
+        self._w = np.full(self.n, 1.0)   # unnormalised; the normalised weights are _w / _total
+        self._total = float(self.n)
+        self._ess = float(self.n)
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self._w * (1.0 / self._total)
+
+    @property
+    def logw(self) -> np.ndarray:
+        with np.errstate(divide="ignore"):
+            return np.log(self.weights)
+
+    @logw.setter
+    def logw(self, value: np.ndarray) -> None:
+        w = np.exp(np.asarray(value, float) - np.max(value))
+        self._w, self._total = w, float(w.sum())
+        self._ess = self._total ** 2 / float(np.dot(w, w))
+
+    @property
+    def ess(self) -> float:
+        return self._ess
+
+    def _kernel(self, model: ObservationModel) -> ExactKernel | SigmoidKernel:
+        hit = self._kernels.get(id(model))
+        if hit is None or hit[0] is not model:
+            hit = (model, kernel_for(model, self.n))
+            self._kernels[id(model)] = hit
+        return hit[1]
 
     def update(self, model: ObservationModel, action: str, x_e: float) -> None:
-        """Bayes: w_i <- w_i P(action | beta_i, x_e); 'none' leaves the weights bit-identical."""
+        """Bayes: w_i <- w_i P(action | beta_i, x_e); 'none' leaves the weights bit-identical.
+
+        The weights are kept unnormalised with their sum (ESS = (sum w)^2 / sum w^2), and rescaled
+        only when the sum leaves [1e-100, 1e100], which saves a pass over the particles per update.
+        """
         if action == "none":
             return
-        lik = model.likelihood(action, self.beta, x_e)
-        self.logw = _normalise_log(self.logw + np.log(np.maximum(lik, 1e-300)))
-        if self.ess < 0.5 * self.n:
+        lik = self._kernel(model)(action, self.inv_beta, self.beta, x_e)
+        new = self._spare
+        new[:] = lik  # float32 kernels: one cast, then a float64 product (cheaper than a mixed product)
+        new *= self._w
+        total = float(new.sum())
+        if not (0.0 < total < np.inf):
+            self.rejected_updates += 1
+            return
+        if not (1e-100 < total < 1e100):   # keeps sum w^2 representable too
+            new /= total                    # not * (1 / total): that overflows for a denormal sum
+            total = 1.0
+        self._spare, self._w, self._total = self._w, new, total
+        self._ess = total * total / float(np.dot(new, new))
+        if self._ess < 0.5 * self.n:
             self.resample()
 
     def resample(self) -> None:
-        """Systematic resampling, jitter (roughening), and a small share drawn fresh from the prior."""
-        w = self.weights
-        positions = (self.rng.random() + np.arange(self.n)) / self.n
-        idx = np.minimum(np.searchsorted(np.cumsum(w), positions), self.n - 1)
-        beta = self.beta[idx]
-        beta = beta + self.jitter_rel * (self.hi - self.lo) * 0.1 * self.rng.standard_normal(self.n)
+        """Systematic resampling, jitter (roughening), and a small share drawn fresh from the prior.
+
+        Systematic resampling in O(N): particle i is copied once for every position (u + j) / N that
+        falls in its slice of the cumulative weights, i.e. floor(N C_i - u) - floor(N C_(i-1) - u) times.
+        """
+        cdf = np.cumsum(self._w)
+        cdf *= self.n / cdf[-1]
+        marks = np.floor(cdf - self.rng.random())
+        counts = np.diff(marks, prepend=-1.0).astype(np.intp)
+        counts[-1] += self.n - counts.sum()           # rounding at the very end of the cdf
+        beta = np.repeat(self.beta, counts)
+        beta += self.jitter_rel * (self.hi - self.lo) * 0.1 * self.rng.standard_normal(self.n)
         fresh = self.rng.random(self.n) < self.prior_mix
         beta[fresh] = self.rng.uniform(self.lo, self.hi, int(fresh.sum()))
-        self.beta = np.clip(beta, self.lo, self.hi)
-        self.logw = np.full(self.n, -np.log(self.n))
+        self._set_particles(np.clip(beta, self.lo, self.hi, out=beta))
         self.resamples += 1
 
 
@@ -132,9 +195,13 @@ class GridBelief(_WeightedSet):
         self.beta = np.linspace(lo, hi, n)
         self.logw = np.full(n, -np.log(n))
         self.resamples = 0
+        self.rejected_updates = 0
 
     def update(self, model: ObservationModel, action: str, x_e: float) -> None:
         if action == "none":
             return
         lik = model.likelihood(action, self.beta, x_e)
+        if not np.all(np.isfinite(lik)) or not np.any(lik > 0):
+            self.rejected_updates += 1
+            return
         self.logw = _normalise_log(self.logw + np.log(np.maximum(lik, 1e-300)))

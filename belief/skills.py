@@ -2,7 +2,7 @@
 
 Evidence: classified actions (a shake push raises "shake", a tap raises "tap",
 more/less raise "pour", stop raises "stop") and the material response (a
-stalled flow while tilted raises shake and tap). Counts decay with a time
+stalled flow while tilted raises shake and tap alike). Counts decay with a time
 constant so old evidence fades; the posterior is the normalised
 Dirichlet mean.
 """
@@ -37,11 +37,12 @@ class SkillBelief:
             self.shake_hz = 0.8 * self.shake_hz + 0.2 * frequency_hz
             self.shake_amplitude = 0.8 * self.shake_amplitude + 0.2 * amplitude
 
-    def observe_stall(self, dt: float, weight: float = 0.5) -> None:
-        """The flow stalled while tilted: shaking or tapping becomes more plausible."""
+    def observe_stall(self, dt: float, rate_per_s: float = 0.5) -> None:
+        """The flow stalled while tilted for ``dt`` seconds: an un-jamming skill becomes more plausible
+        than pouring on. The stall does not say which one (shake and tap rise alike); the person does."""
         self._decay(dt)
-        self.counts[SKILLS.index("shake")] += weight
-        self.counts[SKILLS.index("tap")] += 0.5 * weight
+        self.counts[SKILLS.index("shake")] += rate_per_s * dt
+        self.counts[SKILLS.index("tap")] += rate_per_s * dt
 
     def _decay(self, dt: float) -> None:
         base = np.array(self.prior, float)

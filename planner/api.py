@@ -3,7 +3,7 @@
 The planner picks the primitive with the lowest expected cost under the belief:
 tilt-pour (NLP over extra tilt past the onset and stop time) or stop while the stream
 flows; shake or tap (NLPs over their parameters) when the stream has stalled
-while tilted. The skill posterior enters as a prior: ``cost - w log p(skill)``.
+while tilted. The skill posterior picks among the un-jamming skills: ``cost (p_max / p)^w``.
 If a solve fails, the last good plan is kept (or stop, if there is none).
 """
 
@@ -63,10 +63,13 @@ class PlannerStats:
     chosen: dict[str, int] = field(default_factory=dict)
 
 
+UNJAM_SKILLS = ("shake", "tap")
+
+
 class Planner:
     """Receding-horizon choice of primitive and parameters."""
 
-    def __init__(self, model: PourModelParams, params: MPCParams | None = None, skill_weight: float = 0.01) -> None:
+    def __init__(self, model: PourModelParams, params: MPCParams | None = None, skill_weight: float = 0.3) -> None:
         self.model = model
         self.mpc = PourMPC(model, params)
         self.skill_weight = skill_weight
@@ -98,8 +101,7 @@ class Planner:
             candidates += self.mpc.plan_unjam(c_stall, c_go)
         else:
             candidates.append(tilt)
-        prior = obs.skill_prior or {}
-        best = min(candidates, key=lambda c: c.cost + self._skill_bias(c.name, prior))
+        best = self._choose(candidates, obs.skill_prior or {})
         self.stats.chosen[best.name] = self.stats.chosen.get(best.name, 0) + 1
         if self._still_running(best.name, obs.t):
             return self.last            # a shake or tap is finished before it may start anew
@@ -112,11 +114,21 @@ class Planner:
         return (last is not None and last.name == name and name in ("shake", "tap")
                 and t - last.t0 < last.primitive.duration_s)
 
-    def _skill_bias(self, name: str, prior: dict[str, float]) -> float:
-        """-w log p(skill) for the un-jamming skills; pour-or-stop is the goal belief's call alone."""
-        if name not in ("shake", "tap"):
-            return 0.0
-        return -self.skill_weight * math.log(max(prior.get(name, 0.25), 1e-6))
+    def _choose(self, candidates: list[Candidate], prior: dict[str, float]) -> Candidate:
+        """Lowest expected cost; among the un-jamming skills the skill posterior breaks ties.
+
+        Whether to un-jam at all (against stop) is the goal belief's call: raw expected cost. Which
+        un-jamming skill: cost x (p_max / p(skill))^w, so the skill the person showed wins unless
+        another is clearly better by the model (w = 0 ignores the skill posterior).
+        """
+        unjam = [c for c in candidates if c.name in UNJAM_SKILLS]
+        others = [c for c in candidates if c.name not in UNJAM_SKILLS]
+        if unjam:
+            p = {c.name: max(prior.get(c.name, 0.25), 1e-6) for c in unjam}
+            p_max = max(p.values())
+            pick = min(unjam, key=lambda c: c.cost * (p_max / p[c.name]) ** self.skill_weight)
+            others.append(pick)
+        return min(others, key=lambda c: c.cost)
 
     def _primitive(self, c: Candidate) -> Any:
         if c.name == "tilt_pour" and c.params["stop_s"] > 0.05:

@@ -94,17 +94,24 @@ def _bench_pink(model, home: np.ndarray, steps: int) -> dict:
 
 
 def bench_belief(steps: int) -> list[dict]:
+    """One Bayes update (kernel + product + normalise + ESS, resampling included when ESS < N/2) cycling
+    more/less/resume at 100-150 g poured; the exact grid (float64, log domain) at 2001 points for scale."""
+    from belief.kernels import kernel_for
     from belief.observation import SigmoidGapModel
-    from belief.particles import ParticleBelief
+    from belief.particles import GridBelief, ParticleBelief
 
     model = SigmoidGapModel()
+    actions = ("more", "less", "resume")
     rows = []
     for n in (100, 1000, 10_000, 100_000, 1_000_000):
         b = ParticleBelief(50.0, 350.0, n, np.random.default_rng(0))
-        actions = ("more", "less", "resume")
         k = max(20, min(steps, 2_000_000 // n))
-        rows.append(_stats(f"belief_update_{n}", _time(lambda i: b.update(model, actions[i % 3], 100.0 + i % 50), k,
-                                                      warmup=5), particles=n))
+        times = _time(lambda i: b.update(model, actions[i % 3], 100.0 + i % 50), k, warmup=5)
+        rows.append(_stats(f"belief_update_{n}", times, particles=n, resamples=b.resamples,
+                           kernel=type(kernel_for(model, 1)).__name__))
+    g = GridBelief(50.0, 350.0, 2001)
+    rows.append(_stats("grid_update_2001", _time(lambda i: g.update(model, actions[i % 3], 100.0 + i % 50),
+                                                 min(steps, 2000)), particles=2001, kernel="exact float64"))
     return rows
 
 

@@ -98,8 +98,16 @@ def plot_primitives(res: EpisodeResult, path: Path) -> None:
     a1.set_yticks(range(len(names)), names)
     a1.set_title("primitive timeline and cup tilt")
     a2.plot(t, np.degrees(tr.column("tilt_rad")), color="C0", lw=1)
+    _shade_pushing(a2, t, tr.column("person_pushing") > 0.5, 0.25, "person pushing")
+    for i, ep in enumerate(res.extra.get("stalls", [])):
+        end = ep.end_s if ep.end_s is not None else float(t[-1])
+        a2.axvspan(ep.start_s, end, color="C3", alpha=0.2, lw=0, label="stream jammed" if i == 0 else None)
+        if ep.robot_first is not None and ep.robot_first_s > 0.05:
+            a2.annotate(f"robot: {ep.robot_first}", (ep.start_s + ep.robot_first_s, 0.92), fontsize=7,
+                        xycoords=("data", "axes fraction"), color="C3")
     a2.set_ylabel("tilt (deg)")
     a2.set_xlabel("time (s)")
+    a2.legend(loc="lower right", fontsize=7)
     _pour_spans(a2, res)
     _save(fig, path)
 

@@ -39,6 +39,9 @@ class RobotConfig:
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
+    skill_prior_shake: float = 0.5        # prior pseudo-counts of the un-jamming skills
+    skill_prior_tap: float = 0.5
+    skill_weight: float = 0.3             # exponent w of (p_max / p(skill))^w among the un-jamming skills
     cup_empty_kg: float = 0.15
     cup_com_in_cup: tuple[float, float, float] = (0.0, 0.0, -0.033)
     hold_gain_lin: float = 2.0            # 1/s, pull of the lip back to its pour point
@@ -94,9 +97,9 @@ class RobotStack:
         else:
             self.belief = ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng)
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
-        self.skills = SkillBelief()
+        self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
-        self.planner = Planner(pour_model, MPCParams(solver=cfg.solver)) if cfg.policy == "belief_mpc" else None
+        self.planner = Planner(pour_model, MPCParams(solver=cfg.solver), cfg.skill_weight) if cfg.policy == "belief_mpc" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()

@@ -18,6 +18,7 @@ from control.robot_model import ToolMount, panda_urdf_path
 from planner.pour_model import PourModelParams
 from scenarios.robot import RobotConfig, RobotStack
 from scenarios.schema import Scenario
+from scenarios.stalls import StallRecorder
 from scenarios.trace import Trace
 from sim.cup import CupGeometry
 from sim.materials import BUILTIN, Material, material
@@ -100,7 +101,8 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
     r = s["robot"]
     cfg = RobotConfig(policy=policy or r["policy"], prior_min_g=r["prior_min_g"], prior_max_g=r["prior_max_g"],
                       particles=r["particles"], belief=r["belief"], observation=r["observation"],
-                      mpc_hz=r["mpc_hz"], solver=r["solver"],
+                      mpc_hz=r["mpc_hz"], solver=r["solver"], skill_prior_shake=r["skill_prior_shake"],
+                      skill_prior_tap=r["skill_prior_tap"], skill_weight=r["skill_weight"],
                       qp_backend=r["qp_backend"], cup_empty_kg=cup.empty_mass_kg,
                       cup_com_in_cup=(0.0, 0.0, -0.3 * cup.height_m))
     mount = ToolMount(rotation=layout.mount_rotation, lip_in_cup=cup.lip_in_cup())
@@ -134,6 +136,7 @@ def run_episode(s: Scenario, policy: str | None = None,
     wall0 = time.perf_counter()
     q_ref, dq_ref, tau_ff = world.q, np.zeros(7), np.zeros(7)
     t_global = 0.0
+    stalls = StallRecorder()
     for k in range(pours_n):
         if k > 0:
             world.refill(fill)
@@ -155,6 +158,7 @@ def run_episode(s: Scenario, policy: str | None = None,
                 interaction += dt
             work += abs(float(w @ rd.cup_twist)) * dt
             trace.add(t_global, k, rd, info, robot, touching)
+            stalls.tick(t_global, k, world.pour.jammed, robot.plan.name, person.mode)
             if i % 100 == 0:
                 target = person.target_g(t_global - start)
                 mass_t.append(t_global)
@@ -175,7 +179,7 @@ def run_episode(s: Scenario, policy: str | None = None,
                                   convergence_s=None if conv is None else conv - start, finished=finished))
     return EpisodeResult(scenario=s, pours=results, trace=trace, belief_times=np.array(b_times),
                          belief_hist=np.array(b_hist), belief_edges=edges, robot=robot, world=world,
-                         wall_s=time.perf_counter() - wall0)
+                         wall_s=time.perf_counter() - wall0, extra={"stalls": stalls.episodes})
 
 
 def _histogram(belief, edges: np.ndarray) -> np.ndarray:

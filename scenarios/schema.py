@@ -74,6 +74,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),
         "qp_backend": Key(str, "osqp", choices=("osqp", "daqp", "proxqp")),
+        "skill_prior_shake": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the shake skill"),
+        "skill_prior_tap": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the tap skill"),
+        "skill_weight": Key(_NUM, 0.3, 0.0, 5.0, doc="exponent w: an un-jamming skill's cost is scaled by "
+                                                   "(p_max / p(skill))^w"),
     },
     "session": {
         "pours": Key(int, 1, 1, 20, doc="pours by the same person, belief carried over, cup refilled"),

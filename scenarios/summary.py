@@ -77,6 +77,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
                    "final_p95_g": round(robot.belief.quantile(0.95), 3)},
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
+        "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],
         "realtime_factor": round(sim_s / res.wall_s, 3) if res.wall_s > 0 else None,
         "wall_s": round(res.wall_s, 3),
         "version": version(),

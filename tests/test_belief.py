@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from belief.actions import ClassifierParams, PushClassifier
+from belief.kernels import ExactKernel, kernel_for, sigmoid_kernel_applies
 from belief.observation import BoltzmannGapModel, SigmoidGapModel
 from belief.particles import GridBelief, ParticleBelief
 
@@ -48,24 +51,82 @@ def test_no_push_leaves_weights_bit_identical(rng):
     model = SigmoidGapModel()
     pf = ParticleBelief(50.0, 350.0, 500, rng)
     pf.update(model, "more", 20.0)
-    before_w, before_b = pf.logw.copy(), pf.beta.copy()
+    before_w, before_b = pf.weights.copy(), pf.beta.copy()
     for x in (0.0, 50.0, 149.9, 1e6):
         pf.update(model, "none", x)
-    assert np.array_equal(pf.logw, before_w) and np.array_equal(pf.beta, before_b)
+    assert np.array_equal(pf.weights, before_w) and np.array_equal(pf.beta, before_b)
 
 
-@pytest.mark.parametrize("seed", range(5))
-def test_weights_stay_finite_and_normalised_under_extreme_sequences(seed):
-    r = np.random.default_rng(seed)
-    model = SigmoidGapModel(slope=500.0, stop_slope=2000.0, noise=1e-12)
-    pf = ParticleBelief(50.0, 350.0, 300, r)
-    for _ in range(400):
-        a = r.choice(["more", "less", "stop", "resume", "shake", "tap", "none"])
-        pf.update(model, str(a), float(r.uniform(-100, 1000)))
-        w = pf.weights
-        assert np.all(np.isfinite(pf.logw)) and np.all(w >= 0)
-        assert abs(w.sum() - 1.0) < 1e-9
-        assert np.all((pf.beta >= 50.0) & (pf.beta <= 350.0))
+ACTIONS = ("more", "less", "stop", "resume", "shake", "tap", "none")
+_models = st.one_of(
+    st.builds(SigmoidGapModel, slope=st.floats(0.5, 2000.0), stop_slope=st.floats(0.5, 5000.0),
+              more_offset=st.floats(-0.5, 1.0), stop_offset=st.floats(-0.5, 0.5), noise=st.floats(1e-15, 0.9)),
+    st.builds(BoltzmannGapModel, rationality=st.floats(0.1, 3000.0), noise=st.floats(1e-15, 0.9)),
+)
+_sequences = st.lists(st.tuples(st.sampled_from(ACTIONS), st.floats(-1e3, 1e5)), min_size=1, max_size=300)
+
+
+def _assert_valid(b) -> None:
+    w = b.weights
+    assert np.all(np.isfinite(w)) and np.all(w >= 0)
+    assert abs(w.sum() - 1.0) < 1e-9
+    assert np.all((b.beta >= b.lo) & (b.beta <= b.hi))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(model=_models, sequence=_sequences, n=st.integers(1, 400), seed=st.integers(0, 2**31))
+def test_weights_stay_finite_and_normalised_under_generated_sequences(model, sequence, n, seed):
+    """Any model in a wide parameter box, any action sequence, any amount poured (even negative or huge)."""
+    pf = ParticleBelief(50.0, 350.0, n, np.random.default_rng(seed))
+    grid = GridBelief(50.0, 350.0, 301)
+    for action, x in sequence:
+        pf.update(model, action, x)
+        grid.update(model, action, x)
+        _assert_valid(pf)
+        _assert_valid(grid)
+
+
+class _BrokenModel:
+    """Returns NaN, zeros, huge and denormal likelihoods in turn: updates that cannot be normalised."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def likelihood(self, action, beta, x_e):
+        self.calls += 1
+        return [np.full_like(beta, np.nan), np.zeros_like(beta), np.full_like(beta, 1e308) * 10,
+                np.full_like(beta, 5e-324)][self.calls % 4]
+
+
+def test_updates_that_cannot_be_normalised_are_rejected_and_counted(rng):
+    pf = ParticleBelief(50.0, 350.0, 200, rng)
+    before = pf.weights.copy()
+    broken = _BrokenModel()
+    with np.errstate(over="ignore"):
+        for _ in range(8):
+            pf.update(broken, "more", 100.0)
+            _assert_valid(pf)
+    assert pf.rejected_updates >= 6  # NaN, zero and inf sums (denormal ones normalise)
+    assert np.all(np.isfinite(pf.weights)) and not np.array_equal(before, np.zeros_like(before))
+
+
+@pytest.mark.parametrize("action", ["more", "less", "stop", "resume", "shake", "tap"])
+def test_fast_sigmoid_kernel_matches_the_model(action):
+    """The float32 kernel against the model's float64 formula over every gap from far below to far past."""
+    model = SigmoidGapModel()
+    assert sigmoid_kernel_applies(model)
+    beta = np.geomspace(1.0, 5000.0, 20000)
+    kernel = kernel_for(model, beta.size)
+    for x in (-5.0, 0.0, 0.3, 30.0, 100.0, 149.0, 200.0, 500.0, 3000.0, 1e5):
+        got = kernel(action, (1.0 / beta).astype(np.float32), beta, x)
+        np.testing.assert_allclose(got, model.likelihood(action, beta, x), rtol=2e-5)
+
+
+def test_kernel_falls_back_to_the_exact_formula_outside_its_range():
+    assert not sigmoid_kernel_applies(SigmoidGapModel(slope=500.0, stop_slope=2000.0))
+    assert not sigmoid_kernel_applies(SigmoidGapModel(noise=1e-9))
+    assert not sigmoid_kernel_applies(BoltzmannGapModel())
+    assert isinstance(kernel_for(BoltzmannGapModel(), 10), ExactKernel)
 
 
 def test_likelihood_never_zero_and_unknown_action_is_an_error():
@@ -176,3 +237,28 @@ def test_bump_is_flagged_and_leaves_the_belief_untouched(rng):
             pf.update(SigmoidGapModel(), e.action, 100.0)
     assert flagged
     assert np.array_equal(pf.logw, before)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_linear_time_systematic_resampling_matches_the_searchsorted_definition(seed):
+    r = np.random.default_rng(seed)
+    pf = ParticleBelief(50.0, 350.0, 1000, r, jitter_rel=0.0, prior_mix=0.0)
+    pf.logw = np.log(r.random(1000) ** 8 + 1e-300)
+    w, beta = pf.weights.copy(), pf.beta.copy()
+    state = r.bit_generator.state
+    u = r.random()
+    reference = beta[np.minimum(np.searchsorted(np.cumsum(w), (u + np.arange(1000)) / 1000), 999)]
+    r.bit_generator.state = state
+    pf.resample()
+    np.testing.assert_array_equal(np.sort(pf.beta), np.sort(reference))
+
+
+def test_long_contradictory_sequences_keep_weights_valid():
+    """Thousands of updates without a resample in between drive raw weights to 1e-300: rescaling keeps
+    the sums representable (the benchmark's cycle once divided by a zero sum of squares)."""
+    pf = ParticleBelief(50.0, 350.0, 1000, np.random.default_rng(0))
+    pf.resample = lambda: None                 # never resample: the hardest case for the weights
+    for i in range(3000):
+        pf.update(SigmoidGapModel(), ("more", "less", "resume")[i % 3], 100.0 + i % 50)
+    _assert_valid(pf)
+    assert pf.ess >= 1.0

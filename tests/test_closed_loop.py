@@ -90,3 +90,20 @@ def test_passive_person_narrow_prior_pours_within_two_percent():
     assert out["interaction_s"] == 0.0
     assert out["rel_error"] <= 0.02, out["poured_g"]
     assert out["pours"][0]["finished"]
+
+
+def test_robot_learns_to_shake_from_a_person_who_shakes():
+    """Shipped scenario: the robot's prior favours tapping and taps do not free this rice. On the first
+    stall the robot taps and the person shakes; on a later stall the robot shakes before the person."""
+    from pathlib import Path
+
+    res = run_episode(load(Path(__file__).resolve().parents[1] / "scenarios" / "rice_shaker_person.toml"))
+    stalls = [e for e in res.extra["stalls"] if e.robot_first_s is None or e.robot_first_s > 0.05]
+    assert len(stalls) >= 2
+    first = stalls[0]
+    assert first.robot_first == "tap" and first.person_shake_s is not None
+    assert first.person_shake_s < (first.end_s - first.start_s)      # the person's shake came before it freed
+    later = stalls[1:]
+    assert any(e.robot_before_person for e in later)
+    assert all(e.robot_first != "tap" for e in later)
+    assert abs(summarise(res)["rel_error"]) <= 0.05
