@@ -125,11 +125,13 @@ def write_plots(res: EpisodeResult, out: Path) -> list[str]:
 
 
 def plot_flow_curves(path: Path, fills: tuple[float, ...] = (0.75, 0.5, 0.25)) -> None:
-    """Outflow vs tilt for every built-in material at several fill levels (share of the cup volume)."""
+    """Outflow vs tilt for every built-in material at several fill levels (share of the cup volume):
+    solid with the exact tilted-cylinder head, dashed with the side-wall closed form (the robot's model)."""
     from sim.cup import CupGeometry, flow_rate
     from sim.materials import BUILTIN
 
-    cup = CupGeometry()
+    cup = CupGeometry(head_model="exact")
+    side_wall = CupGeometry(head_model="side_wall")
     names = sorted(BUILTIN)
     cols = 4
     rows = (len(names) + cols - 1) // cols
@@ -140,7 +142,9 @@ def plot_flow_curves(path: Path, fills: tuple[float, ...] = (0.75, 0.5, 0.25)) -
         for share in fills:
             kg = share * cup.volume_m3 * m.density_kg_m3
             rate = [1000.0 * flow_rate(m, cup, kg, t)[0] for t in tilts]
-            ax.plot(np.degrees(tilts), rate, label=f"{1000 * kg:.0f} g ({share:.0%} full)")
+            line, = ax.plot(np.degrees(tilts), rate, label=f"{1000 * kg:.0f} g ({share:.0%} full)")
+            approx = [1000.0 * flow_rate(m, side_wall, kg, t)[0] for t in tilts]
+            ax.plot(np.degrees(tilts), approx, ls="--", lw=0.8, color=line.get_color())
         ax.set_title(f"{name} ({m.kind})")
         ax.set_xlabel("tilt (deg)")
         ax.set_ylabel("outflow (g/s)")
@@ -148,5 +152,6 @@ def plot_flow_curves(path: Path, fills: tuple[float, ...] = (0.75, 0.5, 0.25)) -
         ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(names):]:
         ax.axis("off")
-    fig.suptitle(f"unjammed outflow vs tilt, cup r={cup.radius_m * 100:.1f} cm h={cup.height_m * 100:.0f} cm")
+    fig.suptitle(f"unjammed outflow vs tilt, cup r={cup.radius_m * 100:.1f} cm h={cup.height_m * 100:.0f} cm "
+                 "(solid: exact tilted cylinder, dashed: side-wall closed form)")
     _save(fig, path, dpi=100)

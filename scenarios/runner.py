@@ -90,7 +90,8 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
     seed = s[""]["seed"]
     world_rng, robot_rng = (np.random.default_rng(x) for x in np.random.SeedSequence(seed).spawn(2))
     c = s["cup"]
-    cup = CupGeometry(radius_m=c["radius_m"], height_m=c["height_m"], empty_mass_kg=c["empty_mass_kg"])
+    cup = CupGeometry(radius_m=c["radius_m"], height_m=c["height_m"], empty_mass_kg=c["empty_mass_kg"],
+                      head_model=c["head_model"])
     layout = SceneLayout(cup=cup)
     urdf = panda_urdf_path()
     person = Person(person_params(s), TIMESTEP_S, world_rng)

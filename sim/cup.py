@@ -15,6 +15,7 @@ import numpy as np
 
 from sim import flow_laws as fl
 from sim.materials import Material
+from sim.tilted_cylinder import head_table
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,7 @@ class CupGeometry:
     radius_m: float = 0.045
     height_m: float = 0.11
     empty_mass_kg: float = 0.15
+    head_model: str = "side_wall"   # side_wall: flow_laws.head_over_lip | exact: sim.tilted_cylinder
 
     @property
     def volume_m3(self) -> float:
@@ -93,9 +95,13 @@ class PourState:
 
 def flow_rate(material: Material, cup: CupGeometry, cup_kg: float, tilt_rad: float,
               smooth: float = 0.0) -> tuple[float, float, float]:
-    """(mass rate kg/s, head m, opening m) of an unjammed stream from the flow laws."""
+    """(mass rate kg/s, head m, opening m) of an unjammed stream from the flow laws. The head is the
+    side-wall closed form (the robot's model too) or the exact tilted cylinder (``cup.head_model``)."""
     volume = cup_kg / material.density_kg_m3
-    head = float(fl.head_over_lip(volume, tilt_rad, cup.radius_m, cup.height_m, material.repose_rad))
+    if cup.head_model == "exact":
+        head = head_table(cup.radius_m, cup.height_m)(volume, tilt_rad, material.repose_rad)
+    else:
+        head = float(fl.head_over_lip(volume, tilt_rad, cup.radius_m, cup.height_m, material.repose_rad))
     m = material
     rate = float(fl.outflow(head, m.granular, m.density_kg_m3, m.discharge_coeff, m.lip_width_m, m.beverloo_c,
                             m.beverloo_k, m.grain_diameter_m, smooth))

@@ -107,3 +107,39 @@ def test_robot_learns_to_shake_from_a_person_who_shakes():
     assert any(e.robot_before_person for e in later)
     assert all(e.robot_first != "tap" for e in later)
     assert abs(summarise(res)["rel_error"]) <= 0.05
+
+
+def test_ft_sensor_reads_the_removed_weight_while_uh_stays_zero():
+    """Push-free pour: the wrist sensor's force (bias removed, world frame, averaged at rest before and
+    after) changes by the weight of what left the cup, to 1 %, while the admittance output stays zero."""
+    from sim.flow_laws import G
+
+    s = (load(default_scenario_path()).replace("", duration_s=30.0).replace("person", model="passive")
+         .replace("robot", prior_min_g=100.0, prior_max_g=110.0))
+    world, robot, _ = build(s)
+    site = world.model.site("ft_sensor").id
+
+    def vertical_force(rd) -> float:
+        return float((world.data.site_xmat[site].reshape(3, 3) @ (rd.ft[:3] - world.ft_bias[:3]))[2])
+
+    q_ref, dq_ref, tau_ff = world.q, np.zeros(7), np.zeros(7)
+    before = [vertical_force(world.step(q_ref, dq_ref, tau_ff)) for _ in range(1000)][-600:]  # at rest
+    cup0 = world.pour.cup_kg
+    after, finished_at = [], None
+    for _ in range(30000):
+        rd = world.step(q_ref, dq_ref, tau_ff)
+        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+        q_ref, dq_ref, tau_ff = robot.q_ref, info.dq_cmd, info.tau_ff
+        assert not np.any(info.uh)
+        if finished_at is None and robot.pour_finished(rd.t, 1.5):
+            finished_at = rd.t
+        if finished_at is not None and rd.t > finished_at + 0.9:
+            assert np.linalg.norm(rd.dq) < 0.02           # resting upright
+            after.append(vertical_force(rd))
+            if len(after) == 600:
+                break
+    world.pour.land_all()
+    removed_n = (cup0 - world.pour.cup_kg) * G
+    assert removed_n > 0.5 and len(after) == 600         # about 100 g left the cup
+    change = np.mean(before) - np.mean(after)
+    assert abs(change - removed_n) <= 0.01 * removed_n, (change, removed_n)
