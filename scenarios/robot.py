@@ -20,6 +20,7 @@ from belief.particles import GridBelief, ParticleBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.robot_model import RobotModel, ToolMount, tilt_angle
+from control.tracking import TrackingLog
 from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
@@ -114,6 +115,7 @@ class RobotStack:
         self._dq_cmd = np.zeros(7)
         self._accel = np.zeros(3)
         self.counters = RobotCounters()
+        self.tracking = TrackingLog()
         self.evidence: list[tuple[float, str, float]] = []     # (t, action, poured estimate) of every update
         self._push_action: str | None = None
         self._last_evidence_t = -math.inf
@@ -172,6 +174,7 @@ class RobotStack:
         tilt = tilt_angle(kin.cup_rot)
         self.observer.update(scale_g, tilt, self.dt)
         twist_meas = kin.jacobian @ dq
+        self.tracking.measured(twist_meas)
         a_raw = (twist_meas[:3] - self._prev_twist[:3]) / self.dt
         self._accel += 0.05 * (a_raw - self._accel)
         self._prev_twist = twist_meas
@@ -204,6 +207,7 @@ class RobotStack:
         u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         res = self.qp.solve(q, kin.jacobian, ur + uh, self.dt)
+        self.tracking.commanded(ur + uh, kin.jacobian @ res.dq, free=not np.any(uh) and not res.fallback)
         band = self.cfg.tracking_band_rad
         self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)
         tau_ff = self.model.feedforward_torque(q, (res.dq - self._dq_cmd) / self.dt)

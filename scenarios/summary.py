@@ -78,6 +78,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
         "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],
+        "tracking_free_motion": robot.tracking.summary(),
         "realtime_factor": round(sim_s / res.wall_s, 3) if res.wall_s > 0 else None,
         "wall_s": round(res.wall_s, 3),
         "version": version(),

@@ -143,3 +143,11 @@ def test_ft_sensor_reads_the_removed_weight_while_uh_stays_zero():
     assert removed_n > 0.5 and len(after) == 600         # about 100 g left the cup
     change = np.mean(before) - np.mean(after)
     assert abs(change - removed_n) <= 0.01 * removed_n, (change, removed_n)
+
+
+def test_free_motion_twist_tracking_is_reported_and_tight(default_runs):
+    """Measured on MuJoCo joint velocities: the servo realises the QP's twist to within 10 % RMS."""
+    tr = default_runs[0]["tracking_free_motion"]
+    assert tr["ticks"] > 5000
+    assert tr["servo_lin_rms"] < 0.1 * tr["cmd_lin_rms"] and tr["servo_ang_rms"] < 0.1 * tr["cmd_ang_rms"]
+    assert tr["qp_ang_rms"] < 0.1 * tr["cmd_ang_rms"]
