@@ -15,40 +15,31 @@ import numpy as np
 
 @dataclass
 class TrackingLog:
-    qp_lin: list[float] = field(default_factory=list)
-    qp_ang: list[float] = field(default_factory=list)
-    servo_lin: list[float] = field(default_factory=list)
-    servo_ang: list[float] = field(default_factory=list)
-    cmd_lin: list[float] = field(default_factory=list)
-    cmd_ang: list[float] = field(default_factory=list)
+    """Raw 6-vectors per free-motion tick; norms and statistics only when asked (not in the 1 kHz tick)."""
+
+    qp_gap: list[np.ndarray] = field(default_factory=list)
+    servo_gap: list[np.ndarray] = field(default_factory=list)
+    asked: list[np.ndarray] = field(default_factory=list)
     _pending: np.ndarray | None = None
 
     def measured(self, twist_meas: np.ndarray) -> None:
         """The twist the joints produced this tick (closes last tick's servo gap)."""
         if self._pending is not None:
-            e = twist_meas - self._pending
-            self.servo_lin.append(float(np.linalg.norm(e[:3])))
-            self.servo_ang.append(float(np.linalg.norm(e[3:])))
+            self.servo_gap.append(twist_meas - self._pending)
         self._pending = None
 
-    def commanded(self, asked: np.ndarray, realised_cmd: np.ndarray, free: bool) -> None:
-        """``asked``: the QP's twist input; ``realised_cmd``: J dq_cmd. Only free-motion ticks count."""
-        if not free:
-            return
-        e = realised_cmd - asked
-        self.qp_lin.append(float(np.linalg.norm(e[:3])))
-        self.qp_ang.append(float(np.linalg.norm(e[3:])))
-        self.cmd_lin.append(float(np.linalg.norm(asked[:3])))
-        self.cmd_ang.append(float(np.linalg.norm(asked[3:])))
-        self._pending = realised_cmd.copy()
+    def commanded(self, asked: np.ndarray, realised_cmd: np.ndarray) -> None:
+        """``asked``: the QP's twist input; ``realised_cmd``: J dq_cmd (call on free-motion ticks only)."""
+        self.qp_gap.append(realised_cmd - asked)
+        self.asked.append(asked)
+        self._pending = realised_cmd
 
     def summary(self) -> dict[str, float | int]:
-        def stats(name: str, v: list[float]) -> dict[str, float]:
-            a = np.asarray(v) if v else np.zeros(1)
-            return {f"{name}_rms": round(float(np.sqrt(np.mean(a * a))), 5),
-                    f"{name}_p95": round(float(np.percentile(a, 95)), 5)}
-
-        out: dict[str, float | int] = {"ticks": len(self.qp_lin)}
-        for name in ("cmd_lin", "cmd_ang", "qp_lin", "qp_ang", "servo_lin", "servo_ang"):
-            out.update(stats(name, getattr(self, name)))
+        out: dict[str, float | int] = {"ticks": len(self.qp_gap)}
+        for name, rows in (("cmd", self.asked), ("qp", self.qp_gap), ("servo", self.servo_gap)):
+            v = np.asarray(rows) if rows else np.zeros((1, 6))
+            for part, cols in (("lin", slice(0, 3)), ("ang", slice(3, 6))):
+                n = np.linalg.norm(v[:, cols], axis=1)
+                out[f"{name}_{part}_rms"] = round(float(np.sqrt(np.mean(n * n))), 5)
+                out[f"{name}_{part}_p95"] = round(float(np.percentile(n, 95)), 5)
         return out

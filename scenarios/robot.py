@@ -206,8 +206,10 @@ class RobotStack:
             self.counters.replans += 1
         u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
-        res = self.qp.solve(q, kin.jacobian, ur + uh, self.dt)
-        self.tracking.commanded(ur + uh, kin.jacobian @ res.dq, free=not np.any(uh) and not res.fallback)
+        u = ur + uh
+        res = self.qp.solve(q, kin.jacobian, u, self.dt)
+        if not res.fallback and not np.any(uh):        # free motion: log how well the twist is realised
+            self.tracking.commanded(u, kin.jacobian @ res.dq)
         band = self.cfg.tracking_band_rad
         self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)
         tau_ff = self.model.feedforward_torque(q, (res.dq - self._dq_cmd) / self.dt)
