@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from planner import cup_model
 from sim import flow_laws as fl
 
 
@@ -39,20 +40,22 @@ class PourModelParams:
     return_rate_max: float = 0.8     # rad/s, return-upright speed
     return_tau_s: float = 0.25
     blend_s: float = 0.3             # s, pour-to-return blend of the tilt rate
+    head_model: str = "side_wall"    # side_wall | exact (planner.cup_model)
 
 
 def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None) -> Any:
     """Outflow (kg/s) for contents ``cup_kg`` at ``tilt`` under the nominal parameters."""
     s = p.smooth_m if smooth is None else smooth
     volume = cup_kg / p.density_kg_m3
-    head = fl.head_over_lip(volume, tilt, p.cup_radius_m, p.cup_height_m, p.repose_rad)
+    head = cup_model.head_over_lip(p.head_model, volume, tilt, p.cup_radius_m, p.cup_height_m, p.repose_rad)
     return fl.outflow(head, p.granular, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, p.beverloo_c,
                       p.beverloo_k, p.grain_diameter_m, s)
 
 
 def onset_tilt(p: PourModelParams, cup_kg: Any) -> Any:
     """Nominal onset tilt (rad) for contents ``cup_kg`` (float or CasADi symbol)."""
-    return fl.onset_tilt(cup_kg / p.density_kg_m3, p.cup_radius_m, p.cup_height_m, p.repose_rad)
+    return cup_model.onset_tilt(p.head_model, cup_kg / p.density_kg_m3, p.cup_radius_m, p.cup_height_m,
+                                p.repose_rad)
 
 
 def approach_rate(p: PourModelParams, tilt: Any, target: Any) -> Any:

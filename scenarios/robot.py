@@ -176,7 +176,7 @@ class RobotStack:
         twist_meas = kin.jacobian @ dq
         self.tracking.measured(twist_meas)
         a_raw = (twist_meas[:3] - self._prev_twist[:3]) / self.dt
-        self._accel += 0.05 * (a_raw - self._accel)
+        self._accel += 0.2 * (a_raw - self._accel)       # 5 ms low-pass: little lag at shake frequencies
         self._prev_twist = twist_meas
         wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
                                                 self._accel)

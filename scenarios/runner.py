@@ -65,14 +65,15 @@ def world_material(s: Scenario) -> Material:
 
 
 def robot_pour_model(s: Scenario, cup: CupGeometry) -> PourModelParams:
-    """The robot's nominal model: the built-in material by name (never the scenario's true overrides)."""
+    """The robot's nominal model: the built-in material by name (never the scenario's true overrides) and
+    its own cup's geometry (shape and head model)."""
     m = BUILTIN[s["material"]["name"]]
     return PourModelParams(granular=m.granular, density_kg_m3=m.density_kg_m3, cup_radius_m=cup.radius_m,
                            cup_height_m=cup.height_m, discharge_coeff=m.discharge_coeff, lip_width_m=m.lip_width_m,
                            repose_rad=m.repose_rad, beverloo_c=m.beverloo_c, beverloo_k=m.beverloo_k,
                            grain_diameter_m=m.grain_diameter_m, shake_threshold_mps2=m.shake_threshold_mps2,
                            shake_rate_per_s=m.shake_rate_per_s, tap_threshold_mps2=m.tap_threshold_mps2,
-                           tap_probability=m.tap_probability)
+                           tap_probability=m.tap_probability, head_model=cup.head_model)
 
 
 def person_params(s: Scenario) -> PersonParams:

@@ -52,9 +52,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "radius_m": Key(_NUM, 0.045, 0.02, 0.08),
         "height_m": Key(_NUM, 0.11, 0.05, 0.2),
         "empty_mass_kg": Key(_NUM, 0.15, 0.01, 1.0),
-        "head_model": Key(str, "side_wall", choices=("side_wall", "exact"),
-                          doc="world's head over the lip: side-wall closed form (as the robot's model) or "
-                              "the exact tilted cylinder (surface may reach the bottom)"),
+        "head_model": Key(str, "exact", choices=("exact", "side_wall"),
+                          doc="head over the lip, world and robot: exact tilted cylinder, or the side-wall "
+                              "closed form (wrong once the surface reaches the bottom)"),
     },
     "person": {
         "model": Key(str, "rational", choices=("rational", "noisy", "delayed", "passive"),

@@ -25,7 +25,7 @@ class CupGeometry:
     radius_m: float = 0.045
     height_m: float = 0.11
     empty_mass_kg: float = 0.15
-    head_model: str = "side_wall"   # side_wall: flow_laws.head_over_lip | exact: sim.tilted_cylinder
+    head_model: str = "exact"       # exact: sim.tilted_cylinder | side_wall: flow_laws.head_over_lip
 
     @property
     def volume_m3(self) -> float:

@@ -142,3 +142,17 @@ class HeadTable:
 def head_table(r: float, height: float) -> HeadTable:
     """One table per cup geometry (about 0.5 s to build; shared by every world with that cup)."""
     return HeadTable(r, height)
+
+
+def exact_onset(fill_fraction, r: float, height: float, iterations: int = 50) -> np.ndarray:
+    """Tilt (rad) at which the contents reach the lip, for fill fractions of the cup volume (liquid; add
+    the angle of repose for granular material). Always in [0, pi/2]: on its side the cup's lowest wall
+    is level with the lip, so anything flows."""
+    v = np.asarray(fill_fraction, float) * math.pi * r * r * height
+    lo, hi = np.zeros(v.shape), np.full(v.shape, 0.5 * math.pi)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        flows = exact_head_over_lip(v, mid, r, height) > 0.0
+        hi = np.where(flows, mid, hi)
+        lo = np.where(flows, lo, mid)
+    return 0.5 * (lo + hi)

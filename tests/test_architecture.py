@@ -15,7 +15,7 @@ ALLOWED = {
     "sim": {"numpy", "mujoco", "sim"},
     "control": {"numpy", "pinocchio", "osqp", "qpsolvers", "scipy", "example_robot_data", "control"},
     "belief": {"numpy", "belief"},
-    "planner": {"numpy", "casadi", "belief", "planner", "sim.flow_laws"},
+    "planner": {"numpy", "casadi", "belief", "planner", "sim.flow_laws", "sim.tilted_cylinder"},
 }
 
 
@@ -38,11 +38,12 @@ def test_imports_stay_in_their_room(folder):
             if top in STDLIB or top == "__future__":
                 continue
             ok = top in allowed or name in allowed or any(name.startswith(a + ".") for a in allowed)
-            if folder == "planner" and top == "sim":
-                ok = name == "sim.flow_laws" or name.startswith("sim.flow_laws.")
+            if folder == "planner" and top == "sim":      # the pure-math modules only
+                ok = any(name == m or name.startswith(m + ".") for m in ("sim.flow_laws", "sim.tilted_cylinder"))
             assert ok, f"{path.relative_to(ROOT)} imports {name}, outside what {folder}/ may import"
 
 
-def test_flow_laws_import_nothing_of_ours():
-    names = _imports(ROOT / "sim" / "flow_laws.py")
+@pytest.mark.parametrize("module", ["flow_laws.py", "tilted_cylinder.py"])
+def test_pure_world_math_imports_nothing_of_ours(module):
+    names = _imports(ROOT / "sim" / module)
     assert all(n.split(".")[0] in STDLIB | {"__future__", "numpy"} for n in names), names

@@ -93,18 +93,18 @@ def test_passive_person_narrow_prior_pours_within_two_percent():
 
 
 def test_robot_learns_to_shake_from_a_person_who_shakes():
-    """Shipped scenario: the robot's prior favours tapping and taps do not free this rice. On the first
-    stall the robot taps and the person shakes; on a later stall the robot shakes before the person."""
+    """Shipped scenario: the robot's prior favours tapping and taps do not free this rice. Until the person
+    first shakes a stall the robot taps; on a later stall the robot shakes before the person does."""
     from pathlib import Path
 
     res = run_episode(load(Path(__file__).resolve().parents[1] / "scenarios" / "rice_shaker_person.toml"))
     stalls = [e for e in res.extra["stalls"] if e.robot_first_s is None or e.robot_first_s > 0.05]
-    assert len(stalls) >= 2
-    first = stalls[0]
-    assert first.robot_first == "tap" and first.person_shake_s is not None
-    assert first.person_shake_s < (first.end_s - first.start_s)      # the person's shake came before it freed
-    later = stalls[1:]
-    assert any(e.robot_before_person for e in later)
+    shown = next(i for i, e in enumerate(stalls) if e.person_shake_s is not None)   # the person's first shake
+    assert all(e.robot_first in ("tap", None) for e in stalls[:shown + 1])       # until then: the robot's prior
+    first = stalls[shown]
+    assert first.robot_first == "tap" and first.person_shake_s < first.end_s - first.start_s
+    later = stalls[shown + 1:]
+    assert any(e.robot_before_person for e in later)                              # learnt: it shakes first
     assert all(e.robot_first != "tap" for e in later)
     assert abs(summarise(res)["rel_error"]) <= 0.05
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -55,10 +56,13 @@ def test_point_mass_belief_hits_the_target(model):
         plan = planner.plan(b, Observation(0.0, 0.0, 400.0, 0.0))
         assert plan.name == "tilt_pour"
         assert abs(plan.predicted_final_g - target) < 1.0
-        # The prediction is the model's own roll-out of the chosen primitive.
+        # The prediction is the model's own roll-out of the chosen primitive (the NLP's spline path, taken
+        # by CasADi inputs), and the float path of the 1 kHz tick (bilinear table) agrees to 0.05 g.
         prim = plan.primitive
-        again = 1000 * simulate_tilt_pour(model, 0.4, 0.0, prim.extra_tilt, prim.stop_s)
+        again = 1000 * float(simulate_tilt_pour(model, ca.DM(0.4), 0.0, prim.extra_tilt, prim.stop_s))
         assert abs(again - plan.predicted_final_g) < 1e-6
+        floats = 1000 * simulate_tilt_pour(model, 0.4, 0.0, prim.extra_tilt, prim.stop_s)
+        assert abs(floats - plan.predicted_final_g) < 0.05
 
 
 def test_stops_when_the_target_is_reached(model):
@@ -139,3 +143,24 @@ def test_a_planner_error_never_escapes(model):
     plan = planner.plan(Broken(), Observation(0.0, 10.0, 390.0, 0.5))
     assert plan.fallback and plan.name == "stop"
     assert planner.stats.errors == 1 and planner.stats.fallbacks == 1
+
+
+def test_exact_cup_spline_matches_the_exact_geometry():
+    """The robot's NLP head (cubic B-spline on 41 x 81) against the exact tilted cylinder near the lip."""
+    from planner.cup_model import exact_cup_model
+    from sim.tilted_cylinder import exact_head_over_lip, exact_onset
+
+    m = exact_cup_model(0.045, 0.11)
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(1500):
+        f, t = rng.uniform(0.05, 0.95), rng.uniform(-0.5, 2.2)
+        exact = float(exact_head_over_lip(f * m.capacity, t, 0.045, 0.11))
+        if -0.01 < exact < 0.03:
+            assert float(m.head(ca.DM(f * m.capacity), ca.DM(t))) == pytest.approx(exact, abs=2e-4)
+            assert m.head(f * m.capacity, t) == pytest.approx(exact, abs=1e-4)
+            checked += 1
+    assert checked > 200
+    for f in np.linspace(0.02, 0.98, 50):
+        assert float(m.onset(ca.DM(f * m.capacity))) == pytest.approx(float(exact_onset(f, 0.045, 0.11)), abs=1e-4)
+        assert m.onset(f * m.capacity) == pytest.approx(float(exact_onset(f, 0.045, 0.11)), abs=1e-4)
