@@ -94,6 +94,57 @@ class CartesianSpeedLimit:
     def count(self) -> int:
         return len(self.directions)
 
+    def twist_rows(self) -> np.ndarray:
+        """Rows M (13 x 6) on the twist, constant: M J dq within [-d, d]."""
+        m = np.zeros((self.count, 6))
+        m[:, self.rows] = self.directions
+        return m
+
     def constraint(self, jacobian: np.ndarray) -> tuple[np.ndarray, float]:
         """(C, d): rows C dq within [-d, d] guarantee |J_part dq| <= speed."""
         return self.directions @ jacobian[self.rows], self.bound
+
+
+class OrientationBandLimit:
+    """Keep the cup in its pour plane: its axis and its spout direction may lean out of the plane
+    (towards the tilt axis) by at most ``band`` rad, whatever the tilt.
+
+    With the world tilt axis x, the cup axis a and the spout direction l (world), the sideways leans are
+    ``c = (x.a, x.l)`` (sines of the lean angles), and ``dc/dt = (a x x, l x x) . w`` is exactly linear in
+    the angular velocity w: velocity-damper rows ``-g (s + c) <= (a x x)^T J_w dq <= g (s - c)`` with
+    s = sin(band). Outside the band (a shove put it there) the lean may not grow; the soft hold twist leads
+    it back (forcing a return speed could clash with the acceleration limit). No rotation given: inactive.
+    """
+
+    INACTIVE = 1e30
+
+    def __init__(self, band_rad: float, gain: float, tilt_axis=(1.0, 0.0, 0.0), spout_in_cup=(0.0, -1.0, 0.0)) -> None:
+        self.band, self.gain = band_rad, gain
+        self.s = float(np.sin(band_rad))
+        self.x = np.asarray(tilt_axis, float)
+        self.spout = np.asarray(spout_in_cup, float)
+        self._dirs = np.column_stack([(0.0, 0.0, 1.0), self.spout])      # cup axis and spout, cup frame
+        self._minus_skew_x = -np.array([[0.0, -self.x[2], self.x[1]], [self.x[2], 0.0, -self.x[0]],
+                                        [-self.x[1], self.x[0], 0.0]])    # v -> v x x
+
+    count = 2
+
+    def leans(self, cup_rot: np.ndarray) -> np.ndarray:
+        """(x . axis, x . spout): sines of the cup's sideways leans."""
+        return self.x @ (cup_rot @ self._dirs)
+
+    def twist_rows(self, cup_rot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, lo, hi) on the angular part of the twist: lo <= M w <= hi (M is 2 x 3)."""
+        g = cup_rot @ self._dirs                       # cup axis and spout in the world (columns)
+        c = self.x @ g
+        m = (self._minus_skew_x @ g).T                 # rows (a x x)^T and (l x x)^T
+        return m, np.minimum(-self.gain * (self.s + c), 0.0), np.maximum(self.gain * (self.s - c), 0.0)
+
+    def constraint(self, jacobian: np.ndarray, cup_rot: np.ndarray | None) -> tuple[np.ndarray, np.ndarray,
+                                                                                    np.ndarray]:
+        """(C, lo, hi) with lo <= C dq <= hi."""
+        if cup_rot is None:
+            inf = np.full(self.count, self.INACTIVE)
+            return np.zeros((self.count, jacobian.shape[1])), -inf, inf
+        m, lo, hi = self.twist_rows(cup_rot)
+        return m @ jacobian[3:6], lo, hi

@@ -34,8 +34,11 @@ class PostureTask:
     gain: float
 
     def cost(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = len(q)
-        return self.weight * np.eye(n), -self.weight * self.gain * (self.q_home - q)
+        return self.weight * np.eye(len(q)), self.gradient(q)
+
+    def gradient(self, q: np.ndarray) -> np.ndarray:
+        """g of the cost alone (H = weight I does not depend on q)."""
+        return (self.weight * self.gain) * (q - self.q_home)
 
 
 @dataclass

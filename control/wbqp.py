@@ -22,7 +22,8 @@ import osqp
 from osqp.interface import SolverStatus
 import scipy.sparse as sp
 
-from control.limits import CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit
+from control.limits import (CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit,
+                            OrientationBandLimit)
 from control.tasks import DampingTask, PostureTask, TwistTask
 from control.vec3 import norm
 
@@ -41,6 +42,8 @@ class QPParams:
     velocity_scale: float = 0.9          # fraction of the URDF joint velocity limit used
     acceleration_scale: float = 0.75     # fraction of the datasheet acceleration limit used (servo overshoot)
     position_margin: float = 0.03        # rad inside the URDF limits
+    orientation_band_rad: float = 0.2    # cup axis and spout lean out of the pour plane: hard band
+    orientation_gain: float = 5.0        # 1/s, velocity damper towards the band edge
     eps: float = 1e-6
     max_iter: int = 4000
     backend: str = "osqp"                # "osqp" (persistent) or a qpsolvers name, e.g. "daqp"
@@ -81,14 +84,24 @@ class WholeBodyQP:
         self.v_cmd_max, self.w_cmd_max = keep * self.p.max_linear_speed, keep * self.p.max_angular_speed
         self.speed_limits = (CartesianSpeedLimit(self.v_cmd_max, slice(0, 3)),
                              CartesianSpeedLimit(self.w_cmd_max, slice(3, 6)))
-        self.m = self.n + sum(lim.count for lim in self.speed_limits)
+        self.band_limit = OrientationBandLimit(self.p.orientation_band_rad, self.p.orientation_gain)
+        self.m = self.n + sum(lim.count for lim in self.speed_limits) + self.band_limit.count
         self.twist_task = TwistTask(np.asarray(self.p.task_weight, float))
         self.posture_task = PostureTask(self.q_home, self.p.posture_weight, self.p.posture_gain)
-        self._damping = DampingTask(self.p.damping_weight).cost(self.n)[0]
+        self._p_const = self.posture_task.cost(self.q_home)[0] + DampingTask(self.p.damping_weight).cost(self.n)[0]
         self._A = np.zeros((self.m, self.n))
         self._A[: self.n] = np.eye(self.n)
         self._l = np.zeros(self.m)
         self._u = np.zeros(self.m)
+        # Task-space rows act on the twist J dq: one (rows x 6) matrix, one product with J per tick. The
+        # speed rows and their bounds are constant; only the band rows (last) change with the cup's pose.
+        self._twist_rows = np.vstack([lim.twist_rows() for lim in self.speed_limits]
+                                     + [np.zeros((self.band_limit.count, 6))])
+        r = self.n
+        for lim in self.speed_limits:
+            self._l[r:r + lim.count], self._u[r:r + lim.count] = -lim.bound, lim.bound
+            r += lim.count
+        self._band = slice(r, self.m)
         self.stats = QPStats()
         self._dq_prev = np.zeros(self.n)
         self._p_rows, self._p_cols = np.triu_indices(self.n)
@@ -117,32 +130,34 @@ class WholeBodyQP:
             hi2 = np.where(empty, pick, hi2)
         return lo2, hi2
 
-    def build(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
-        """Dense (P, c, A, l, u) of this tick's QP (A, l, u are reused buffers: copy them to keep them)."""
+    def build(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
+              cup_rot: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """Dense (P, c, A, l, u) of this tick's QP (A, l, u are reused buffers: copy them to keep them).
+        ``cup_rot``: the cup's rotation (world), for the pour-plane band limit (None: band inactive)."""
         h_twist, g_twist = self.twist_task.cost(jacobian, twist)
-        h_post, g_post = self.posture_task.cost(q)
-        P = h_twist + h_post + self._damping
-        c = g_twist + g_post
+        P = h_twist + self._p_const            # posture and damping Hessians do not change
+        c = g_twist + self.posture_task.gradient(q)
         lo, hi = self.bounds(q, dt)
-        n, r = self.n, self.n
-        for lim in self.speed_limits:
-            C, d = lim.constraint(jacobian)
-            self._A[r:r + len(C)] = C
-            self._l[r:r + len(C)] = -d
-            self._u[r:r + len(C)] = d
-            r += len(C)
+        n, band = self.n, self._band
+        if cup_rot is None:
+            self._twist_rows[-self.band_limit.count:, 3:] = 0.0
+            self._l[band], self._u[band] = -self.band_limit.INACTIVE, self.band_limit.INACTIVE
+        else:
+            self._twist_rows[-self.band_limit.count:, 3:], self._l[band], self._u[band] = \
+                self.band_limit.twist_rows(cup_rot)
+        np.matmul(self._twist_rows, jacobian, out=self._A[n:])
         self._l[:n], self._u[:n] = lo, hi
         return P, c, self._A, self._l, self._u
 
     # ------------------------------------------------------------------ solve
     def solve(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
-              force_failure: bool = False) -> QPResult:
+              force_failure: bool = False, cup_rot: np.ndarray | None = None) -> QPResult:
         """One tick: joint velocity command that tracks ``twist`` (6,) at the lip within all limits."""
         t0 = time.perf_counter()
         self.stats.solves += 1
         if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
             return self._fallback(dt)
-        P, c, A, l, u = self.build(q, jacobian, twist, dt)
+        P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
         if self.keep_problem:
             self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
         try:

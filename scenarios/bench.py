@@ -62,7 +62,7 @@ def bench_qp(steps: int) -> list[dict]:
             t = i * dt
             twist = np.array([0.0, 0.02 * np.sin(3 * t), 0.0, 0.5 * np.sin(0.5 * t), 0.0, 0.0])
             kin = model.kinematics(q)
-            res = qp.solve(q, kin.jacobian, twist, dt)
+            res = qp.solve(q, kin.jacobian, twist, dt, cup_rot=kin.cup_rot)
             q = q + res.dq * dt
 
         rows.append(_stats(f"qp_step_{backend}", _time(step, steps), fallbacks=qp.stats.fallbacks))

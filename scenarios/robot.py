@@ -134,17 +134,22 @@ class RobotStack:
         com = (self.cfg.cup_empty_kg * self.cup_com + contents * com_contents) / total
         return Payload(total, com)
 
-    def _hold_twist(self, lip_pos: np.ndarray, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
+    def _plane_error(self, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
+        """Rotation (world axes, rad) that brings the cup back into its pour plane at this tilt (x: the
+        tilt axis, zeroed): the soft pull of the hold twist."""
+        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
+        err = pin.log3(r_des @ cup_rot.T)
+        err[0] = 0.0
+        return err
+
+    def _hold_twist(self, lip_pos: np.ndarray, plane_error: np.ndarray) -> np.ndarray:
         """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free)."""
         c = self.cfg
         v = c.hold_gain_lin * (self.home_lip - lip_pos)
         n = norm(v)
         if n > c.hold_speed_max:
             v *= c.hold_speed_max / n
-        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
-        err = pin.log3(r_des @ cup_rot.T)
-        err[0] = 0.0
-        return np.concatenate([v, c.hold_gain_rot * err])
+        return np.concatenate([v, c.hold_gain_rot * plane_error])
 
     @staticmethod
     def _yield(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
@@ -205,9 +210,10 @@ class RobotStack:
             self.plan = self.planner.plan(self.belief, obs)
             self.counters.replans += 1
         u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
-        ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
+        plane_error = self._plane_error(kin.cup_rot, tilt)
+        ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, plane_error))
         u = ur + uh
-        res = self.qp.solve(q, kin.jacobian, u, self.dt)
+        res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
         if not res.fallback and not np.any(uh):        # free motion: log how well the twist is realised
             self.tracking.commanded(u, kin.jacobian @ res.dq)
         band = self.cfg.tracking_band_rad

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from control.wbqp import QPParams
 from scenarios.runner import build
 from scenarios.schema import default_scenario_path, load
 
@@ -35,7 +36,7 @@ class RandomShover:
         return 150.0
 
 
-def _run(shove: bool, seconds: float = 5.0):
+def _run(shove: bool, seconds: float = 5.0, band: bool = True):
     s = load(default_scenario_path()).replace("", duration_s=10.0)
     world, robot, _ = build(s)
     rng = np.random.default_rng(99)
@@ -43,7 +44,7 @@ def _run(shove: bool, seconds: float = 5.0):
     model, qp, dt = robot.model, robot.qp, world.dt
     q_ref, dq_ref, tau = world.q, np.zeros(7), np.zeros(7)
     prev_dq = world.dq
-    out = {"speed": 0.0, "ang": 0.0, "cmd_speed": 0.0, "cmd_ang": 0.0, "acc": np.zeros(7)}
+    out = {"speed": 0.0, "ang": 0.0, "cmd_speed": 0.0, "cmd_ang": 0.0, "acc": np.zeros(7), "sideways": 0.0}
     crazy = np.zeros(6)
     for i in range(int(seconds / dt)):
         rd = world.step(q_ref, dq_ref, tau)
@@ -55,7 +56,9 @@ def _run(shove: bool, seconds: float = 5.0):
             crazy = rng.normal(size=6)
             crazy[:3] *= 2.5 / np.linalg.norm(crazy[:3])
             crazy[3:] *= 10.0 / np.linalg.norm(crazy[3:])
-        res = qp.solve(rd.q, kin.jacobian, crazy + uh, dt)
+        leans = qp.band_limit.leans(kin.cup_rot)                 # from the MuJoCo state
+        out["sideways"] = max(out["sideways"], float(np.abs(np.arcsin(leans)).max()))
+        res = qp.solve(rd.q, kin.jacobian, crazy + uh, dt, cup_rot=kin.cup_rot if band else None)
         band = robot.cfg.tracking_band_rad
         q_ref = np.clip(q_ref + res.dq * dt, rd.q - band, rd.q + band)
         tau = model.feedforward_torque(rd.q, (res.dq - dq_ref) / dt)
@@ -88,3 +91,31 @@ def test_joint_limits_hold_under_random_shoves_and_10x_twists():
     assert out["cmd_speed"] <= 0.25 + 1e-9 and out["cmd_ang"] <= 1.0 + 1e-9
     # When a shove leaves no command inside every limit, the safe brake is sent (counted, finite).
     assert robot.qp.stats.fallbacks < 0.05 * robot.qp.stats.solves
+
+
+def _lean_under_sideways_twist(band: bool) -> float:
+    """Largest sideways lean (MuJoCo state) while the 'planner' asks to roll and yaw the cup for 2 s."""
+    world, robot, _ = build(load(default_scenario_path()))
+    qp, model, dt = robot.qp, robot.model, world.dt
+    q_ref, dq_ref, tau = world.q, np.zeros(7), np.zeros(7)
+    worst = 0.0
+    for _ in range(2000):
+        rd = world.step(q_ref, dq_ref, tau)
+        kin = model.kinematics(rd.q)
+        res = qp.solve(rd.q, kin.jacobian, np.array([0, 0, 0, 0, 0.8, 0.3]), dt, cup_rot=kin.cup_rot if band else None)
+        q_ref = np.clip(q_ref + res.dq * dt, rd.q - 0.003, rd.q + 0.003)
+        tau = model.feedforward_torque(rd.q, (res.dq - dq_ref) / dt)
+        dq_ref = res.dq
+        worst = max(worst, float(np.abs(np.arcsin(qp.band_limit.leans(kin.cup_rot))).max()))
+    return worst
+
+
+def test_pour_plane_band_holds_on_mujoco_states():
+    band = QPParams().orientation_band_rad
+    assert _lean_under_sideways_twist(band=False) > 3 * band       # without the limit the cup leans over
+    assert _lean_under_sideways_twist(band=True) <= band + 1e-3
+
+
+def test_band_holds_under_shoves_within_servo_compliance():
+    out, _ = _run(shove=True)
+    assert out["sideways"] <= QPParams().orientation_band_rad + 0.02

@@ -24,7 +24,7 @@ def test_matches_daqp_and_respects_limits_on_random_problems(robot_model, layout
         qp.keep_problem = True
         qp.reset(dq_prev)
         kin = robot_model.kinematics(q)
-        res = qp.solve(q, kin.jacobian, twist, 0.001)
+        res = qp.solve(q, kin.jacobian, twist, 0.001, cup_rot=kin.cup_rot)     # pour-plane band active
         P, c, A, l, u = qp.last_problem
         ref = qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver="daqp")
         if res.fallback:
@@ -95,3 +95,19 @@ def test_task_costs_match_their_least_squares_definition(robot_model, layout, rn
         dq0 = rng.normal(size=7)
         grad_fd = np.array([(f(dq0 + e) - f(dq0 - e)) / 2e-6 for e in np.eye(7) * 1e-6])
         np.testing.assert_allclose(H @ dq0 + g, grad_fd, atol=1e-6)
+
+
+def test_pour_plane_band_rows_match_finite_differences(robot_model, layout, rng):
+    """d/dt of the sideways leans equals the band rows times dq (central differences along dq)."""
+    from control.limits import OrientationBandLimit
+
+    band = OrientationBandLimit(0.2, 5.0)
+    for _ in range(20):
+        q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.1, 0.9, 7)
+        dq = rng.normal(size=7)
+        kin = robot_model.kinematics(q)
+        C, _, _ = band.constraint(kin.jacobian, kin.cup_rot)
+        h = 1e-6
+        plus = band.leans(robot_model.kinematics(q + h * dq).cup_rot)
+        minus = band.leans(robot_model.kinematics(q - h * dq).cup_rot)
+        np.testing.assert_allclose(C @ dq, (plus - minus) / (2 * h), atol=1e-6)
