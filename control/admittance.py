@@ -7,8 +7,13 @@ Pipeline, each step a small function or class:
      static load of cup + contents (mass from the robot's estimate, centre of
      mass from the cup geometry) and the payload's inertial force; shift the
      wrench from the sensor to the lip (the control point).
-  2. ``Admittance``: exponential low-pass, deadband, virtual mass-damper
-     ``M du/dt + D u = w``, output saturated to the collaborative speed.
+  2. ``Admittance``: exponential low-pass, deadband, virtual mass-damper(-spring)
+     ``M du/dt + D u + K x = w`` (x: displacement since the reference was set; K = 0 by default,
+     pure admittance), output saturated to the collaborative speed.
+
+The bias is learnt again (``WrenchEstimator.rebias``) whenever the load changes in a way the payload
+model may not know exactly (the cup refilled between pours): the robot holds still and untouched
+for ``bias_samples`` ticks and whatever the model leaves unexplained goes into the bias.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ class AdmittanceParams:
 
     mass: tuple[float, ...] = (3.0, 3.0, 3.0, 0.15, 0.15, 0.15)          # kg, kg m^2
     damping: tuple[float, ...] = (60.0, 60.0, 60.0, 5.0, 5.0, 5.0)       # N s/m, N m s/rad
+    stiffness: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)        # N/m, N m/rad (to the reference)
     filter_cutoff_hz: float = 30.0
     force_deadband_n: float = 2.0
     torque_deadband_nm: float = 0.25
@@ -69,6 +75,11 @@ class WrenchEstimator:
     @property
     def calibrated(self) -> bool:
         return self._bias_n >= self.p.bias_samples
+
+    def rebias(self) -> None:
+        """Learn the bias again over the next ``bias_samples`` ticks (call while still and untouched)."""
+        self._bias_sum[:] = 0.0
+        self._bias_n = 0
 
     def static_load(self, cup_rot: np.ndarray, payload: Payload) -> np.ndarray:
         """Wrench the payload's weight puts on the sensor, in the sensor frame (what it reads at rest)."""
@@ -115,6 +126,9 @@ class Admittance:
         self.dt = dt
         self.M = np.array(params.mass)
         self.D = np.array(params.damping)
+        self.K = np.array(params.stiffness)
+        self.offset = np.zeros(6)        # displacement since the reference (twist integrated; small angles)
+        self._springy = bool(np.any(self.K))
         self.alpha = 1.0 - np.exp(-2.0 * np.pi * params.filter_cutoff_hz * dt)
         self.filtered = np.zeros(6)
         self.twist = np.zeros(6)
@@ -125,6 +139,11 @@ class Admittance:
     def reset(self) -> None:
         self.filtered[:] = 0.0
         self.twist[:] = 0.0
+        self.offset[:] = 0.0
+
+    def set_reference(self) -> None:
+        """The spring's rest point becomes the present pose."""
+        self.offset[:] = 0.0
 
     def step(self, wrench: np.ndarray) -> np.ndarray:
         """One tick: filtered, dead-banded wrench -> saturated twist u_h (6,)."""
@@ -132,10 +151,14 @@ class Admittance:
         w = np.concatenate([_deadband(self.filtered[:3], self.p.force_deadband_n),
                             _deadband(self.filtered[3:], self.p.torque_deadband_nm)])
         self._flag_disturbance(norm(self.filtered[:3]))
+        if self._springy:
+            w = w - self.K * self.offset
         self.twist += self.dt / self.M * (w - self.D * self.twist)
         self.twist[:3] = _saturate(self.twist[:3], self.p.max_linear_speed)
         self.twist[3:] = _saturate(self.twist[3:], self.p.max_angular_speed)
-        if np.all(w == 0.0) and np.all(np.abs(self.twist) < 1e-5):
+        if self._springy:
+            self.offset += self.twist * self.dt
+        elif np.all(w == 0.0) and np.all(np.abs(self.twist) < 1e-5):
             self.twist[:] = 0.0          # exact rest, so "no push" is u_h == 0 bit for bit
         return self.twist.copy()
 

@@ -168,7 +168,9 @@ class RobotStack:
         return self._ur
 
     def new_pour(self, t: float, fill_g: float) -> None:
+        """The cup was refilled (upright, at rest): learn the F/T bias again with the new load."""
         self.observer.refill(fill_g)
+        self.wrench_estimator.rebias()
         self.pour_start_t = t
         self._next_plan_t = t
         self._done_since = None

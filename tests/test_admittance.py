@@ -70,3 +70,42 @@ def test_short_strong_bump_is_flagged_as_disturbance():
         adm.step(np.array([f, 0, 0, 0, 0, 0]))
         flags.append(adm.disturbance)
     assert any(flags[100:160]) and not any(flags[:100])
+
+
+def test_rebias_absorbs_a_load_the_payload_model_does_not_know():
+    """The cup was refilled with 60 g more than the robot was told: a residual of 0.59 N until the bias
+    is learnt again at rest, then zero (to the reading's precision)."""
+    est = WrenchEstimator(AdmittanceParams(bias_samples=20))
+    told = Payload(0.45, np.array([0.0, 0.0, -0.03]))
+    rot = np.eye(3)
+    bias = np.array([0.7, -0.4, 1.1, 0.03, -0.02, 0.01])
+    lip = np.array([0, -0.04, 0.05])
+    for _ in range(20):
+        est.estimate(est.static_load(rot, told) + bias, rot, np.zeros(3), lip, told, np.zeros(3))
+    truth = Payload(0.51, told.com_in_cup)                    # what really hangs there after the refill
+    reading = est.static_load(rot, truth) + bias
+    before = est.estimate(reading, rot, np.zeros(3), lip, told, np.zeros(3))
+    assert abs(np.linalg.norm(before[:3]) - 0.06 * 9.81) < 1e-9
+    est.rebias()
+    assert not est.calibrated
+    for _ in range(20):
+        assert not np.any(est.estimate(reading, rot, np.zeros(3), lip, told, np.zeros(3)))
+    assert est.calibrated
+    np.testing.assert_allclose(est.estimate(reading, rot, np.zeros(3), lip, told, np.zeros(3)), 0.0, atol=1e-12)
+
+
+def test_stiffness_settles_at_the_static_deflection_w_over_k():
+    """M du/dt + D u + K x = w: a steady push ends at rest at x = (w - deadband) / K; without K the
+    hand drifts at (w - deadband) / D."""
+    k = np.array([400.0, 400.0, 400.0, 20.0, 20.0, 20.0])
+    w = np.array([10.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    p = AdmittanceParams(stiffness=tuple(k), filter_cutoff_hz=1000.0)
+    springy = Admittance(p, 0.001)
+    free = Admittance(AdmittanceParams(filter_cutoff_hz=1000.0), 0.001)
+    for _ in range(20000):
+        u = springy.step(w)
+        v = free.step(w)
+    eff = np.array([10.0 - p.force_deadband_n, 0, 0, 0, 0, 1.0 - p.torque_deadband_nm])
+    np.testing.assert_allclose(springy.offset, eff / k, rtol=1e-3, atol=1e-6)
+    assert np.abs(u).max() < 1e-6
+    np.testing.assert_allclose(v, eff / np.array(p.damping), rtol=1e-3)

@@ -80,3 +80,41 @@ def test_jammed_stream_restarts_under_shaking(rng):
                 break
     # Hazard rate*(2-1) = 3/s for 1 s: P = 1 - e^-3 = 0.95; 200 trials: 5 sigma band ~ +-0.08.
     assert abs(restarted / 200 - (1 - math.exp(-m.shake_rate_per_s))) < 0.08
+
+
+def _one_parcel(lip: np.ndarray, lip_vel: np.ndarray, bowl: np.ndarray, tilt: float = 1.9):
+    state = PourState(initial_kg=0.4, cup_kg=0.4)
+    sample = step_pour(state, BUILTIN["water"], CUP, tilt, 0.001, lip, lip_vel, np.array([0.0, -1.0]), 0.0, bowl,
+                       0.09, 0.55, np.random.default_rng(0))
+    return state, sample
+
+
+def test_stream_lands_where_a_ballistic_parcel_lands_and_follows_the_cup():
+    """Landing point against a finely integrated projectile (exit speed sqrt(g h) along the pour direction
+    plus the lip's velocity); moving the cup sideways moves where the stream lands."""
+    lip = np.array([0.0, -0.10, 0.80])
+    bowl = np.array([0.0, -0.13])
+    for lip_vel in (np.zeros(3), np.array([0.2, 0.0, 0.0]), np.array([0.0, -0.15, 0.05])):
+        _, sample = _one_parcel(lip, lip_vel, bowl)
+        head = sample.head_m
+        assert head > 0
+        v = np.array([0.0, -np.sqrt(fl.G * head), 0.0]) + np.array([lip_vel[0], lip_vel[1], 0.0])
+        p, h = lip.astype(float).copy(), 1e-5
+        while p[2] > 0.55:                          # the model lets the stream leave horizontally
+            v[2] -= fl.G * h
+            p += v * h
+        np.testing.assert_allclose(sample.landing_xy, p[:2], atol=1e-3)
+    still = _one_parcel(lip, np.zeros(3), bowl)[1].landing_xy
+    moved = _one_parcel(lip, np.array([0.2, 0.0, 0.0]), bowl)[1].landing_xy
+    t_fall = np.sqrt(2 * 0.25 / fl.G)
+    assert moved[0] - still[0] == pytest.approx(0.2 * t_fall, rel=1e-9)
+
+
+def test_a_stream_moved_off_the_bowl_is_spilled():
+    bowl = np.array(_one_parcel(np.array([0.0, -0.10, 0.80]), np.zeros(3), np.zeros(2))[1].landing_xy)
+    state, _ = _one_parcel(np.array([0.0, -0.10, 0.80]), np.zeros(3), bowl)
+    state.land_all()
+    assert state.bowl_kg > 0 and state.spill_kg == 0
+    state, _ = _one_parcel(np.array([0.3, -0.10, 0.80]), np.zeros(3), bowl)     # cup carried 30 cm aside
+    state.land_all()
+    assert state.spill_kg > 0 and state.bowl_kg == 0
