@@ -19,6 +19,7 @@ from belief.observation import MODELS as OBSERVATION_MODELS
 from belief.particles import GridBelief, ParticleBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
+from control.reflex import OverloadReflex
 from control.robot_model import RobotModel, ToolMount, tilt_angle
 from control.tracking import TrackingLog
 from control.vec3 import norm
@@ -68,6 +69,7 @@ class TickInfo:
     fallback: bool
     pushing_action: str | None = None
     disturbance: bool = False
+    brake: bool = False                   # the overload reflex holds the arm on its brakes
 
 
 @dataclass
@@ -90,6 +92,7 @@ class RobotStack:
         self.adm_params = AdmittanceParams()
         self.wrench_estimator = WrenchEstimator(self.adm_params)
         self.admittance = Admittance(self.adm_params, dt)
+        self.reflex = OverloadReflex(self.model.tau_max, dt)
         self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
                               QPParams(backend=cfg.qp_backend))
         self.classifier = PushClassifier(ClassifierParams(), dt)
@@ -187,6 +190,8 @@ class RobotStack:
         self._prev_twist = twist_meas
         wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
                                                 self._accel)
+        if self.reflex.update(kin.jacobian, wrench):
+            return self._brake(q, tilt)
         uh = self.admittance.step(wrench)
         if np.any(uh):
             self.last_push_t = t
@@ -225,6 +230,17 @@ class RobotStack:
         return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tau_ff=tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=res.fallback, pushing_action=action,
                         disturbance=self.admittance.disturbance)
+
+    def _brake(self, q: np.ndarray, tilt: float) -> TickInfo:
+        """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile."""
+        self.admittance.reset()
+        self.qp.reset()
+        self._ur[:] = 0.0
+        self._dq_cmd = np.zeros(7)
+        self.q_ref = q.copy()
+        zero = np.zeros(7)
+        return TickInfo(uh=np.zeros(6), ur=np.zeros(6), dq_cmd=zero, tau_ff=zero, tilt=tilt,
+                        primitive=PRIMITIVE_CODES[self.plan.name], fallback=False, brake=True)
 
     def _evidence(self, t: float, action: str) -> str | None:
         """Turn the classifier's 10 Hz actions into belief evidence: one observation when a push starts

@@ -136,7 +136,7 @@ def run_episode(s: Scenario, policy: str | None = None,
     b_times, b_hist = [], []
     results: list[PourResult] = []
     wall0 = time.perf_counter()
-    q_ref, dq_ref, tau_ff = world.q, np.zeros(7), np.zeros(7)
+    q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
     t_global = 0.0
     stalls = StallRecorder()
     for k in range(pours_n):
@@ -150,10 +150,10 @@ def run_episode(s: Scenario, policy: str | None = None,
         finished = False
         ticks = int(round(duration / dt))
         for i in range(ticks):
-            rd = world.step(q_ref, dq_ref, tau_ff)
+            rd = world.step(q_ref, dq_ref, tau_ff, brake)
             t_global = start + (i + 1) * dt
             info = robot.tick(t_global, rd.q, rd.dq, rd.ft, rd.scale_g)
-            q_ref, dq_ref, tau_ff = robot.q_ref, info.dq_cmd, info.tau_ff
+            q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
             w = rd.person_wrench
             touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM
             if touching:

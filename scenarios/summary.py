@@ -66,6 +66,9 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "safety": {
             "max_ee_speed_mps": round(float(trace.column("ee_speed_mps").max()), 4) if trace.n else 0.0,
             "speed_clamps": qp.speed_clamps,
+            "overload_reflexes": robot.reflex.triggers,
+            "braked_s": round(robot.reflex.braked_ticks * robot.dt, 3),
+            "peak_torque_share": round(robot.reflex.peak_share, 3),
             "joint_limit_hits": int(np.sum(np.any((q < qmin) | (q > qmax), axis=1))),
             "ft_samples_rejected": robot.wrench_estimator.rejected,
             "scale_dropouts": robot.observer.dropouts,

@@ -30,6 +30,10 @@ TIMESTEP_S = 0.001                                              # one MuJoCo ste
 KP = (6000.0, 6000.0, 4500.0, 4500.0, 2000.0, 2000.0, 1500.0)  # N m / rad
 KV = (300.0, 300.0, 200.0, 200.0, 120.0, 120.0, 100.0)         # N m s / rad
 ARMATURE = (0.3, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1)                   # kg m^2, reflected rotor inertia
+# Joint brakes (engaged by the robot's overload reflex): Coulomb friction of twice the motor torque limit.
+# An assumption (the Panda's brake holding torques are not published); with it a 100 N / 10 N m shove
+# moves no joint faster than ~5 % of its velocity limit.
+BRAKE_TORQUE_NM = (174.0, 174.0, 174.0, 174.0, 24.0, 24.0, 24.0)
 
 
 @dataclass(frozen=True)

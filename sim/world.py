@@ -20,7 +20,7 @@ from sim.cup import FlowSample, PourState, step_pour
 from sim.materials import Material
 from sim.person import Perception, Person
 from sim.scale import Scale, ScaleParams
-from sim.scene import ARM_JOINTS, SceneLayout, build_model
+from sim.scene import ARM_JOINTS, BRAKE_TORQUE_NM, SceneLayout, build_model
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,7 @@ class World:
         self._fault_ticks = {round(s / self.dt) for s in self.faults.nan_at_s}
         self._spike_ticks = {round(s / self.dt) for s in self.faults.spike_at_s}
         self.tick = 0
+        self.braked = False
 
     # ------------------------------------------------------------------ state
     @property
@@ -136,8 +137,13 @@ class World:
         self._set_contents()
 
     # ------------------------------------------------------------------- step
-    def step(self, q_ref: np.ndarray, dq_ref: np.ndarray, tau_ff: np.ndarray | None = None) -> Readout:
+    def step(self, q_ref: np.ndarray, dq_ref: np.ndarray, tau_ff: np.ndarray | None = None,
+             brake: bool = False) -> Readout:
+        """One tick. ``brake``: the arm's joint brakes are engaged (the robot's reflex output)."""
         m, d = self.model, self.data
+        if brake != self.braked:
+            self.braked = brake
+            m.dof_frictionloss[self._vadr] = BRAKE_TORQUE_NM if brake else 0.0
         last = self._last_flow                  # the person sees the state the last tick left
         seen = Perception(t=self.t, bowl_g=1000.0 * self.pour.bowl_kg, rate_g_s=1000.0 * last.rate_kg_s,
                           tilt=self._tilt, jammed=last.jammed, head_m=last.head_m)

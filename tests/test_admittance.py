@@ -109,3 +109,18 @@ def test_stiffness_settles_at_the_static_deflection_w_over_k():
     np.testing.assert_allclose(springy.offset, eff / k, rtol=1e-3, atol=1e-6)
     assert np.abs(u).max() < 1e-6
     np.testing.assert_allclose(v, eff / np.array(p.damping), rtol=1e-3)
+
+
+def test_overload_reflex_triggers_on_torque_budget_and_releases_after_calm():
+    from control.reflex import OverloadReflex
+
+    tau_max = np.array([87, 87, 87, 87, 12, 12, 12.0])
+    jac = np.zeros((6, 7))
+    jac[3, 5] = 1.0                            # a torque about world x loads joint 6 one to one
+    reflex = OverloadReflex(tau_max, 0.001)
+    assert not reflex.update(jac, np.array([0, 0, 0, 5.9, 0, 0]))       # 0.49 of 12 N m: fine
+    assert reflex.update(jac, np.array([0, 0, 0, 6.1, 0, 0]))           # 0.51: brake
+    for _ in range(499):
+        assert reflex.update(jac, np.array([0, 0, 0, 2.0, 0, 0]))       # calm, but not for 0.5 s yet
+    assert not reflex.update(jac, np.zeros(6))
+    assert reflex.triggers == 1 and reflex.braked_ticks == 500

@@ -28,6 +28,7 @@ def test_belief_mpc_pours_the_target_and_learns_it(default_runs):
     assert ours["convergence_s"] is not None
     assert ours["safety"]["joint_limit_hits"] == 0
     assert ours["safety"]["max_ee_speed_mps"] <= 0.25
+    assert ours["safety"]["overload_reflexes"] == 0          # a person's pushes never trip the reflex
     assert ours["solver"]["fallbacks"] == 0
 
 

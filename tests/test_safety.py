@@ -1,8 +1,9 @@
-"""Hard limits hold on the MuJoCo joint states under random pushes and absurd planner twists.
+"""Hard limits hold on the MuJoCo joint states under random shoves and absurd planner twists.
 
-The shove is up to 40 N / 4 N m: the Panda's wrist joints have a 12 N m torque limit (URDF effort,
-enforced by MuJoCo), so a 100 N shove at the hand back-drives joint 6 whatever the controller commands;
-a real Franka would trigger its collision reflex there.
+The shove is a random wrench up to 100 N / 10 N m at the hand, new every 50 ms. The Panda's wrist joints
+have a 12 N m torque limit (URDF effort, enforced by MuJoCo), so such a shove would back-drive joint 6
+past its velocity limit whatever the controller commands; the robot's overload reflex
+(``control.reflex``) brakes the arm then, as the real arm's collision reflex does.
 """
 
 from __future__ import annotations
@@ -15,17 +16,31 @@ from scenarios.schema import default_scenario_path, load
 
 
 class RandomShover:
-    """A 'person' who shoves the cup with a random wrench (up to ``force`` N and ``torque`` N m), new every 50 ms."""
+    """A 'person' who shoves the cup with a random wrench (up to ``force`` N and ``torque`` N m, new every
+    50 ms) in bouts of 0.2-1 s separated by 0.6-1.2 s of rest, so the arm is shoved both while braked and
+    while it runs again."""
 
-    def __init__(self, rng: np.random.Generator, force: float = 40.0, torque: float = 4.0) -> None:
+    def __init__(self, rng: np.random.Generator, force: float = 100.0, torque: float = 10.0) -> None:
         self.rng = rng
         self.force, self.torque = force, torque
         self.w = np.zeros(6)
         self.next_t = 0.0
+        self.bout_end = 0.0
+        self.rest_end = 0.3                    # nobody touches the arm while it learns the sensor bias
 
     def wrench(self, seen, granular: bool) -> np.ndarray:
-        if seen.t >= self.next_t:
-            self.next_t = seen.t + 0.05
+        t = seen.t
+        if t < self.rest_end:
+            return np.zeros(6)
+        if t >= self.bout_end:                 # a new bout after the rest
+            if t < self.rest_end + 1e-9 or self.bout_end <= self.rest_end:
+                self.bout_end = t + self.rng.uniform(0.2, 1.0)
+            else:
+                self.rest_end = t + self.rng.uniform(0.6, 1.2)
+                self.bout_end = self.rest_end
+                return np.zeros(6)
+        if t >= self.next_t:
+            self.next_t = t + 0.05
             f = self.rng.normal(size=3)
             tau = self.rng.normal(size=3)
             self.w = np.concatenate([f / np.linalg.norm(f) * self.rng.uniform(0, self.force),
@@ -42,27 +57,33 @@ def _run(shove: bool, seconds: float = 5.0, band: bool = True):
     rng = np.random.default_rng(99)
     world.person = RandomShover(rng) if shove else RandomShover(rng, 0.0, 0.0)
     model, qp, dt = robot.model, robot.qp, world.dt
-    q_ref, dq_ref, tau = world.q, np.zeros(7), np.zeros(7)
+    q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
     prev_dq = world.dq
     out = {"speed": 0.0, "ang": 0.0, "cmd_speed": 0.0, "cmd_ang": 0.0, "acc": np.zeros(7), "sideways": 0.0}
     crazy = np.zeros(6)
+    slack = robot.cfg.tracking_band_rad
     for i in range(int(seconds / dt)):
-        rd = world.step(q_ref, dq_ref, tau)
+        rd = world.step(q_ref, dq_ref, tau, brake)
         kin = model.kinematics(rd.q)
         wrench = robot.wrench_estimator.estimate(rd.ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, robot.payload(),
                                                  np.zeros(3))
-        uh = robot.admittance.step(wrench)
+        brake = robot.reflex.update(kin.jacobian, wrench)
+        uh = np.zeros(6) if brake else robot.admittance.step(wrench)
         if i % 200 == 0:                       # the "planner" asks for 10x the speed limits
             crazy = rng.normal(size=6)
             crazy[:3] *= 2.5 / np.linalg.norm(crazy[:3])
             crazy[3:] *= 10.0 / np.linalg.norm(crazy[3:])
         leans = qp.band_limit.leans(kin.cup_rot)                 # from the MuJoCo state
         out["sideways"] = max(out["sideways"], float(np.abs(np.arcsin(leans)).max()))
-        res = qp.solve(rd.q, kin.jacobian, crazy + uh, dt, cup_rot=kin.cup_rot if band else None)
-        band = robot.cfg.tracking_band_rad
-        q_ref = np.clip(q_ref + res.dq * dt, rd.q - band, rd.q + band)
-        tau = model.feedforward_torque(rd.q, (res.dq - dq_ref) / dt)
-        dq_ref = res.dq
+        if brake:                              # the reflex holds the arm on its brakes
+            qp.reset()
+            res = qp.solve(rd.q, kin.jacobian, np.zeros(6), dt)   # (only for the finiteness check below)
+            q_ref, dq_ref, tau = rd.q, np.zeros(7), np.zeros(7)
+        else:
+            res = qp.solve(rd.q, kin.jacobian, crazy + uh, dt, cup_rot=kin.cup_rot if band else None)
+            q_ref = np.clip(q_ref + res.dq * dt, rd.q - slack, rd.q + slack)
+            tau = model.feedforward_torque(rd.q, (res.dq - dq_ref) / dt)
+            dq_ref = res.dq
         # Joint limits checked on what MuJoCo reports, not on the commands.
         assert np.all(rd.q >= model.q_min) and np.all(rd.q <= model.q_max), f"position limit at t={rd.t:.3f}"
         assert np.all(np.abs(rd.dq) <= model.dq_max), f"velocity limit at t={rd.t:.3f}: {rd.dq}"
@@ -84,10 +105,14 @@ def test_planner_asking_10x_never_moves_the_hand_too_fast():
     assert np.all(out["acc"] <= robot.model.ddq_max), out["acc"] / robot.model.ddq_max
 
 
-def test_joint_limits_hold_under_random_shoves_and_10x_twists():
-    out, robot = _run(shove=True)
-    # Commands never exceed the hand speed limits; the shove itself may move the hand further (it is a
-    # force the arm yields to within its servo stiffness and torque limits, as a real arm would).
+def test_joint_limits_hold_under_random_100n_shoves_and_10x_twists():
+    """10 s, 100 N / 10 N m bouts: joint positions and velocities stay inside their limits on the MuJoCo
+    states (asserted every tick in _run) because the overload reflex brakes the arm. What no controller
+    can prevent: in the 1-2 ms before the brakes bite, a 100 N shove on ~1 kg of hand and cup moves the
+    hand at up to ~0.34 m/s and the joints accelerate beyond their limits; so hand speed and acceleration
+    are asserted on the commands here, and on the MuJoCo states in the shove-free test above."""
+    out, robot = _run(shove=True, seconds=10.0)
+    assert robot.reflex.triggers >= 3
     assert out["cmd_speed"] <= 0.25 + 1e-9 and out["cmd_ang"] <= 1.0 + 1e-9
     # When a shove leaves no command inside every limit, the safe brake is sent (counted, finite).
     assert robot.qp.stats.fallbacks < 0.05 * robot.qp.stats.solves
