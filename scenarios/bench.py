@@ -6,10 +6,12 @@
           moving frame target; it has its own limits, not our acceleration and speed limits).
 - belief: one particle update vs particle count (10^2 .. 10^6).
 - mpc:    one full replan (all candidates) for sqpmethod+qrqp and ipopt on a set of beliefs.
+- granular: the particle check of the reduced granular model (not part of ``all``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import time
@@ -164,11 +166,30 @@ def _optimality_gap(planner, grid_belief) -> float:
     return worst
 
 
-BENCHES = {"qp": (bench_qp, 3000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200)}
+def bench_granular(steps: int) -> list[dict]:
+    """The high-fidelity check (sim.granular_check): one run of ~300 MuJoCo spheres poured from the cup,
+    about a minute. Timing row = one MuJoCo step of the particle scene; the comparison as extra keys."""
+    import mujoco
+
+    from sim.granular_check import GranularSetup, _build, compare
+
+    model, _, _ = _build(GranularSetup())
+    data = mujoco.MjData(model)
+    for _ in range(300):                         # let the pile form, so contacts are realistic
+        mujoco.mj_step(model, data)
+    row = _stats("granular_mujoco_step", _time(lambda i: mujoco.mj_step(model, data), min(steps, 200), warmup=5))
+    row.update(compare(GranularSetup()))
+    print("granular check:", json.dumps({k: v for k, v in row.items() if not k.endswith("_us")}))
+    return [row]
+
+
+BENCHES = {"qp": (bench_qp, 3000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200),
+           "granular": (bench_granular, 200)}
 
 
 def run(which: str, steps: int | None = None) -> list[dict]:
-    names = list(BENCHES) if which == "all" else [which]
+    """One benchmark, or all of them except the minute-long granular check."""
+    names = [b for b in BENCHES if b != "granular"] if which == "all" else [which]
     rows = []
     for name in names:
         fn, default = BENCHES[name]

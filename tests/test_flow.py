@@ -118,3 +118,14 @@ def test_a_stream_moved_off_the_bowl_is_spilled():
     state, _ = _one_parcel(np.array([0.3, -0.10, 0.80]), np.zeros(3), bowl)     # cup carried 30 cm aside
     state.land_all()
     assert state.spill_kg > 0 and state.bowl_kg == 0
+
+
+def test_particle_check_holds_its_pile_below_the_geometric_onset():
+    """The high-fidelity scene is sound: the settled spheres stay in the upright cup, and none leaves
+    while the cup turns to 45 degrees, below the exact geometric onset of that pile (~54 degrees)."""
+    from sim.granular_check import GranularSetup, run
+
+    res = run(GranularSetup(tilt_max=math.radians(45.0), settle_s=0.3, tilt_rate=1.0))
+    assert res.fill_kg == pytest.approx(res.n_spheres * res.sphere_kg)      # all settled inside
+    assert res.poured_kg.max() == 0.0
+    assert 500.0 < res.bulk_density < 900.0                                   # random packing of spheres
