@@ -192,7 +192,8 @@ class WholeBodyQP:
             As = sp.csc_matrix((Ax, (self._a_rows, self._a_cols)), shape=(self.m, self.n))
             self._solver = osqp.OSQP()
             self._solver.setup(Ps, c, As, l, u, verbose=False, eps_abs=self.p.eps, eps_rel=self.p.eps,
-                               max_iter=self.p.max_iter, polishing=False, warm_starting=True)
+                               max_iter=self.p.max_iter, polishing=False, warm_starting=True,
+                               adaptive_rho_interval=25)   # fixed, not timing-based: same iterations on any machine
             self._ext = self._solver._solver          # the compiled workspace, no Python-side bookkeeping
         else:
             self._ext.update_data_vec(q=c, l=l, u=u)
