@@ -111,12 +111,13 @@ def test_robot_learns_to_shake_from_a_person_who_shakes():
 
 
 def test_ft_sensor_reads_the_removed_weight_while_uh_stays_zero():
-    """Push-free pour: the wrist sensor's force (bias removed, world frame, averaged at rest before and
-    after) changes by the weight of what left the cup, to 1 %, while the admittance output stays zero."""
+    """Push-free pour of about 300 g: the wrist sensor's force (bias removed, world frame, averaged at
+    rest before and after) changes by the weight of what left the cup, to 1 %, while the admittance
+    output stays exactly zero throughout."""
     from sim.flow_laws import G
 
-    s = (load(default_scenario_path()).replace("", duration_s=30.0).replace("person", model="passive")
-         .replace("robot", prior_min_g=100.0, prior_max_g=110.0))
+    s = (load(default_scenario_path()).replace("", duration_s=40.0).replace("person", model="passive")
+         .replace("robot", prior_min_g=295.0, prior_max_g=305.0))
     world, robot, _ = build(s)
     site = world.model.site("ft_sensor").id
 
@@ -127,7 +128,7 @@ def test_ft_sensor_reads_the_removed_weight_while_uh_stays_zero():
     before = [vertical_force(world.step(q_ref, dq_ref, tau_ff)) for _ in range(1000)][-600:]  # at rest
     cup0 = world.pour.cup_kg
     after, finished_at = [], None
-    for _ in range(30000):
+    for _ in range(40000):
         rd = world.step(q_ref, dq_ref, tau_ff)
         info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
         q_ref, dq_ref, tau_ff = robot.q_ref, info.dq_cmd, info.tau_ff
@@ -141,7 +142,7 @@ def test_ft_sensor_reads_the_removed_weight_while_uh_stays_zero():
                 break
     world.pour.land_all()
     removed_n = (cup0 - world.pour.cup_kg) * G
-    assert removed_n > 0.5 and len(after) == 600         # about 100 g left the cup
+    assert removed_n > 0.28 * G and len(after) == 600    # about 300 g left the cup
     change = np.mean(before) - np.mean(after)
     assert abs(change - removed_n) <= 0.01 * removed_n, (change, removed_n)
 
