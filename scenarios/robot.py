@@ -103,7 +103,8 @@ class RobotStack:
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
-        self.planner = Planner(pour_model, MPCParams(solver=cfg.solver), cfg.skill_weight) if cfg.policy == "belief_mpc" else None
+        self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver), cfg.skill_weight)
+                        if cfg.policy == "belief_mpc" else None)
         self.observer = PourObserver(pour_model, fill_g)
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()
@@ -137,22 +138,18 @@ class RobotStack:
         com = (self.cfg.cup_empty_kg * self.cup_com + contents * com_contents) / total
         return Payload(total, com)
 
-    def _plane_error(self, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
-        """Rotation (world axes, rad) that brings the cup back into its pour plane at this tilt (x: the
-        tilt axis, zeroed): the soft pull of the hold twist."""
-        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
-        err = pin.log3(r_des @ cup_rot.T)
-        err[0] = 0.0
-        return err
-
-    def _hold_twist(self, lip_pos: np.ndarray, plane_error: np.ndarray) -> np.ndarray:
-        """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free)."""
+    def _hold_twist(self, lip_pos: np.ndarray, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
+        """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free).
+        The soft side of the QP's hard pour-plane band."""
         c = self.cfg
         v = c.hold_gain_lin * (self.home_lip - lip_pos)
         n = norm(v)
         if n > c.hold_speed_max:
             v *= c.hold_speed_max / n
-        return np.concatenate([v, c.hold_gain_rot * plane_error])
+        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
+        err = pin.log3(r_des @ cup_rot.T)
+        err[0] = 0.0
+        return np.concatenate([v, c.hold_gain_rot * err])
 
     @staticmethod
     def _yield(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
@@ -217,8 +214,7 @@ class RobotStack:
             self.plan = self.planner.plan(self.belief, obs)
             self.counters.replans += 1
         u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
-        plane_error = self._plane_error(kin.cup_rot, tilt)
-        ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, plane_error))
+        ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         u = ur + uh
         res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
         if not res.fallback and not np.any(uh):        # free motion: log how well the twist is realised
