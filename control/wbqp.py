@@ -24,8 +24,17 @@ import scipy.sparse as sp
 
 from control.limits import (CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit,
                             OrientationBandLimit)
+from control import qp_build
 from control.tasks import DampingTask, PostureTask, TwistTask
 from control.vec3 import norm
+
+
+_EYE3 = np.eye(3)
+
+
+def _rows_hold(A: np.ndarray, l: np.ndarray, u: np.ndarray, dq: np.ndarray, tol: float) -> bool:
+    Adq = A @ dq
+    return bool((l - Adq).max() <= tol and (Adq - u).max() <= tol)
 
 
 @dataclass(frozen=True)
@@ -114,6 +123,18 @@ class WholeBodyQP:
         self._solver: osqp.OSQP | None = None
         self.last_problem: tuple[np.ndarray, ...] | None = None
         self.keep_problem = False            # tests set it to read back the exact problem solved
+        # Compiled assembly (control/qp_build.py) for the OSQP path: same numbers as build(), one call.
+        self.fast = qp_build.assemble is not None and self.p.backend == "osqp"
+        self._Px = np.zeros(len(self._p_rows))
+        self._Ax = np.zeros(len(self._a_rows))
+        self._c = np.zeros(self.n)
+        pos = self.joint_limits[1]
+        self._fast_consts = (np.asarray(self.twist_task.weights, float), self._p_const,
+                             self.p.posture_weight * self.p.posture_gain, self.q_home)
+        self._fast_limits = (self.joint_limits[0].dq_max, pos._lo_q, pos._hi_q, self.ddq_max,
+                             np.ascontiguousarray(self._twist_rows[:-self.band_limit.count]))
+        b = self.band_limit
+        self._fast_band = (b.x, b.spout, b._minus_skew_x, b.s, b.gain)
 
     # ----------------------------------------------------------------- problem
     def bounds(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -157,19 +178,29 @@ class WholeBodyQP:
         self.stats.solves += 1
         if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
             return self._fallback(dt)
-        P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
+        fast = self.fast and not self.keep_problem
+        if fast:
+            A, l, u = self._A, self._l, self._u
+            self.assemble(q, jacobian, twist, dt, cup_rot)
+        else:
+            P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
         if self.keep_problem:
             self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
         try:
-            dq = None if force_failure else self._solve_backend(P, c, A, l, u)
+            if force_failure:
+                dq = None
+            elif fast:
+                dq = self._solve_osqp_data(self._Px, self._c, self._Ax, l, u)
+            else:
+                dq = self._solve_backend(P, c, A, l, u)
         except Exception:          # a solver that raises is a failed solve: brake, count, carry on
             dq = None
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
         if dq is None or not np.isfinite(dq.sum()):
             self.stats.failures += 1
             return self._fallback(dt)
-        Adq = A @ dq
-        if (l - Adq).max() > 1e-4 or (Adq - u).max() > 1e-4:
+        holds = qp_build.rows_hold if fast else _rows_hold
+        if not holds(A, l, u, dq, 1e-4):
             self.stats.failures += 1
             return self._fallback(dt)
         dq = np.clip(dq, l[: self.n], u[: self.n])
@@ -184,9 +215,22 @@ class WholeBodyQP:
 
         return qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver=self.p.backend)
 
+    def assemble(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
+                 cup_rot: np.ndarray | None) -> None:
+        """The compiled twin of build(): fills the OSQP data vectors (Px, c, Ax) and A, l, u in place."""
+        w, p_const, k, q_home = self._fast_consts
+        v_max, q_lo, q_hi, ddq, speed_rows = self._fast_limits
+        x, spout, skew, s, gain = self._fast_band
+        rot = _EYE3 if cup_rot is None else np.ascontiguousarray(cup_rot, dtype=float)
+        qp_build.assemble(np.ascontiguousarray(jacobian, dtype=float), np.asarray(twist, float), w, p_const, k,
+                          q_home, np.asarray(q, float), self._dq_prev, dt, v_max, q_lo, q_hi, ddq, speed_rows, rot,
+                          cup_rot is not None, x, spout, skew, s, gain, self._Px, self._c, self._Ax, self._A,
+                          self._l, self._u)
+
     def _solve_osqp(self, P, c, A, l, u) -> np.ndarray | None:
-        Px = P[self._p_rows, self._p_cols]
-        Ax = A[self._a_rows, self._a_cols]
+        return self._solve_osqp_data(P[self._p_rows, self._p_cols], c, A[self._a_rows, self._a_cols], l, u)
+
+    def _solve_osqp_data(self, Px, c, Ax, l, u) -> np.ndarray | None:
         if self._solver is None:
             Ps = sp.csc_matrix((Px, (self._p_rows, self._p_cols)), shape=(self.n, self.n))
             As = sp.csc_matrix((Ax, (self._a_rows, self._a_cols)), shape=(self.m, self.n))

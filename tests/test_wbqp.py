@@ -111,3 +111,23 @@ def test_pour_plane_band_rows_match_finite_differences(robot_model, layout, rng)
         plus = band.leans(robot_model.kinematics(q + h * dq).cup_rot)
         minus = band.leans(robot_model.kinematics(q - h * dq).cup_rot)
         np.testing.assert_allclose(C @ dq, (plus - minus) / (2 * h), atol=1e-6)
+
+
+def test_compiled_assembly_equals_the_readable_build(robot_model, layout, rng):
+    """control/qp_build.py against WholeBodyQP.build (tasks and limits as classes): same P, c, A, l, u."""
+    home = np.array(layout.home_q)
+    qp = _qp(robot_model, home)
+    assert qp.fast
+    for k in range(20):
+        q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.0, 1.0, 7)
+        qp.reset(rng.normal(0, 0.5, 7))
+        kin = robot_model.kinematics(q)
+        twist = rng.normal(0, 1.0, 6)
+        rot = kin.cup_rot if k % 2 else None
+        P, c, A, l, u = (np.array(x, copy=True) for x in qp.build(q, kin.jacobian, twist, 0.001, rot))
+        qp.assemble(q, kin.jacobian, twist, 0.001, rot)
+        np.testing.assert_allclose(qp._Px, P[qp._p_rows, qp._p_cols], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(qp._Ax, A[qp._a_rows, qp._a_cols], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(qp._c, c, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(qp._l, l)
+        np.testing.assert_array_equal(qp._u, u)
