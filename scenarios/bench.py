@@ -171,9 +171,9 @@ def bench_granular(steps: int) -> list[dict]:
     about a minute. Timing row = one MuJoCo step of the particle scene; the comparison as extra keys."""
     import mujoco
 
-    from sim.granular_check import GranularSetup, _build, compare
+    from sim.granular_check import GranularSetup, build_scene, compare
 
-    model, _, _ = _build(GranularSetup())
+    model, _, _ = build_scene(GranularSetup())
     data = mujoco.MjData(model)
     for _ in range(300):                         # let the pile form, so contacts are realistic
         mujoco.mj_step(model, data)

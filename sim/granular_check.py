@@ -42,7 +42,9 @@ class GranularSetup:
     beverloo_k: float = 1.5
 
 
-def _build(setup: GranularSetup) -> tuple[mujoco.MjModel, int, list[tuple[float, float, float]]]:
+def build_scene(setup: GranularSetup) -> tuple[mujoco.MjModel, int, list[tuple[float, float, float]]]:
+    """MuJoCo model of the cup on a hinge at its lip and the spheres on a grid inside it:
+    (model, the hinge's qpos address, the spheres' start positions)."""
     spec = mujoco.MjSpec()
     spec.option.timestep = setup.timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -98,7 +100,7 @@ class GranularRun:
 
 def run(setup: GranularSetup = GranularSetup(), sample_every: int = 10) -> GranularRun:
     """Settle the pile, then tilt at a constant rate and record what has left the cup."""
-    model, qadr, starts = _build(setup)
+    model, qadr, starts = build_scene(setup)
     data = mujoco.MjData(model)
     n = len(starts)
     sphere_kg = float(model.body_mass[model.body("g0").id])
