@@ -46,8 +46,8 @@ class JointPositionLimit:
 
     def __init__(self, q_min: np.ndarray, q_max: np.ndarray, ddq_brake: np.ndarray, margin: float = 0.03) -> None:
         self.q_min, self.q_max, self.ddq_brake, self.margin = q_min, q_max, ddq_brake, margin
-        self._hi_q = q_max - margin
-        self._lo_q = q_min + margin
+        self.hi_q = q_max - margin
+        self.lo_q = q_min + margin
         self._two_a = 2.0 * ddq_brake
         self._dt = None
 
@@ -55,8 +55,8 @@ class JointPositionLimit:
         if dt != self._dt:
             self._dt, self._adt = dt, self.ddq_brake * dt
             self._adt2 = self._adt * self._adt
-        up = np.maximum(self._hi_q - q, 0.0)
-        down = np.maximum(q - self._lo_q, 0.0)
+        up = np.maximum(self.hi_q - q, 0.0)
+        down = np.maximum(q - self.lo_q, 0.0)
         hi = np.sqrt(self._adt2 + self._two_a * up) - self._adt
         lo = self._adt - np.sqrt(self._adt2 + self._two_a * down)
         return lo, hi

@@ -131,7 +131,7 @@ class WholeBodyQP:
         pos = self.joint_limits[1]
         self._fast_consts = (np.asarray(self.twist_task.weights, float), self._p_const,
                              self.p.posture_weight * self.p.posture_gain, self.q_home)
-        self._fast_limits = (self.joint_limits[0].dq_max, pos._lo_q, pos._hi_q, self.ddq_max,
+        self._fast_limits = (self.joint_limits[0].dq_max, pos.lo_q, pos.hi_q, self.ddq_max,
                              np.ascontiguousarray(self._twist_rows[:-self.band_limit.count]))
         b = self.band_limit
         self._fast_band = (b.x, b.spout, b._minus_skew_x, b.s, b.gain)

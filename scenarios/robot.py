@@ -190,7 +190,8 @@ class RobotStack:
         if self.reflex.update(kin.jacobian, wrench):
             return self._brake(q, tilt)
         uh = self.admittance.step(wrench)
-        if np.any(uh):
+        pushed = bool(np.any(uh))
+        if pushed:
             self.last_push_t = t
         event = self.classifier.push(uh, self.admittance.disturbance)
         action = None
@@ -217,7 +218,7 @@ class RobotStack:
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         u = ur + uh
         res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
-        if not res.fallback and not np.any(uh):        # free motion: log how well the twist is realised
+        if not res.fallback and not pushed:            # free motion: log how well the twist is realised
             self.tracking.commanded(u, kin.jacobian @ res.dq)
         band = self.cfg.tracking_band_rad
         self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)

@@ -9,10 +9,10 @@ is a clipped linear function of x, so the volume below the plane is a closed for
 The plane height for a given volume comes from bisection (the volume grows monotonically with s),
 and the head over the lip is ``s - (H cos(theta) - r sin(theta))``.
 
-``flow_laws.head_over_lip`` is the same geometry while the surface meets only the side wall; it
-over-estimates the head once the surface reaches the bottom (low fill, steep tilt). The world uses
-``HeadTable`` (this exact head, tabulated once per cup, bilinear look-up); the robot keeps the
-closed form, a realistic model mismatch (sim/README.md).
+``flow_laws.head_over_lip`` is the same geometry while the surface meets only the side wall below the
+rim; it over-estimates the head once the surface reaches the bottom (low fill, steep tilt). The world
+uses ``HeadTable`` (this exact head, tabulated once per cup, bilinear look-up); the robot's model uses
+the same geometry through ``planner.cup_model`` (sim/README.md).
 """
 
 from __future__ import annotations
@@ -61,15 +61,8 @@ def volume_below(s, theta, r: float, height: float) -> np.ndarray:
         g0b, g1b = _chord_integrals(p1, r)
         linear = a * (g0b - g0a) + b * (g1b - g1a)
         beyond = np.where(up, g_r - g0b, g0a)
-        clipped = linear + height * beyond
+        clipped = linear + height * beyond             # b == 0 too: the infinite breakpoints clip to +-r
         out[lean] = np.where(cc > 0, clipped, full - clipped)
-        # b == 0 exactly (theta = 0 or pi): a constant fill level
-        flat = b == 0
-        if np.any(flat):
-            lvl = np.clip(a[flat], 0.0, height) * g_r
-            out_l = out[lean]
-            out_l[flat] = np.where(cc[flat] > 0, lvl, full - lvl)
-            out[lean] = out_l
     return out
 
 
@@ -89,20 +82,16 @@ def surface_height(volume_m3, theta, r: float, height: float, iterations: int = 
     return 0.5 * (lo + hi)
 
 
-WALL_EXTENSION = 1.0
-
-
 def exact_head_over_lip(volume_m3, tilt_rad, r: float, height: float, repose_rad: float = 0.0) -> np.ndarray:
     """Signed vertical head (m) of the free surface over the lip, exact for any fill and tilt.
 
-    Above the onset the head is measured as in a weir: the contents that stand above the lip are held
-    by the side wall continued past the rim (as in ``flow_laws.head_over_lip``), so both formulas give
-    the same head whenever the surface does not reach the bottom.
+    Above the onset the head is measured in the real cup (nothing holds contents above the rim), so it
+    equals ``flow_laws.head_over_lip`` while the surface meets only the side wall below the rim.
 
     Granular material keeps its surface at the angle of repose: in the frame turned by the repose the
     surface is level, so the geometry is the liquid's at tilt ``tilt - repose``."""
     eff = np.asarray(tilt_rad, float) - repose_rad
-    s = surface_height(volume_m3, eff, r, WALL_EXTENSION * height)
+    s = surface_height(volume_m3, eff, r, height)
     return s - (height * np.cos(eff) - r * np.sin(eff))
 
 
