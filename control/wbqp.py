@@ -5,11 +5,16 @@
             |d_k . J_lin dq| <= v_lin / c       (end-effector linear speed, 13 directions)
             |d_k . J_ang dq| <= w_ang / c       (end-effector angular speed)
 
+            |band rows . J_ang dq| within the pour-plane band damper (control.limits)
+
 The sparsity pattern is fixed at construction (P dense upper triangle, A =
-[I; C_lin; C_ang]); each tick only the numbers change (``update`` with
-``Px``, ``q``, ``Ax``, ``l``, ``u``) and OSQP warm-starts from the last
-solution. Anything but a clean solve gives the safe command: decelerate every
-joint to zero within the acceleration limit. A NaN is never returned.
+[I; C_lin; C_ang; C_band]); each tick only the numbers change. The OSQP path
+(default) assembles the problem in compiled code (control/compiled.py) and
+solves it on one persistent, hot-started OSQP workspace (control/osqp_path.py);
+``backend`` = a qpsolvers name solves the same dense problem there instead
+(the cross-check). Anything but a clean solve gives the safe command:
+decelerate every joint to zero within the acceleration limit. A NaN is never
+returned.
 """
 
 from __future__ import annotations
@@ -18,20 +23,16 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import osqp
-from osqp.interface import SolverStatus
-import scipy.sparse as sp
 
 from control.limits import (CartesianSpeedLimit, JointAccelerationLimit, JointPositionLimit, JointVelocityLimit,
                             OrientationBandLimit)
-from control import qp_build
+from control import compiled
+from control.osqp_path import SOLVED, OsqpPath, OsqpSettings
 from control.tasks import DampingTask, PostureTask, TwistTask
 from control.vec3 import norm
 
 
 _EYE3 = np.eye(3)
-
-
 def _rows_hold(A: np.ndarray, l: np.ndarray, u: np.ndarray, dq: np.ndarray, tol: float) -> bool:
     Adq = A @ dq
     return bool((l - Adq).max() <= tol and (Adq - u).max() <= tol)
@@ -53,8 +54,7 @@ class QPParams:
     position_margin: float = 0.03        # rad inside the URDF limits
     orientation_band_rad: float = 0.2    # cup axis and spout lean out of the pour plane: hard band
     orientation_gain: float = 5.0        # 1/s, velocity damper towards the band edge
-    eps: float = 1e-6
-    max_iter: int = 4000
+    osqp: OsqpSettings = field(default_factory=OsqpSettings)   # tolerances of the OSQP path
     backend: str = "osqp"                # "osqp" (persistent) or a qpsolvers name, e.g. "daqp"
 
 
@@ -120,11 +120,12 @@ class WholeBodyQP:
         mask[: self.n] = np.eye(self.n, dtype=bool)
         mask[self.n:] = True
         self._a_cols, self._a_rows = np.nonzero(mask.T)            # column-major = CSC order
-        self._solver: osqp.OSQP | None = None
+        self._tick = None                    # the fused compiled tick, once the OSQP workspace exists
+        self.osqp = OsqpPath(self.n, self.m, (self._p_rows, self._p_cols), (self._a_rows, self._a_cols), self.p.osqp)
         self.last_problem: tuple[np.ndarray, ...] | None = None
         self.keep_problem = False            # tests set it to read back the exact problem solved
-        # Compiled assembly (control/qp_build.py) for the OSQP path: same numbers as build(), one call.
-        self.fast = qp_build.assemble is not None and self.p.backend == "osqp"
+        # Compiled assembly (control/compiled.py) for the OSQP path: same numbers as build(), one call.
+        self.fast = self.p.backend == "osqp"
         self._Px = np.zeros(len(self._p_rows))
         self._Ax = np.zeros(len(self._a_rows))
         self._c = np.zeros(self.n)
@@ -176,35 +177,79 @@ class WholeBodyQP:
         """One tick: joint velocity command that tracks ``twist`` (6,) at the lip within all limits."""
         t0 = time.perf_counter()
         self.stats.solves += 1
+        if self.fast:
+            return self._solve_fast(q, jacobian, twist, dt, force_failure, cup_rot, t0)
         if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
             return self._fallback(dt)
-        fast = self.fast and not self.keep_problem
-        if fast:
-            A, l, u = self._A, self._l, self._u
-            self.assemble(q, jacobian, twist, dt, cup_rot)
-        else:
-            P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
+        P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
         if self.keep_problem:
             self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
         try:
-            if force_failure:
-                dq = None
-            elif fast:
-                dq = self._solve_osqp_data(self._Px, self._c, self._Ax, l, u)
-            else:
-                dq = self._solve_backend(P, c, A, l, u)
+            dq = None if force_failure else self._solve_backend(P, c, A, l, u)
         except Exception:          # a solver that raises is a failed solve: brake, count, carry on
             dq = None
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-        if dq is None or not np.isfinite(dq.sum()):
-            self.stats.failures += 1
-            return self._fallback(dt)
-        holds = qp_build.rows_hold if fast else _rows_hold
-        if not holds(A, l, u, dq, 1e-4):
+        if dq is None or not np.isfinite(dq.sum()) or not _rows_hold(A, l, u, dq, 1e-4):
             self.stats.failures += 1
             return self._fallback(dt)
         dq = np.clip(dq, l[: self.n], u[: self.n])
         dq = self._enforce_speed(jacobian, dq, l[: self.n], u[: self.n])
+        self._dq_prev = dq
+        return QPResult(dq=dq, ok=True, fallback=False)
+
+    def _solve_fast(self, q, jacobian, twist, dt, force_failure, cup_rot, t0) -> QPResult:
+        """The OSQP path: compiled assembly, the persistent hot-started OSQP workspace (control/osqp_path.py),
+        compiled post-checks."""
+        jacobian = np.ascontiguousarray(jacobian, dtype=float)
+        if self._tick is not None and not (self.keep_problem or force_failure):
+            return self._solve_fused(q, jacobian, twist, dt, cup_rot, t0)
+        if not self.assemble(q, jacobian, twist, dt, cup_rot):
+            return self._fallback(dt)           # a NaN or infinity in q, J or the twist
+        Px, c, A, l, u = self._Px, self._c, self._A, self._l, self._u
+        if self.keep_problem:
+            P = np.zeros((self.n, self.n))
+            P[self._p_rows, self._p_cols] = Px
+            self.last_problem = (P + np.triu(P, 1).T, c.copy(), A.copy(), l.copy(), u.copy())
+        status = -1
+        if not force_failure:
+            try:
+                status = self.osqp.solve(Px, c, self._Ax, A, l, u)
+            except Exception:      # a solver that raises is a failed solve: brake, count, carry on
+                status = -1
+        if status != SOLVED:
+            self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
+            self.stats.failures += 1
+            return self._fallback(dt)
+        if self._tick is None and self.osqp.compiled_state() is not None:
+            self._fuse()          # from the next tick on, the whole tick is one compiled call
+        dq = self.osqp.x.copy()
+        code, clamps = compiled.finish(A, l, u, jacobian, dq, self.v_cmd_max, self.w_cmd_max, 1e-4)
+        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
+        self.stats.speed_clamps += clamps
+        if code != 0 or not np.isfinite(dq.sum()):
+            self.stats.failures += 1
+            return self._fallback(dt)
+        self._dq_prev = dq
+        return QPResult(dq=dq, ok=True, fallback=False)
+
+    def _fuse(self) -> None:
+        """Bind the fused compiled tick (control/compiled.py) to this QP's constants and buffers."""
+        self._tick = compiled.qp_tick
+        self._tick_args = (*self._fast_consts, *self._fast_limits, *self._fast_band, self._Px, self._c, self._Ax,
+                           self._A, self._l, self._u, *self.osqp.compiled_state())
+
+    def _solve_fused(self, q, jacobian, twist, dt, cup_rot, t0) -> QPResult:
+        """The fused tick: same steps and numbers as the rest of _solve_fast, one compiled call."""
+        rot = _EYE3 if cup_rot is None else np.ascontiguousarray(cup_rot, dtype=float)
+        dq = np.empty(self.n)
+        code, clamps = self._tick(jacobian, np.asarray(twist, float), np.asarray(q, float), self._dq_prev, dt, rot,
+                                  cup_rot is not None, *self._tick_args, dq, self.v_cmd_max, self.w_cmd_max)
+        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
+        self.stats.speed_clamps += clamps
+        if code != compiled.OK:
+            if code != compiled.NOT_FINITE:
+                self.stats.failures += 1
+            return self._fallback(dt)
         self._dq_prev = dq
         return QPResult(dq=dq, ok=True, fallback=False)
 
@@ -216,36 +261,26 @@ class WholeBodyQP:
         return qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver=self.p.backend)
 
     def assemble(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray, dt: float,
-                 cup_rot: np.ndarray | None) -> None:
-        """The compiled twin of build(): fills the OSQP data vectors (Px, c, Ax) and A, l, u in place."""
+                 cup_rot: np.ndarray | None) -> bool:
+        """The compiled twin of build(): fills the OSQP data vectors (Px, c, Ax) and A, l, u in place.
+        False if q, the Jacobian or the twist is not finite (nothing is filled then)."""
         w, p_const, k, q_home = self._fast_consts
         v_max, q_lo, q_hi, ddq, speed_rows = self._fast_limits
         x, spout, skew, s, gain = self._fast_band
         rot = _EYE3 if cup_rot is None else np.ascontiguousarray(cup_rot, dtype=float)
-        qp_build.assemble(np.ascontiguousarray(jacobian, dtype=float), np.asarray(twist, float), w, p_const, k,
+        return compiled.assemble(np.ascontiguousarray(jacobian, dtype=float), np.asarray(twist, float), w, p_const, k,
                           q_home, np.asarray(q, float), self._dq_prev, dt, v_max, q_lo, q_hi, ddq, speed_rows, rot,
                           cup_rot is not None, x, spout, skew, s, gain, self._Px, self._c, self._Ax, self._A,
                           self._l, self._u)
 
     def _solve_osqp(self, P, c, A, l, u) -> np.ndarray | None:
-        return self._solve_osqp_data(P[self._p_rows, self._p_cols], c, A[self._a_rows, self._a_cols], l, u)
-
-    def _solve_osqp_data(self, Px, c, Ax, l, u) -> np.ndarray | None:
-        if self._solver is None:
-            Ps = sp.csc_matrix((Px, (self._p_rows, self._p_cols)), shape=(self.n, self.n))
-            As = sp.csc_matrix((Ax, (self._a_rows, self._a_cols)), shape=(self.m, self.n))
-            self._solver = osqp.OSQP()
-            self._solver.setup(Ps, c, As, l, u, verbose=False, eps_abs=self.p.eps, eps_rel=self.p.eps,
-                               max_iter=self.p.max_iter, polishing=False, warm_starting=True,
-                               adaptive_rho_interval=25)   # fixed, not timing-based: same iterations on any machine
-            self._ext = self._solver._solver          # the compiled workspace, no Python-side bookkeeping
-        else:
-            self._ext.update_data_vec(q=c, l=l, u=u)
-            self._ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
-        self._ext.solve()
-        if self._ext.info.status_val != SolverStatus.OSQP_SOLVED:
+        """OSQP on a dense problem (the non-compiled path): same workspace and settings as the fast path."""
+        self._Px[:], self._c[:] = P[self._p_rows, self._p_cols], c
+        self._Ax[:] = A[self._a_rows, self._a_cols]
+        self._A[:], self._l[:], self._u[:] = A, l, u
+        if self.osqp.solve(self._Px, self._c, self._Ax, self._A, self._l, self._u) != SOLVED:
             return None
-        return np.array(self._ext.solution.x, float)
+        return self.osqp.x.copy()
 
     def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through.

@@ -1,9 +1,11 @@
 """``pour bench``: timing of the hot paths, median/p95/p99 after a warm-up (mink-style rows).
 
 - qp:     one control step (kinematics + QP build/update + solve) along a pouring-like motion (a
-          tilt sweep with a lateral wobble), for the persistent OSQP workspace, for daqp via qpsolvers,
-          and for pink's solve_ik with daqp on the same model and targets (pink tracks the twist as a
-          moving frame target; it has its own limits, not our acceleration and speed limits).
+          tilt sweep with a lateral wobble), for the persistent OSQP workspace (C API, hot start: the
+          default), the same through OSQP's Python bindings, daqp via qpsolvers, and pink's solve_ik
+          with daqp on the same model and targets (pink tracks the twist as a moving frame target; it
+          has its own limits, not our acceleration and speed limits); plus the OSQP path on a motion
+          pushed 20x over the limits a third of the time. Each row says how much faster than pink.
 - belief: one particle update vs particle count (10^2 .. 10^6).
 - mpc:    one full replan (all candidates) for sqpmethod+qrqp and ipopt on a set of beliefs.
 - granular: the particle check of the reduced granular model (not part of ``all``).
@@ -42,33 +44,53 @@ def machine() -> dict:
             "cpus": os.cpu_count(), "system": platform.system()}
 
 
+def _qp_twist(i: int, saturating: bool, rng: np.random.Generator | None = None) -> np.ndarray:
+    """The benchmark motion: a tilt sweep with a lateral wobble; ``saturating`` pushes it 20x over the
+    limits for a third of the time (as a hard shove would), so the QP's active set keeps changing."""
+    t = i * 0.001
+    twist = np.array([0.0, 0.02 * np.sin(3 * t), 0.0, 0.5 * np.sin(0.5 * t), 0.0, 0.0])
+    if saturating and i % 300 > 200:
+        twist = twist * 20 + rng.normal(0, 0.1, 6)
+    return twist
+
+
 def bench_qp(steps: int) -> list[dict]:
-    from control.robot_model import ToolMount, panda_urdf_path
+    from control.osqp_path import OsqpSettings
+    from control.robot_model import RobotModel, ToolMount, panda_urdf_path
     from control.wbqp import QPParams, WholeBodyQP
     from sim.cup import CupGeometry
     from sim.scene import SceneLayout
 
     layout = SceneLayout(cup=CupGeometry())
-    from control.robot_model import RobotModel
-
     model = RobotModel(panda_urdf_path(), ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()))
     home = np.array(layout.home_q)
+    variants = (("qp_step_osqp", QPParams(), False),
+                ("qp_step_osqp_bindings", QPParams(osqp=OsqpSettings(use_c_api=False)), False),
+                ("qp_step_daqp", QPParams(backend="daqp"), False),
+                ("qp_step_osqp_saturating", QPParams(), True))
     rows = []
-    for backend in ("osqp", "daqp"):
-        qp = WholeBodyQP(model.q_min, model.q_max, model.dq_max, model.ddq_max, home, QPParams(backend=backend))
+    for name, params, saturating in variants:
+        qp = WholeBodyQP(model.q_min, model.q_max, model.dq_max, model.ddq_max, home, params)
         q = home.copy()
-        dt = 0.001
+        rng = np.random.default_rng(0)
 
         def step(i: int) -> None:
             nonlocal q
-            t = i * dt
-            twist = np.array([0.0, 0.02 * np.sin(3 * t), 0.0, 0.5 * np.sin(0.5 * t), 0.0, 0.0])
             kin = model.kinematics(q)
-            res = qp.solve(q, kin.jacobian, twist, dt, cup_rot=kin.cup_rot)
-            q = q + res.dq * dt
+            res = qp.solve(q, kin.jacobian, _qp_twist(i, saturating, rng), 0.001, cup_rot=kin.cup_rot)
+            q = q + res.dq * 0.001
 
-        rows.append(_stats(f"qp_step_{backend}", _time(step, steps), fallbacks=qp.stats.fallbacks))
+        times = _time(step, steps)
+        extra = {"fallbacks": qp.stats.fallbacks}
+        if params.backend == "osqp":
+            ticks = qp.osqp.hot_started + qp.osqp.searches
+            extra.update(c_api=qp.osqp.uses_c_api, hot_start_share=round(qp.osqp.hot_started / max(ticks, 1), 4),
+                         searches=qp.osqp.searches, admm_answers=qp.osqp.admm_answers)
+        rows.append(_stats(name, times, **extra))
     rows.append(_bench_pink(model, home, steps))
+    pink = rows[-1]["median_us"]
+    for r in rows[:-1]:
+        r["x_faster_than_pink"] = round(pink / r["median_us"], 2)
     return rows
 
 
@@ -85,8 +107,7 @@ def _bench_pink(model, home: np.ndarray, steps: int) -> dict:
     dt = 0.001
 
     def step(i: int) -> None:
-        t = i * dt
-        twist = np.array([0.0, 0.02 * np.sin(3 * t), 0.0, 0.5 * np.sin(0.5 * t), 0.0, 0.0])
+        twist = _qp_twist(i, False)
         pose = conf.get_transform_frame_to_world("cup_lip")
         task.set_target(pin.SE3(pin.exp3(twist[3:] * dt) @ pose.rotation, pose.translation + twist[:3] * dt))
         v = pink.solve_ik(conf, [task, posture], dt, solver="daqp")
@@ -202,10 +223,14 @@ def print_table(rows: list[dict]) -> None:
     from rich.table import Table
 
     table = Table(title="pour bench")
-    for col in ("name", "median_us", "p95_us", "p99_us", "n"):
+    vs_pink = any("x_faster_than_pink" in r for r in rows)
+    for col in ("name", "median_us", "p95_us", "p99_us", "n") + (("x faster than pink",) if vs_pink else ()):
         table.add_column(col, justify="right" if col != "name" else "left")
     for r in rows:
-        table.add_row(r["name"], f"{r['median_us']:.1f}", f"{r['p95_us']:.1f}", f"{r['p99_us']:.1f}", str(r["n"]))
+        cells = [r["name"], f"{r['median_us']:.1f}", f"{r['p95_us']:.1f}", f"{r['p99_us']:.1f}", str(r["n"])]
+        if vs_pink:
+            cells.append(f"{r['x_faster_than_pink']:.1f}" if "x_faster_than_pink" in r else "")
+        table.add_row(*cells)
     Console().print(table)
 
 

@@ -14,32 +14,73 @@ def _qp(robot_model, home, **kw):
                        QPParams(**kw))
 
 
-def test_matches_daqp_and_respects_limits_on_random_problems(robot_model, layout, rng):
+def _interior_margin(A, l, u) -> float:
+    """Largest t with l + t <= A x <= u - t for some x (LP): how far from empty the feasible set is."""
+    from scipy.optimize import linprog
+
+    rows = (l > -1e29) | (u < 1e29)
+    A, l, u = A[rows], l[rows], u[rows]
+    n = A.shape[1]
+    G = np.block([[A, np.ones((len(A), 1))], [-A, np.ones((len(A), 1))]])
+    res = linprog(np.r_[np.zeros(n), -1.0], A_ub=G, b_ub=np.r_[u, -l], bounds=[(None, None)] * n + [(None, 1.0)])
+    return float(-res.fun) if res.status == 0 else -np.inf
+
+
+def _check_against_daqp(qp, robot_model, q, twist, atol) -> bool:
+    """Solve one tick; compare with daqp on the exact problem; check every limit. Returns fallback flag."""
+    qp.keep_problem = True
+    dq_prev = qp._dq_prev.copy()
+    kin = robot_model.kinematics(q)
+    res = qp.solve(q, kin.jacobian, twist, 0.001, cup_rot=kin.cup_rot)     # pour-plane band active
+    P, c, A, l, u = qp.last_problem
+    ref = qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver="daqp")
+    if res.fallback:
+        # Braking is right only when there is no command to give: the feasible set is empty or a sliver.
+        assert ref is None or _interior_margin(A, l, u) < 1e-6
+        return True
+    np.testing.assert_allclose(res.dq, ref, atol=atol)
+    n = len(res.dq)
+    # The joint box holds exactly (the solution is clipped into it); the speed polytope rows to the
+    # solver's tolerance, and the exact speed norms below (they are what the limit is about).
+    assert np.all(res.dq >= l[:n]) and np.all(res.dq <= u[:n])
+    assert np.all(A[n:] @ res.dq >= l[n:] - 1e-5) and np.all(A[n:] @ res.dq <= u[n:] + 1e-5)
+    v = kin.jacobian @ res.dq
+    assert np.linalg.norm(v[:3]) <= 0.25 + 1e-9
+    assert np.linalg.norm(v[3:]) <= 1.0 + 1e-9
+    assert np.all(np.abs(res.dq - dq_prev) <= qp.ddq_max * 0.001 + 1e-9)
+    return False
+
+
+def test_matches_daqp_on_problems_a_running_controller_meets(robot_model, layout, rng):
+    """Cup inside its pour-plane band, ticks chained from rest (each previous command obeys this tick's
+    limits, as in the loop; warm starts included): never a fallback, and the answer is daqp's to 1e-6
+    (OSQP plus the KKT-checked active-set refinement). Twists are often far over the limits."""
     home = np.array(layout.home_q)
+    band = _qp(robot_model, home).band_limit
+    configurations = 0
+    while configurations < 12:
+        q = np.clip(home + rng.normal(0, 0.4, 7), robot_model.q_min + 0.1, robot_model.q_max - 0.1)
+        if np.any(np.abs(band.leans(robot_model.kinematics(q).cup_rot)) > 0.9 * band.s):
+            continue
+        configurations += 1
+        qp = _qp(robot_model, home)
+        for tick in range(10):
+            twist = rng.normal(0, 1.0, 6) * np.array([0.5, 0.5, 0.5, 2, 2, 2]) * rng.choice([0.02, 1.0])
+            assert not _check_against_daqp(qp, robot_model, q, twist, atol=1e-6)
+
+
+def test_brakes_only_where_no_command_fits(robot_model, layout, rng):
+    """Random configurations (cup often outside its band) and random previous commands (often over the
+    speed limits): most of these problems are empty; a fallback is allowed only where the LP says so."""
+    home = np.array(layout.home_q)
+    solved = 0
     for k in range(30):
         q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.05, 0.95, 7)
-        twist = rng.normal(0, 1.0, 6) * np.array([0.5, 0.5, 0.5, 2, 2, 2])      # often far over the limits
-        dq_prev = rng.normal(0, 0.3, 7)
+        twist = rng.normal(0, 1.0, 6) * np.array([0.5, 0.5, 0.5, 2, 2, 2])
         qp = _qp(robot_model, home)
-        qp.keep_problem = True
-        qp.reset(dq_prev)
-        kin = robot_model.kinematics(q)
-        res = qp.solve(q, kin.jacobian, twist, 0.001, cup_rot=kin.cup_rot)     # pour-plane band active
-        P, c, A, l, u = qp.last_problem
-        ref = qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver="daqp")
-        if res.fallback:
-            assert ref is None or np.max(np.maximum(l - A @ ref, A @ ref - u)) > 1e-6
-            continue
-        np.testing.assert_allclose(res.dq, ref, atol=1e-4)
-        n = len(res.dq)
-        # The joint box holds exactly (the solution is clipped into it); the speed polytope rows to the
-        # solver's tolerance, and the exact speed norms below (they are what the limit is about).
-        assert np.all(res.dq >= l[:n]) and np.all(res.dq <= u[:n])
-        assert np.all(A[n:] @ res.dq >= l[n:] - 1e-5) and np.all(A[n:] @ res.dq <= u[n:] + 1e-5)
-        v = kin.jacobian @ res.dq
-        assert np.linalg.norm(v[:3]) <= 0.25 + 1e-9
-        assert np.linalg.norm(v[3:]) <= 1.0 + 1e-9
-        assert np.all(np.abs(res.dq - dq_prev) <= qp.ddq_max * 0.001 + 1e-9)
+        qp.reset(rng.normal(0, 0.3, 7))
+        solved += not _check_against_daqp(qp, robot_model, q, twist, atol=1e-4)
+    assert 0 < solved < 30          # both branches are exercised
 
 
 def test_polytope_is_inscribed_in_the_speed_ball(rng):
@@ -114,7 +155,7 @@ def test_pour_plane_band_rows_match_finite_differences(robot_model, layout, rng)
 
 
 def test_compiled_assembly_equals_the_readable_build(robot_model, layout, rng):
-    """control/qp_build.py against WholeBodyQP.build (tasks and limits as classes): same P, c, A, l, u."""
+    """control/compiled.py against WholeBodyQP.build (tasks and limits as classes): same P, c, A, l, u."""
     home = np.array(layout.home_q)
     qp = _qp(robot_model, home)
     assert qp.fast
