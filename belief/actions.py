@@ -8,7 +8,10 @@ pours):
   first to the last change), which has no quantisation to the window length.
 - ``tap``:   short impulses: every stretch with |v_z| above tap_peak/2 is shorter than ``tap_max_s``
   and at least one of them peaks above ``tap_peak`` (a held lift is a stop, not a tap).
-- ``more`` / ``less``: mean tilt rate about x above ``tilt_rate`` / below ``-tilt_rate``.
+- ``more`` / ``less``: mean tilt rate about x above ``tilt_rate`` / below ``-tilt_rate``, unless the
+  window also moves sideways (v_y RMS above ``shake_rms`` without the sign changes of a shake): a
+  sideways shove, or the first half-swing of a shake, tilts the cup a little through the lever arm
+  and is no tilt correction.
 - ``none``:  the twist is exactly zero over the latest tick (no push), or nothing above applies.
 A window holding a tick flagged as a disturbance by the admittance layer gives ``none``.
 """
@@ -83,6 +86,8 @@ class PushClassifier:
         pulses, longest = _pulses(np.abs(window[:, 2]), 0.5 * p.tap_peak, p.tap_peak, self.dt)
         if pulses >= 1 and longest <= p.tap_max_s:
             return ActionEvent("tap", amplitude=float(np.abs(window[:, 2]).max()))
+        if rms > p.shake_rms:
+            return ActionEvent("none")
         wx = float(np.mean(recent[:, 3]))
         if wx > p.tilt_rate:
             return ActionEvent("more")

@@ -4,8 +4,14 @@ The grid keeps log-weights (exact reference); the particles keep linear weights 
 normalise after every update and expose the same
 summaries (mean, quantiles, mass in a band, ESS), so either can sit under
 the planner. The particle filter resamples systematically with a small
-jitter when ESS < N/2 and mixes a small share of the prior back in, so a
-person who changes their mind can still be followed.
+jitter when ESS < N/2 and nothing else: it is the Bayes rule on samples.
+It used to mix 1 % fresh prior particles in at every resample (to follow a
+change of mind); that put mass back where later pushes cannot remove it (a
+stop says nothing about targets below it) and left the belief several grams
+and a wide tail off the exact posterior. A change of mind is followed
+without it, as closely as the exact posterior follows it: the model's noise
+floor keeps every weight positive and jitter spreads the survivors (both
+tested against the exact grid).
 """
 
 from __future__ import annotations
@@ -95,14 +101,12 @@ class ParticleBelief(_WeightedSet):
     returns NaN or all zeros) is rejected and counted in ``rejected_updates``; the weights are unchanged.
     """
 
-    def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01,
-                 prior_mix: float = 0.01) -> None:
+    def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01) -> None:
         if not (0 < lo < hi) or n < 1:
             raise ValueError(f"belief needs 0 < lo < hi and n >= 1, got lo={lo}, hi={hi}, n={n}")
         self.lo, self.hi, self.n = float(lo), float(hi), int(n)
         self.rng = rng
         self.jitter_rel = jitter_rel
-        self.prior_mix = prior_mix
         self._set_particles(rng.uniform(lo, hi, n))
         self.resamples = 0
         self.rejected_updates = 0
@@ -167,7 +171,7 @@ class ParticleBelief(_WeightedSet):
             self.resample()
 
     def resample(self) -> None:
-        """Systematic resampling, jitter (roughening), and a small share drawn fresh from the prior.
+        """Systematic resampling and jitter (roughening).
 
         Systematic resampling in O(N): particle i is copied once for every position (u + j) / N that
         falls in its slice of the cumulative weights, i.e. floor(N C_i - u) - floor(N C_(i-1) - u) times.
@@ -179,8 +183,6 @@ class ParticleBelief(_WeightedSet):
         counts[-1] += self.n - counts.sum()           # rounding at the very end of the cdf
         beta = np.repeat(self.beta, counts)
         beta += self.jitter_rel * (self.hi - self.lo) * 0.1 * self.rng.standard_normal(self.n)
-        fresh = self.rng.random(self.n) < self.prior_mix
-        beta[fresh] = self.rng.uniform(self.lo, self.hi, int(fresh.sum()))
         self._set_particles(np.clip(beta, self.lo, self.hi, out=beta))
         self.resamples += 1
 

@@ -71,7 +71,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only")),
         "prior_min_g": Key(_NUM, 50.0, 1.0, 2000.0),
         "prior_max_g": Key(_NUM, 350.0, 1.0, 2000.0),
-        "particles": Key(int, 500, 10, 1_000_000),
+        "particles": Key(int, 5000, 10, 1_000_000),
         "belief": Key(str, "particles", choices=("particles", "grid"), doc="particle filter or exact grid"),
         "observation": Key(str, "sigmoid", choices=("sigmoid", "boltzmann"), doc="observation model g"),
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),

@@ -38,7 +38,7 @@ def test_grid_posterior_is_exact_bayes():
 def test_particles_match_grid_posterior():
     model = SigmoidGapModel()
     grid = GridBelief(50.0, 350.0, 3001)
-    pf = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(7), prior_mix=0.0)
+    pf = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(7))
     for a, x in SEQUENCE[:4]:
         grid.update(model, a, x)
         pf.update(model, a, x)
@@ -166,6 +166,21 @@ def test_classifier_reads_the_push_patterns():
     assert set(_classify(np.zeros((n, 6)))) == {"none"}
 
 
+def test_a_sideways_half_swing_is_no_tilt_correction():
+    """The first half-swing of a shake (as a person's shake that the robot's own shake cut short, from
+    the session scenario) tilts the cup a little through the lever arm: it must not read as "less"."""
+    dt, n = 0.001, 600
+    t = np.arange(n) * dt
+    swing = np.zeros((n, 6))
+    half = (t > 0.1) & (t < 0.4)
+    swing[half, 1] = 0.15 * np.sin(np.pi * (t[half] - 0.1) / 0.3)       # one lateral half-swing
+    swing[half, 3] = -0.07 * np.sin(np.pi * (t[half] - 0.1) / 0.3)      # and the tilt it drags along
+    assert "less" not in _classify(swing) and "more" not in _classify(swing)
+    tilt_only = swing.copy()
+    tilt_only[:, 1] = 0.0
+    assert "less" in _classify(tilt_only)                             # the same tilt alone is a "less"
+
+
 def test_shake_frequency_is_estimated():
     dt, n = 0.001, 1200
     t = np.arange(n) * dt
@@ -191,19 +206,42 @@ def _sample_actions(model, beta_true, x_e, r):
     return names[r.choice(len(names), p=np.array([p[a][0] for a in names]))]
 
 
-def test_change_of_mind_is_followed_within_five_seconds():
+def test_change_of_mind_is_followed_as_the_exact_posterior_follows_it():
+    """The target drops from 200 to 120 g halfway (the bowl fills at 10 g/s, pushes at 10 Hz): the
+    particles stay within 8 g of the exact grid's mean throughout and both end on the new target."""
     model = SigmoidGapModel()
-    r = np.random.default_rng(3)
-    pf = ParticleBelief(50.0, 350.0, 1000, r)
-    # 10 s of pushing at 10 Hz while the bowl fills at 8 g/s; target 200 g, then 120 g from t = 5 s.
-    means = []
-    for k in range(100):
-        t, x = 0.1 * k, 0.8 * k
-        target = 200.0 if t < 5.0 else 120.0
-        pf.update(model, _sample_actions(model, target, x, r), x)
-        means.append(pf.mean())
-    assert abs(means[49] - 200.0) < 0.1 * 200.0          # it had learnt the first target
-    assert abs(means[-1] - 120.0) < 0.1 * 120.0          # and follows the new one by t = 10 s
+    for seed in range(3):
+        r = np.random.default_rng(seed)
+        pf, grid = ParticleBelief(50.0, 350.0, 1000, r), GridBelief(50.0, 350.0, 3001)
+        gap = 0.0
+        for k in range(150):
+            x = 1.0 * k
+            action = _sample_actions(model, 200.0 if x < 80 else 120.0, x, r)
+            pf.update(model, action, x)
+            grid.update(model, action, x)
+            gap = max(gap, abs(pf.mean() - grid.mean()))
+        assert gap < 8.0
+        assert abs(pf.mean() - 120.0) < 0.05 * 120.0 and abs(grid.mean() - 120.0) < 0.05 * 120.0
+
+
+def test_particles_stay_on_the_exact_posterior_of_a_real_pour():
+    """The evidence of a real first pour (session scenario: resume, resume, less, stop, stop): 5000
+    particles (the scenarios' count) give the exact posterior's mean to 1.5 g and its 5 % / 95 %
+    quantiles to 3 g, for 20 seeds. (Mixing 1 % prior particles in at every resample, as the filter did
+    before, gave means up to 10 g off and 5 % quantiles down to 79 g; 500 particles without it still
+    err by more than 3 g on one seed in twenty, which made the robot stop 10 g short in the next pour.)"""
+    model = SigmoidGapModel()
+    evidence = [("resume", 167.74), ("resume", 167.75), ("less", 168.1), ("stop", 175.44), ("stop", 180.45)]
+    grid = GridBelief(50.0, 350.0, 3001)
+    for a, x in evidence:
+        grid.update(model, a, x)
+    for seed in range(20):
+        pf = ParticleBelief(50.0, 350.0, 5000, np.random.default_rng(seed))
+        for a, x in evidence:
+            pf.update(model, a, x)
+        assert abs(pf.mean() - grid.mean()) < 1.5
+        assert abs(pf.quantile(0.05) - grid.quantile(0.05)) < 3.0
+        assert abs(pf.quantile(0.95) - grid.quantile(0.95)) < 3.0
 
 
 def test_disturbance_ticks_do_not_reach_the_belief():
@@ -242,7 +280,7 @@ def test_bump_is_flagged_and_leaves_the_belief_untouched(rng):
 @pytest.mark.parametrize("seed", range(5))
 def test_linear_time_systematic_resampling_matches_the_searchsorted_definition(seed):
     r = np.random.default_rng(seed)
-    pf = ParticleBelief(50.0, 350.0, 1000, r, jitter_rel=0.0, prior_mix=0.0)
+    pf = ParticleBelief(50.0, 350.0, 1000, r, jitter_rel=0.0)
     pf.logw = np.log(r.random(1000) ** 8 + 1e-300)
     w, beta = pf.weights.copy(), pf.beta.copy()
     state = r.bit_generator.state
