@@ -205,11 +205,11 @@ def refine(Px, c, A, l, u, x_admm, y_admm, x_out, y_out, mode, feas_tol, dual_to
         if l[i] == u[i]:
             active[k], side[k] = i, 0.0
             k += 1
-        elif mode == 1:
+        elif mode == SET_OF_MULTIPLIERS:
             if y_admm[i] != 0.0:
                 active[k], side[k] = i, 1.0 if y_admm[i] > 0.0 else -1.0
                 k += 1
-        elif mode == 2:
+        elif mode == SET_OF_ADMM_ITERATE:
             ax = 0.0
             for j in range(n):
                 ax += A[i, j] * x_admm[j]
@@ -350,7 +350,7 @@ def osqp_resume(fns, solver, settings, status):
 
 # ------------------------------------------------------------------------------ hot-started solve
 KKT_TOL = 1e-9          # row feasibility and multiplier sign tolerance of an accepted active-set solution
-MAX_SWAPS = 7           # one-row corrections of a candidate active set before giving up on it
+MAX_SWAPS = 14          # one-row corrections of a candidate active set before giving up on it (2n)
 
 
 @njit(cache=True)

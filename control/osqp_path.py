@@ -5,7 +5,7 @@ fixed at construction, so OSQP only refreshes its KKT factorisation) and solves.
 
 1. Hot start. The last tick's active set, then the empty set, is solved exactly (dense KKT system,
    ``control.compiled.refine``) and kept only if it passes the KKT check (every row holds, every
-   multiplier has its bound's sign): then it *is* the optimum. A failed check is corrected by up to 7
+   multiplier has its bound's sign): then it *is* the optimum. A failed check is corrected by up to 14
    one-row swaps (drop the worst wrong-signed multiplier, else add the most violated row), each
    checked the same way. OSQP is warm-started at the accepted point and confirms it in one iteration
    (its own 1e-6 termination test). In the loop this is almost every tick: the active set changes
