@@ -192,8 +192,9 @@ def refine(Px, c, A, l, u, x_admm, y_admm, x_out, y_out, mode, feas_tol, dual_to
     ``feas_tol`` and every multiplier has the sign of its bound (to ``dual_tol``): then it is the QP's
     optimum (KKT, complementarity by construction), exact to round-off. If not, up to ``max_swaps``
     corrections are tried, each re-checked the same way: drop the row whose multiplier is most wrong,
-    else add the most violated row (the set changes by one row: a neighbouring vertex). Writes x_out,
-    y_out (zero off the set) only when accepted."""
+    else add the most violated row, or at a vertex (n rows) trade it for the row whose multiplier is
+    smallest (the set changes by one row: a neighbouring vertex). Writes x_out, y_out (zero off the
+    set) only when accepted."""
     m = A.shape[0]
     n = c.shape[0]
     active = np.zeros(m, np.int64)       # row index of each active constraint
@@ -257,7 +258,15 @@ def refine(Px, c, A, l, u, x_admm, y_admm, x_out, y_out, mode, feas_tol, dual_to
                 y_out[active[a]] = rhs[n + a]
             return True
         if k == n:
-            return False                 # a vertex already: adding a row would make it degenerate
+            # A vertex already: trade the violated row for the active one that binds least.
+            weakest, weakest_at = np.inf, -1
+            for a in range(k):
+                if side[a] != 0.0 and abs(rhs[n + a]) < weakest:
+                    weakest, weakest_at = abs(rhs[n + a]), a
+            if weakest_at < 0:
+                return False
+            active[weakest_at], side[weakest_at] = worst_at, worst_side
+            continue
         active[k], side[k] = worst_at, worst_side
         k += 1
     return False

@@ -6,9 +6,9 @@ fixed at construction, so OSQP only refreshes its KKT factorisation) and solves.
 1. Hot start. The last tick's active set, then the empty set, is solved exactly (dense KKT system,
    ``control.compiled.refine``) and kept only if it passes the KKT check (every row holds, every
    multiplier has its bound's sign): then it *is* the optimum. A failed check is corrected by up to 14
-   one-row swaps (drop the worst wrong-signed multiplier, else add the most violated row), each
-   checked the same way. OSQP is warm-started at the accepted point and confirms it in one iteration
-   (its own 1e-6 termination test). In the loop this is almost every tick: the active set changes
+   one-row swaps (drop the worst wrong-signed multiplier, else add the most violated row, at a vertex
+   in place of the least binding one), each checked the same way. OSQP is warm-started at the
+   accepted point and confirms it in one iteration (its own 1e-6 termination test). In the loop this is almost every tick: the active set changes
    only when a limit starts or stops binding, and then mostly by one row.
 2. Otherwise OSQP searches from the last solution to a loose tolerance, the active set of its
    iterate is solved exactly and KKT-checked (with the same corrections); if that fails OSQP iterates
