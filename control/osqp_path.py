@@ -8,8 +8,9 @@ fixed at construction, so OSQP only refreshes its KKT factorisation) and solves.
    multiplier has its bound's sign): then it *is* the optimum. A failed check is corrected by up to 14
    one-row swaps (drop the worst wrong-signed multiplier, else add the most violated row, at a vertex
    in place of the least binding one), each checked the same way. OSQP is warm-started at the
-   accepted point and confirms it in one iteration (its own 1e-6 termination test). In the loop this is almost every tick: the active set changes
-   only when a limit starts or stops binding, and then mostly by one row.
+   accepted point and confirms it in one iteration (its own 1e-6 termination test). In the loop
+   this is almost every tick: the active set changes only when a limit starts or stops binding,
+   and then mostly by one row.
 2. Otherwise OSQP searches from the last solution to a loose tolerance, the active set of its
    iterate is solved exactly and KKT-checked (with the same corrections); if that fails OSQP iterates
    on to the full tolerance and is refined again; if that fails too its ADMM answer is used as it is

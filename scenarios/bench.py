@@ -175,7 +175,8 @@ def _optimality_gap(planner, grid_belief) -> float:
             pts, w = b.compressed(planner.mpc.K)
             p = planner.mpc.tilt_parameters(x0, 400.0 - x0, tilt, pts, w)
             cand = planner.mpc.plan_tilt_pour(p)
-            d, t = np.meshgrid(np.linspace(0, planner.mpc.tilt_ubx[0], 91), np.linspace(0, planner.mpc.tilt_ubx[1], 126))
+            d, t = np.meshgrid(np.linspace(0, planner.mpc.tilt_ubx[0], 91),
+                               np.linspace(0, planner.mpc.tilt_ubx[1], 126))
             z = np.vstack([d.ravel(), t.ravel()])
             import casadi as ca
 

@@ -13,7 +13,8 @@ STDLIB = set(sys.stdlib_module_names)
 ALLOWED = {
     # folder: third-party and first-party top-level modules it may import (besides the standard library)
     "sim": {"numpy", "mujoco", "sim"},
-    "control": {"numpy", "numba", "llvmlite", "pinocchio", "osqp", "qpsolvers", "scipy", "example_robot_data", "control"},
+    "control": {"numpy", "numba",
+                "llvmlite", "pinocchio", "osqp", "qpsolvers", "scipy", "example_robot_data", "control"},
     "belief": {"numpy", "belief"},
     "planner": {"numpy", "casadi", "belief", "planner", "sim.flow_laws", "sim.tilted_cylinder"},
 }
