@@ -9,8 +9,8 @@ through the functions' addresses), with the solution read in place.
 
 The C structs are declared from the wheel's own headers (``osqp/codegen/codegen_src/inc/public``).
 ``layout_matches`` checks the declaration against the Python bindings (every default setting, read
-both ways) before anything is used; on any mismatch, missing symbol or failed setup ``load`` returns
-None and ``WholeBodyQP`` keeps to the Python bindings.
+both ways) before anything is used; on any mismatch or missing symbol ``load`` returns None, on a
+failed setup ``setup`` does, and ``control.osqp_path.OsqpPath`` keeps to the Python bindings.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import numpy as np
 
 from control.compiled import TICK_FUNCTIONS
 
-OSQP_SOLVED = 1
 _INT = C.c_int            # OSQPInt: the wheel is built without OSQP_USE_LONG (checked in layout_matches)
 _FLOAT = C.c_double       # OSQPFloat: built without OSQP_USE_FLOAT (checked)
 _PTR = C.c_void_p

@@ -4,8 +4,7 @@
     s.t.    lo <= dq <= hi                      (joint position, velocity, acceleration)
             |d_k . J_lin dq| <= v_lin / c       (end-effector linear speed, 13 directions)
             |d_k . J_ang dq| <= w_ang / c       (end-effector angular speed)
-
-            |band rows . J_ang dq| within the pour-plane band damper (control.limits)
+            lo_b <= B J_ang dq <= hi_b          (pour-plane band damper, control.limits)
 
 The sparsity pattern is fixed at construction (P dense upper triangle, A =
 [I; C_lin; C_ang; C_band]); each tick only the numbers change. The OSQP path
@@ -33,6 +32,8 @@ from control.vec3 import norm
 
 
 _EYE3 = np.eye(3)
+
+
 def _rows_hold(A: np.ndarray, l: np.ndarray, u: np.ndarray, dq: np.ndarray, tol: float) -> bool:
     Adq = A @ dq
     return bool((l - Adq).max() <= tol and (Adq - u).max() <= tol)
@@ -55,7 +56,7 @@ class QPParams:
     orientation_band_rad: float = 0.2    # cup axis and spout lean out of the pour plane: hard band
     orientation_gain: float = 5.0        # 1/s, velocity damper towards the band edge
     osqp: OsqpSettings = field(default_factory=OsqpSettings)   # tolerances of the OSQP path
-    backend: str = "osqp"                # "osqp" (persistent) or a qpsolvers name, e.g. "daqp"
+    backend: str = "osqp"                # "osqp" (persistent, compiled) or a qpsolvers name, e.g. "daqp"
 
 
 @dataclass
@@ -124,7 +125,7 @@ class WholeBodyQP:
         self.osqp = OsqpPath(self.n, self.m, (self._p_rows, self._p_cols), (self._a_rows, self._a_cols), self.p.osqp)
         self.last_problem: tuple[np.ndarray, ...] | None = None
         self.keep_problem = False            # tests set it to read back the exact problem solved
-        # Compiled assembly (control/compiled.py) for the OSQP path: same numbers as build(), one call.
+        # The OSQP path assembles in compiled code (control/compiled.py): same numbers as build().
         self.fast = self.p.backend == "osqp"
         self._Px = np.zeros(len(self._p_rows))
         self._Ax = np.zeros(len(self._a_rows))
@@ -254,8 +255,7 @@ class WholeBodyQP:
         return QPResult(dq=dq, ok=True, fallback=False)
 
     def _solve_backend(self, P, c, A, l, u) -> np.ndarray | None:
-        if self.p.backend == "osqp":
-            return self._solve_osqp(P, c, A, l, u)
+        """The dense problem through qpsolvers (``backend`` names the solver): the cross-check path."""
         import qpsolvers
 
         return qpsolvers.solve_qp(P, c, G=np.vstack([A, -A]), h=np.concatenate([u, -l]), solver=self.p.backend)
@@ -268,19 +268,10 @@ class WholeBodyQP:
         v_max, q_lo, q_hi, ddq, speed_rows = self._fast_limits
         x, spout, skew, s, gain = self._fast_band
         rot = _EYE3 if cup_rot is None else np.ascontiguousarray(cup_rot, dtype=float)
-        return compiled.assemble(np.ascontiguousarray(jacobian, dtype=float), np.asarray(twist, float), w, p_const, k,
-                          q_home, np.asarray(q, float), self._dq_prev, dt, v_max, q_lo, q_hi, ddq, speed_rows, rot,
-                          cup_rot is not None, x, spout, skew, s, gain, self._Px, self._c, self._Ax, self._A,
-                          self._l, self._u)
-
-    def _solve_osqp(self, P, c, A, l, u) -> np.ndarray | None:
-        """OSQP on a dense problem (the non-compiled path): same workspace and settings as the fast path."""
-        self._Px[:], self._c[:] = P[self._p_rows, self._p_cols], c
-        self._Ax[:] = A[self._a_rows, self._a_cols]
-        self._A[:], self._l[:], self._u[:] = A, l, u
-        if self.osqp.solve(self._Px, self._c, self._Ax, self._A, self._l, self._u) != SOLVED:
-            return None
-        return self.osqp.x.copy()
+        return compiled.assemble(np.ascontiguousarray(jacobian, dtype=float), np.asarray(twist, float), w, p_const,
+                                 k, q_home, np.asarray(q, float), self._dq_prev, dt, v_max, q_lo, q_hi, ddq,
+                                 speed_rows, rot, cup_rot is not None, x, spout, skew, s, gain, self._Px, self._c,
+                                 self._Ax, self._A, self._l, self._u)
 
     def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through.
