@@ -177,3 +177,22 @@ def test_trajectory_matches_daqp_tick_by_tick(robot_model, layout, use_c_api):
         q = q + res.dq * 0.001
     assert qp.osqp.uses_c_api == use_c_api
     assert worst <= 1e-8
+
+
+def test_a_failing_osqp_in_the_compiled_path_gives_counted_safe_brakes(robot_model, layout):
+    """OSQP allowed 2 iterations (so every search ends at max_iter): the compiled tick reports it, the QP
+    brakes within the acceleration limit, counts the fallback, and never returns a NaN."""
+    qp = _qp(robot_model, layout, max_iter=2, check_termination=1)
+    q = np.array(layout.home_q)
+    rng = np.random.default_rng(8)
+    prev = np.zeros(7)
+    for i in range(600):
+        kin = robot_model.kinematics(q)
+        res = qp.solve(q, kin.jacobian, _twist(i, rng), 0.001, cup_rot=kin.cup_rot)
+        assert np.all(np.isfinite(res.dq))
+        assert np.all(np.abs(res.dq - prev) <= qp.ddq_max * 0.001 + 1e-9)
+        prev = res.dq
+        q = q + res.dq * 0.001
+    assert qp._tick is not None                            # the fused compiled tick ran
+    assert qp.stats.fallbacks > 0 and qp.stats.fallbacks == qp.stats.failures
+    assert qp.osqp.hot_started > 0                         # hot starts still confirm in one iteration
