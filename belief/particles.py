@@ -39,7 +39,8 @@ class BeliefSummary:
 
 
 class _WeightedSet:
-    """Shared summaries of a weighted set of hypotheses ``self.beta`` with log-weights ``self.logw``."""
+    """Shared summaries of a weighted set of hypotheses ``self.beta`` (kept in ascending order, so
+    quantiles and compression need no sort) with log-weights ``self.logw``."""
 
     beta: np.ndarray
     logw: np.ndarray
@@ -60,11 +61,9 @@ class _WeightedSet:
         return self.quantiles((q,))[0]
 
     def quantiles(self, qs: tuple[float, ...]) -> list[float]:
-        """Weighted quantiles from one sort."""
-        order = np.argsort(self.beta, kind="stable")
-        cdf = np.cumsum(self.weights[order])
-        b = self.beta[order]
-        return [float(b[min(np.searchsorted(cdf, q), len(cdf) - 1)]) for q in qs]
+        """Weighted quantiles (beta is sorted)."""
+        cdf = np.cumsum(self.weights)
+        return [float(self.beta[min(np.searchsorted(cdf, q), len(cdf) - 1)]) for q in qs]
 
     def mass_within(self, center: float, rel: float) -> float:
         """Posterior mass with |beta - center| <= rel * center."""
@@ -80,8 +79,7 @@ class _WeightedSet:
         Within a bin of width ``w_bin`` the points are replaced by their mean, so any expected cost with a
         Lipschitz-continuous derivative changes by at most ``L/2 * w_bin^2`` times the bin mass.
         """
-        order = np.argsort(self.beta, kind="stable")
-        b, w = self.beta[order], self.weights[order]
+        b, w = self.beta, self.weights
         cdf = np.cumsum(w)
         edges = np.unique(np.concatenate([[0], np.searchsorted(cdf, np.linspace(0.0, 1.0, k + 1)[1:-1]) + 1]))
         edges = edges[edges < len(b)]
@@ -114,6 +112,9 @@ class ParticleBelief(_WeightedSet):
         self._spare = np.empty(n)
 
     def _set_particles(self, beta: np.ndarray) -> None:
+        """New particles with equal weights, sorted (resampled particles are nearly sorted already: the
+        sort costs ~20 us for 5000 of them, once per resample instead of once per summary)."""
+        beta.sort()
         self.beta = beta
         self.inv_beta = (1.0 / beta).astype(np.float32)
         self._w = np.full(self.n, 1.0)   # unnormalised; the normalised weights are _w / _total

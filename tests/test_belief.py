@@ -300,3 +300,18 @@ def test_long_contradictory_sequences_keep_weights_valid():
         pf.update(SigmoidGapModel(), ("more", "less", "resume")[i % 3], 100.0 + i % 50)
     _assert_valid(pf)
     assert pf.ess >= 1.0
+
+
+def test_particles_stay_sorted_and_summaries_match_the_sorting_definition(rng):
+    """beta is kept ascending through updates and resamples, so quantiles need no sort: they equal
+    the quantiles of an explicit argsort of the same weighted set."""
+    model = SigmoidGapModel()
+    pf = ParticleBelief(50.0, 350.0, 3000, rng)
+    for a, x in [("more", 20.0), ("less", 120.0), ("stop", 148.0), ("resume", 149.0), ("stop", 151.0)]:
+        pf.update(model, a, x)
+        assert np.all(np.diff(pf.beta) >= 0)
+        order = np.argsort(pf.beta, kind="stable")
+        cdf = np.cumsum(pf.weights[order])
+        for q in (0.05, 0.5, 0.95):
+            assert pf.quantile(q) == pf.beta[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]
+    assert pf.resamples >= 1
