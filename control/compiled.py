@@ -201,7 +201,7 @@ def refine(Px, c, A, l, u, x_admm, y_admm, x_out, y_out, mode, feas_tol, dual_to
     side = np.zeros(m, np.float64)       # +1 upper, -1 lower, 0 equality
     k = 0
     for i in range(m):
-        if l[i] <= -1e29 and u[i] >= 1e29:
+        if l[i] <= -0.1 * INACTIVE and u[i] >= 0.1 * INACTIVE:     # a switched-off row (band inactive)
             continue
         if l[i] == u[i]:
             active[k], side[k] = i, 0.0
