@@ -8,6 +8,8 @@
           pushed 20x over the limits a third of the time. Each row says how much faster than pink.
 - belief: one particle update vs particle count (10^2 .. 10^6).
 - mpc:    one full replan (all candidates) for sqpmethod+qrqp and ipopt on a set of beliefs.
+- tick:   the robot's whole control tick in the default scenario's closed loop, with and without a
+          replan in it.
 - granular: the particle check of the reduced granular model (not part of ``all``).
 """
 
@@ -205,7 +207,30 @@ def bench_granular(steps: int) -> list[dict]:
     return [row]
 
 
-BENCHES = {"qp": (bench_qp, 3000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200),
+def bench_tick(steps: int) -> list[dict]:
+    """The robot's whole 1 kHz tick (``RobotStack.tick``: F/T compensation, admittance, classifier,
+    belief update on a push, MPC replan at 10 Hz, QP, feed-forward torque) in the default scenario's
+    closed loop, with the world stepped between ticks but not timed. Ticks that replanned and ticks
+    that did not are reported apart: a replan runs inside its tick here (see benchmarks/README.md)."""
+    from scenarios.runner import build
+    from scenarios.schema import default_scenario_path, load
+
+    world, robot, _ = build(load(default_scenario_path()))
+    q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
+    plain, replan = [], []
+    for i in range(steps):
+        rd = world.step(q_ref, dq_ref, tau_ff, brake)
+        before = robot.counters.replans
+        t0 = time.perf_counter()
+        info = robot.tick((i + 1) * world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
+        dt = time.perf_counter() - t0
+        (replan if robot.counters.replans > before else plain).append(dt)
+        q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+    skip = 200                                   # the first ticks load numba's cache and set up OSQP
+    return [_stats("robot_tick_no_replan", plain[skip:]), _stats("robot_tick_with_replan", replan[1:])]
+
+
+BENCHES = {"qp": (bench_qp, 3000), "tick": (bench_tick, 15000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200),
            "granular": (bench_granular, 200)}
 
 
