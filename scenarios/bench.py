@@ -226,8 +226,11 @@ def bench_tick(steps: int) -> list[dict]:
         dt = time.perf_counter() - t0
         (replan if robot.counters.replans > before else plain).append(dt)
         q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
-    skip = 200                                   # the first ticks load numba's cache and set up OSQP
-    return [_stats("robot_tick_no_replan", plain[skip:]), _stats("robot_tick_with_replan", replan[1:])]
+    skip = min(200, len(plain) // 4)             # the first ticks load numba's cache and set up OSQP
+    rows = [_stats("robot_tick_no_replan", plain[skip:])]
+    if len(replan) > 1:                          # the first replan builds and warms the NLPs
+        rows.append(_stats("robot_tick_with_replan", replan[1:]))
+    return rows
 
 
 BENCHES = {"qp": (bench_qp, 3000), "tick": (bench_tick, 15000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200),

@@ -122,3 +122,22 @@ def test_bench_compare_flags_a_slower_median(tmp_path):
     assert main(["compare", str(tmp_path / "old.json"), str(tmp_path / "old.json")]) == 0
     (tmp_path / "bad.json").write_text("[]")
     assert main(["compare", str(tmp_path / "bad.json"), str(tmp_path / "old.json")]) == 2
+
+
+def test_bench_qp_and_tick_write_their_rows(tmp_path):
+    """A short `pour bench qp` / `pour bench tick` run writes the documented rows and keys (no timing is
+    asserted: speed figures live in benchmarks/, not in tests)."""
+    import json
+
+    out = tmp_path / "bench.json"
+    assert main(["bench", "qp", "--steps", "60", "--json", str(out)]) == 0
+    rows = {r["name"]: r for r in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"qp_step_osqp", "qp_step_osqp_bindings", "qp_step_daqp", "qp_step_osqp_saturating",
+                         "qp_step_pink_daqp"}
+    for r in rows.values():
+        assert {"median_us", "p95_us", "p99_us", "n"} <= set(r) and r["n"] == 60
+    assert rows["qp_step_osqp"]["c_api"] and not rows["qp_step_osqp_bindings"]["c_api"]
+    assert rows["qp_step_osqp"]["fallbacks"] == 0 and "x_faster_than_pink" in rows["qp_step_osqp"]
+    assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
+    names = [r["name"] for r in json.loads(out.read_text())["rows"]]
+    assert names == ["robot_tick_no_replan", "robot_tick_with_replan"]
