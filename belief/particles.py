@@ -5,13 +5,11 @@ normalise after every update and expose the same
 summaries (mean, quantiles, mass in a band, ESS), so either can sit under
 the planner. The particle filter resamples systematically with a small
 jitter when ESS < N/2 and nothing else: it is the Bayes rule on samples.
-It used to mix 1 % fresh prior particles in at every resample (to follow a
-change of mind); that put mass back where later pushes cannot remove it (a
-stop says nothing about targets below it) and left the belief several grams
-and a wide tail off the exact posterior. A change of mind is followed
-without it, as closely as the exact posterior follows it: the model's noise
-floor keeps every weight positive and jitter spreads the survivors (both
-tested against the exact grid).
+No fresh prior particles are mixed in: later pushes cannot remove such mass
+(a stop says nothing about targets below it), so it pulls the belief off the
+exact posterior. A change of mind is still followed, as closely as the exact
+posterior follows it: the model's noise floor keeps every weight positive
+and jitter spreads the survivors (both tested against the exact grid).
 """
 
 from __future__ import annotations

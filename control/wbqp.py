@@ -28,15 +28,9 @@ from control.limits import (CartesianSpeedLimit, JointAccelerationLimit, JointPo
 from control import compiled
 from control.osqp_path import SOLVED, OsqpPath, OsqpSettings
 from control.tasks import DampingTask, PostureTask, TwistTask
-from control.vec3 import norm
 
 
 _EYE3 = np.eye(3)
-
-
-def _rows_hold(A: np.ndarray, l: np.ndarray, u: np.ndarray, dq: np.ndarray, tol: float) -> bool:
-    Adq = A @ dq
-    return bool((l - Adq).max() <= tol and (Adq - u).max() <= tol)
 
 
 @dataclass(frozen=True)
@@ -178,30 +172,9 @@ class WholeBodyQP:
         """One tick: joint velocity command that tracks ``twist`` (6,) at the lip within all limits."""
         t0 = time.perf_counter()
         self.stats.solves += 1
-        if self.fast:
-            return self._solve_fast(q, jacobian, twist, dt, force_failure, cup_rot, t0)
-        if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
-            return self._fallback(dt)
-        P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
-        if self.keep_problem:
-            self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
-        try:
-            dq = None if force_failure else self._solve_backend(P, c, A, l, u)
-        except Exception:          # a solver that raises is a failed solve: brake, count, carry on
-            dq = None
-        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-        if dq is None or not np.isfinite(dq.sum()) or not _rows_hold(A, l, u, dq, 1e-4):
-            self.stats.failures += 1
-            return self._fallback(dt)
-        dq = np.clip(dq, l[: self.n], u[: self.n])
-        dq = self._enforce_speed(jacobian, dq, l[: self.n], u[: self.n])
-        self._dq_prev = dq
-        return QPResult(dq=dq, ok=True, fallback=False)
-
-    def _solve_fast(self, q, jacobian, twist, dt, force_failure, cup_rot, t0) -> QPResult:
-        """The OSQP path: compiled assembly, the persistent hot-started OSQP workspace (control/osqp_path.py),
-        compiled post-checks."""
         jacobian = np.ascontiguousarray(jacobian, dtype=float)
+        if not self.fast:
+            return self._solve_dense(q, jacobian, twist, dt, force_failure, cup_rot, t0)
         if self._tick is not None and not (self.keep_problem or force_failure):
             return self._solve_fused(q, jacobian, twist, dt, cup_rot, t0)
         if not self.assemble(q, jacobian, twist, dt, cup_rot):
@@ -218,17 +191,41 @@ class WholeBodyQP:
             except Exception:      # a solver that raises is a failed solve: brake, count, carry on
                 status = -1
         if status != SOLVED:
-            self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-            self.stats.failures += 1
-            return self._fallback(dt)
+            return self._conclude(None, 0, t0, dt)
         if self._tick is None and self.osqp.compiled_state() is not None:
             self._fuse()          # from the next tick on, the whole tick is one compiled call
-        dq = self.osqp.x.copy()
-        code, clamps = compiled.finish(A, l, u, jacobian, dq, self.v_cmd_max, self.w_cmd_max, 1e-4)
+        return self._checked(self.osqp.x.copy(), jacobian, t0, dt)
+
+    def _solve_dense(self, q, jacobian, twist, dt, force_failure, cup_rot, t0) -> QPResult:
+        """The cross-check path: the readable build() and a qpsolvers backend, the same post-checks."""
+        if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
+            return self._fallback(dt)
+        P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
+        if self.keep_problem:
+            self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
+        try:
+            dq = None if force_failure else self._solve_backend(P, c, A, l, u)
+        except Exception:          # a solver that raises is a failed solve: brake, count, carry on
+            dq = None
+        if dq is None:
+            return self._conclude(None, 0, t0, dt)
+        return self._checked(np.array(dq, dtype=float), jacobian, t0, dt)
+
+    def _checked(self, dq: np.ndarray, jacobian: np.ndarray, t0: float, dt: float) -> QPResult:
+        """Post-checks in place on a solver's answer (compiled.finish: every row to 1e-4, the joint box,
+        the exact speed norms), then the common end of the tick."""
+        code, clamps = compiled.finish(self._A, self._l, self._u, jacobian, dq, self.v_cmd_max, self.w_cmd_max,
+                                       1e-4)
+        return self._conclude(dq if code == 0 else None, clamps, t0, dt)
+
+    def _conclude(self, dq: np.ndarray | None, clamps: int, t0: float, dt: float,
+                  count_failure: bool = True) -> QPResult:
+        """Common end of a tick: timing and counters, then the command, or (no answer, or not finite) the
+        counted safe fallback."""
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
         self.stats.speed_clamps += clamps
-        if code != 0 or not np.isfinite(dq.sum()):
-            self.stats.failures += 1
+        if dq is None or not np.isfinite(dq.sum()):
+            self.stats.failures += count_failure
             return self._fallback(dt)
         self._dq_prev = dq
         return QPResult(dq=dq, ok=True, fallback=False)
@@ -240,19 +237,13 @@ class WholeBodyQP:
                            self._A, self._l, self._u, *self.osqp.compiled_state())
 
     def _solve_fused(self, q, jacobian, twist, dt, cup_rot, t0) -> QPResult:
-        """The fused tick: same steps and numbers as the rest of _solve_fast, one compiled call."""
+        """The fused tick: the same steps and numbers as the step-by-step OSQP path, one compiled call."""
         rot = _EYE3 if cup_rot is None else np.ascontiguousarray(cup_rot, dtype=float)
         dq = np.empty(self.n)
         code, clamps = self._tick(jacobian, np.asarray(twist, float), np.asarray(q, float), self._dq_prev, dt, rot,
                                   cup_rot is not None, *self._tick_args, dq, self.v_cmd_max, self.w_cmd_max)
-        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-        self.stats.speed_clamps += clamps
-        if code != compiled.OK:
-            if code != compiled.NOT_FINITE:
-                self.stats.failures += 1
-            return self._fallback(dt)
-        self._dq_prev = dq
-        return QPResult(dq=dq, ok=True, fallback=False)
+        return self._conclude(dq if code == compiled.OK else None, clamps, t0, dt,
+                              count_failure=code != compiled.NOT_FINITE)
 
     def _solve_backend(self, P, c, A, l, u) -> np.ndarray | None:
         """The dense problem through qpsolvers (``backend`` names the solver): the cross-check path."""
@@ -272,19 +263,6 @@ class WholeBodyQP:
                                  k, q_home, np.asarray(q, float), self._dq_prev, dt, v_max, q_lo, q_hi, ddq,
                                  speed_rows, rot, cup_rot is not None, x, spout, skew, s, gain, self._Px, self._c,
                                  self._Ax, self._A, self._l, self._u)
-
-    def _enforce_speed(self, jacobian: np.ndarray, dq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Exact norm check of the end-effector speed; scale down (and count) if the polytope let a hair through.
-        The speed limit is for people and wins over the acceleration box if the two ever disagree."""
-        for lim, limit in ((slice(0, 3), self.v_cmd_max), (slice(3, 6), self.w_cmd_max)):
-            speed = norm(jacobian[lim] @ dq)
-            if speed > limit:
-                self.stats.speed_clamps += 1
-                dq = np.clip(dq * (limit / speed) * (1 - 1e-9), lo, hi)
-                speed = norm(jacobian[lim] @ dq)
-                if speed > limit:                 # the box pushed it back out: speed wins
-                    dq = dq * (limit / speed) * (1 - 1e-9)
-        return dq
 
     def _fallback(self, dt: float) -> QPResult:
         """Safe command: brake every joint towards zero at the acceleration limit."""
