@@ -22,6 +22,7 @@ from scenarios.stalls import StallRecorder
 from scenarios.trace import Trace
 from sim.cup import CupGeometry
 from sim.materials import BUILTIN, Material, material
+from sim.hand import HandParams
 from sim.person import Person, PersonParams
 from sim.scale import ScaleParams
 from sim.scene import ARMATURE, TIMESTEP_S, SceneLayout
@@ -81,9 +82,15 @@ def person_params(s: Scenario) -> PersonParams:
     model = p["model"]
     delay = p["delay_s"] if p["delay_s"] is not None else (0.6 if model == "delayed" else 0.2)
     noise = p["noise"] if p["noise"] is not None else (0.1 if model == "noisy" else 0.0)
+    hand = HandParams(kind=p["hand"], rise_s=p["hand_rise_s"], jitter_deg=p["hand_jitter_deg"],
+                      off_axis=p["hand_off_axis"], grip_load_n=p["hand_grip_load_n"], tremor_hz=p["hand_tremor_hz"],
+                      tremor_share=p["hand_tremor_share"])
+    direct = ("patience_s", "push_torque_nm", "finish_s", "min_rate_g_s", "max_rate_g_s", "anticipation_s",
+              "stop_force_n", "stop_torque_nm", "stop_hold_s", "shake_force_n", "shake_hz", "shake_s", "stall_s",
+              "scale_bias_g")
     return PersonParams(model=model, target_g=p["target_g"], delay_s=delay, noise=noise,
-                        change_target_g=p["change_target_g"], change_at_s=p["change_at_s"],
-                        patience_s=p["patience_s"], push_torque_nm=p["push_torque_nm"])
+                        change_target_g=p["change_target_g"], change_at_s=p["change_at_s"], hand=hand,
+                        **{k: p[k] for k in direct})
 
 
 def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Person]:

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sim.hand import HANDS, HandParams
 from sim.materials import BUILTIN, FIELDS as MATERIAL_FIELDS
+from sim.person import PersonParams
 
 
 class ScenarioError(ValueError):
@@ -33,6 +35,7 @@ class Key:
 
 
 _NUM = (int, float)
+_P, _H = PersonParams(), HandParams()
 SCHEMA: dict[str, dict[str, Key]] = {
     "": {
         "name": Key(str, None, doc="scenario name (required)"),
@@ -66,6 +69,30 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "change_at_s": Key(_NUM, None, 0.0, 600.0, doc="time of the change of mind"),
         "patience_s": Key(_NUM, 1.2, 0.0, 10.0, doc="how long a too-slow pour is tolerated"),
         "push_torque_nm": Key(_NUM, 1.6, 0.3, 10.0, doc="torque of a more/less push"),
+        "finish_s": Key(_NUM, _P.finish_s, 0.5, 20.0, doc="pace: wants the remaining gap poured in about this "
+                                                         "long (wanted stream = gap / finish_s)"),
+        "min_rate_g_s": Key(_NUM, _P.min_rate_g_s, 0.5, 50.0, doc="slowest stream this person accepts (g/s)"),
+        "max_rate_g_s": Key(_NUM, _P.max_rate_g_s, 2.0, 200.0, doc="fastest stream this person wants (g/s)"),
+        "anticipation_s": Key(_NUM, _P.anticipation_s, 0.0, 3.0, doc="pushes stop this long before the target "
+                                                                   "is reached at the current stream"),
+        "stop_force_n": Key(_NUM, _P.stop_force_n, 2.0, 40.0, doc="upward pull of a stop push"),
+        "stop_torque_nm": Key(_NUM, _P.stop_torque_nm, 0.3, 10.0, doc="tilt-back torque of a stop push"),
+        "stop_hold_s": Key(_NUM, _P.stop_hold_s, 0.2, 5.0, doc="a stop is held at least this long"),
+        "shake_force_n": Key(_NUM, _P.shake_force_n, 2.0, 40.0, doc="lateral force amplitude of a shake"),
+        "shake_hz": Key(_NUM, _P.shake_hz, 1.0, 8.0, doc="shake frequency"),
+        "shake_s": Key(_NUM, _P.shake_s, 0.3, 5.0, doc="length of one shake"),
+        "stall_s": Key(_NUM, _P.stall_s, 0.2, 10.0, doc="a stalled stream is tolerated this long before "
+                                                       "the person shakes"),
+        "scale_bias_g": Key(_NUM, _P.scale_bias_g, -30.0, 30.0, doc="the person reads the bowl this many grams "
+                                                                  "heavier than it is (stops early if > 0)"),
+        "hand": Key(str, _H.kind, choices=HANDS, doc="ideal: textbook wrenches; realistic: ramps, direction "
+                                                    "jitter, off-axis parts, grip load, tremor (sim/hand.py)"),
+        "hand_rise_s": Key(_NUM, _H.rise_s, 0.01, 0.5, doc="realistic hand: time constant of a push's rise/fall"),
+        "hand_jitter_deg": Key(_NUM, _H.jitter_deg, 0.0, 30.0, doc="realistic hand: direction error per push"),
+        "hand_off_axis": Key(_NUM, _H.off_axis, 0.0, 0.5, doc="realistic hand: off-axis share of a push"),
+        "hand_grip_load_n": Key(_NUM, _H.grip_load_n, 0.0, 5.0, doc="realistic hand: resting load while pushing"),
+        "hand_tremor_hz": Key(_NUM, _H.tremor_hz, 4.0, 15.0, doc="realistic hand: tremor frequency"),
+        "hand_tremor_share": Key(_NUM, _H.tremor_share, 0.0, 0.2, doc="realistic hand: tremor share of the force"),
     },
     "robot": {
         "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only")),
@@ -192,6 +219,9 @@ def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
     if p["target_g"] >= c["fill_g"]:
         raise ScenarioError(f"{path}: [person] target_g: must be below [cup] fill_g ({p['target_g']:g} >= "
                             f"{c['fill_g']:g})")
+    if p["min_rate_g_s"] >= p["max_rate_g_s"]:
+        raise ScenarioError(f"{path}: [person] min_rate_g_s: must be below max_rate_g_s "
+                            f"({p['min_rate_g_s']:g} >= {p['max_rate_g_s']:g})")
     if (p["change_target_g"] is None) != (p["change_at_s"] is None):
         raise ScenarioError(f"{path}: [person] change_target_g and change_at_s go together")
     if v["material"]["name"] not in BUILTIN:

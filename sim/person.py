@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.hand import LEVER_M, Hand, HandParams
+
 MODES = ("none", "more", "less", "stop", "shake")
 
 
@@ -49,6 +51,8 @@ class PersonParams:
     shake_s: float = 1.5
     stall_s: float = 1.5             # a stalled stream is tolerated this long (the robot may fix it)
     decision_s: float = 0.05
+    scale_bias_g: float = 0.0        # the person reads the bowl this many grams heavier than it is
+    hand: HandParams = HandParams()  # how the intended push becomes a wrench (sim.hand)
 
 
 @dataclass
@@ -80,6 +84,7 @@ class Person:
         self._noise_wrench = np.zeros(6)
         self._tilt_rate = 0.0
         self._prev_tilt: float | None = None
+        self.hand = Hand(params.hand, dt, rng)
 
     # ------------------------------------------------------------------ target
     def target_g(self, t: float) -> float:
@@ -96,6 +101,7 @@ class Person:
         self._history.clear()
         self._prev_tilt = None
         self._tilt_rate = 0.0
+        self.hand.reset()
 
     # ------------------------------------------------------------------- sense
     def _perceive(self, now: Perception) -> Perception:
@@ -111,7 +117,7 @@ class Person:
     def decide(self, seen: Perception, t: float, granular: bool) -> str:
         p = self.p
         target = self.target_g(t)
-        gap = target - seen.bowl_g
+        gap = target - (seen.bowl_g + p.scale_bias_g)
         if self.mode == "stop":
             held = t - self._mode_since >= p.stop_hold_s
             if held and seen.rate_g_s <= 0.0 and seen.head_m < -0.002:
@@ -176,4 +182,15 @@ class Person:
             w[1] = p.shake_force_n * math.sin(2 * math.pi * p.shake_hz * (t - self._mode_since))
         if self.mode != "none":
             w += self._noise_wrench
-        return w
+        return self.hand.apply(self.mode, w, t, self._push_size())
+
+    def _push_size(self) -> float:
+        """The current push's nominal size as a force at the grip (N), for the hand's error terms."""
+        p = self.p
+        if self.mode in ("more", "less"):
+            return p.push_torque_nm / LEVER_M
+        if self.mode == "stop":
+            return p.stop_force_n + p.stop_torque_nm / LEVER_M
+        if self.mode == "shake":
+            return p.shake_force_n
+        return 0.0
