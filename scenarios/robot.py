@@ -17,6 +17,7 @@ import pinocchio as pin
 from belief.actions import ClassifierParams, PushClassifier
 from belief.observation import MODELS as OBSERVATION_MODELS
 from belief.particles import GridBelief, ParticleBelief
+from belief.point import FixedGuess, PointEstimate
 from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.reflex import OverloadReflex
@@ -30,9 +31,25 @@ from planner.pour_model import PourModelParams, onset_tilt
 from planner.primitives import PRIMITIVE_CODES
 
 
+POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate")
+"""belief_mpc: ours (Bayes over beta + MPC); admittance_only: yields, never moves by itself; fixed: plans for the
+prior's mean and never learns; point_estimate: plans for one estimate stepped by each push (belief.point)."""
+
+
+def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
+    """The policy's belief over beta: particles or the exact grid for ours, a point for the baselines."""
+    if cfg.policy == "fixed":
+        return FixedGuess(cfg.prior_min_g, cfg.prior_max_g)
+    if cfg.policy == "point_estimate":
+        return PointEstimate(cfg.prior_min_g, cfg.prior_max_g)
+    if cfg.belief == "grid":
+        return GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200))
+    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng)
+
+
 @dataclass(frozen=True)
 class RobotConfig:
-    policy: str = "belief_mpc"            # belief_mpc | admittance_only
+    policy: str = "belief_mpc"            # one of POLICIES
     prior_min_g: float = 50.0
     prior_max_g: float = 350.0
     particles: int = 500
@@ -96,15 +113,14 @@ class RobotStack:
         self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
                               QPParams(backend=cfg.qp_backend))
         self.classifier = PushClassifier(ClassifierParams(), dt)
-        if cfg.belief == "grid":
-            self.belief = GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200))
-        else:
-            self.belief = ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng)
+        if cfg.policy not in POLICIES:
+            raise ValueError(f"unknown policy {cfg.policy!r} (allowed: {', '.join(POLICIES)})")
+        self.belief = make_belief(cfg, rng)
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
         self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver), cfg.skill_weight)
-                        if cfg.policy == "belief_mpc" else None)
+                        if cfg.policy != "admittance_only" else None)
         self.observer = PourObserver(pour_model, fill_g)
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()

@@ -95,7 +95,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "hand_tremor_share": Key(_NUM, _H.tremor_share, 0.0, 0.2, doc="realistic hand: tremor share of the force"),
     },
     "robot": {
-        "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only")),
+        "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only", "fixed", "point_estimate"),
+                      doc="belief_mpc (ours) or a baseline: admittance_only, fixed (prior mean), point_estimate "
+                          "(Bajcsy/Losey online estimate)"),
         "prior_min_g": Key(_NUM, 50.0, 1.0, 2000.0),
         "prior_max_g": Key(_NUM, 350.0, 1.0, 2000.0),
         "particles": Key(int, 5000, 10, 1_000_000),

@@ -1,0 +1,66 @@
+"""The baselines beside belief_mpc: the fixed guess and the Bajcsy/Losey point estimate."""
+
+from __future__ import annotations
+
+import pytest
+
+from belief.observation import SigmoidGapModel
+from belief.point import FixedGuess, PointEstimate
+from scenarios.runner import run_episode
+from scenarios.schema import default_scenario_path, load, shipped_scenarios
+from scenarios.summary import summarise
+
+MODEL = SigmoidGapModel()
+
+
+def test_point_estimate_update_rule():
+    """The documented rule, step 5 % of the 300 g range = 15 g (belief/point.py)."""
+    b = PointEstimate(50.0, 350.0)
+    assert b.mean() == 200.0 and b.step == pytest.approx(15.0)
+    b.update(MODEL, "more", 120.0)
+    assert b.mean() == pytest.approx(215.0)           # max(200, 120) + 15
+    b.update(MODEL, "resume", 230.0)
+    assert b.mean() == pytest.approx(245.0)           # poured past the estimate: max(215, 230) + 15
+    b.update(MODEL, "less", 200.0)
+    assert b.mean() == pytest.approx(237.5)           # down half a step
+    b.update(MODEL, "less", 236.0)
+    assert b.mean() == pytest.approx(236.0)           # never below what is poured
+    b.update(MODEL, "stop", 180.0)
+    assert b.mean() == pytest.approx(180.0)
+    b.update(MODEL, "shake", 340.0)                   # "it is stuck": resume
+    assert b.mean() == pytest.approx(350.0)           # clipped to the prior range
+    b.update(MODEL, "none", 10.0)
+    assert b.mean() == pytest.approx(350.0)
+    assert b.compressed(12)[0].tolist() == [350.0] and b.mass_within(340.0, 0.05) == 1.0
+
+
+def test_fixed_guess_never_learns():
+    b = FixedGuess(100.0, 200.0)
+    for action in ("more", "less", "stop", "resume"):
+        b.update(MODEL, action, 120.0)
+    assert b.mean() == 150.0 and b.quantile(0.05) == b.quantile(0.95) == 150.0
+
+
+@pytest.mark.parametrize("policy", ["fixed", "point_estimate"])
+@pytest.mark.parametrize("path", shipped_scenarios(), ids=lambda p: p.stem)
+def test_baselines_run_in_every_shipped_scenario(path, policy):
+    s = load(path).replace("", duration_s=2.0).replace("session", pours=1)
+    summary = summarise(run_episode(s.replace("robot", policy=policy, particles=100)))
+    assert summary["policy"] == policy and summary["solver"]["planner_errors"] == 0
+
+
+def test_fixed_pours_its_prior_mean_whatever_the_person_wants():
+    s = (load(default_scenario_path()).replace("", duration_s=40.0)
+         .replace("person", model="passive", target_g=250.0)
+         .replace("robot", policy="fixed", prior_min_g=100.0, prior_max_g=200.0))
+    summary = summarise(run_episode(s))
+    assert summary["poured_g"] == pytest.approx(150.0, rel=0.03)
+    assert summary["belief"]["final_mean_g"] == 150.0
+
+
+def test_point_estimate_learns_from_pushes():
+    s = load(default_scenario_path()).replace("robot", policy="point_estimate")
+    summary = summarise(run_episode(s))
+    assert summary["belief"]["updates"] >= 1
+    assert summary["rel_error"] < 0.05
+    assert summary["belief"]["final_mean_g"] != 200.0                    # moved off the prior's mean
