@@ -9,10 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 from scenarios.schema import SCHEMA, ScenarioError, default_scenario_path, load, shipped_scenarios
@@ -27,6 +24,7 @@ def _fail(msg: str, code: int = EXIT_USAGE) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from scenarios.outputs import write_run
     from scenarios.runner import run_episode
     from scenarios.summary import summarise
 
@@ -35,25 +33,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.policy:
         scenario = scenario.replace("robot", policy=args.policy)
     out = Path(args.out) if args.out else Path("out") / scenario.name
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        result = _run_with_progress(scenario, run_episode, quiet=args.quiet)
-        summary = summarise(result)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        written = ["summary.json"]
-        if scenario["record"]["trace"] and not args.no_trace:
-            result.trace.write_csv(tmp / "trace.csv")
-            written.append("trace.csv")
-        if scenario["record"]["plots"] and not args.no_plots:
-            from scenarios.plots import write_plots
-
-            written += write_plots(result, tmp)
-        out.mkdir(parents=True, exist_ok=True)
-        for name in written:
-            os.replace(tmp / name, out / name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    result = _run_with_progress(scenario, run_episode, quiet=args.quiet)
+    summary = summarise(result)
+    written = write_run(result, summary, out, trace=scenario["record"]["trace"] and not args.no_trace,
+                        plots=scenario["record"]["plots"] and not args.no_plots)
     if not args.quiet:
         _print_summary(summary, out, written)
     return 0
@@ -150,6 +133,49 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 1 if any(r["regressed"] for r in result) else 0
 
 
+def cmd_study(args: argparse.Namespace) -> int:
+    from scenarios.study_report import write_report
+    from scenarios.study_run import run_study
+    from scenarios.study_spec import load as load_study
+
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError(f"--workers: must be >= 1, got {args.workers}")
+    if args.limit is not None and args.limit < 0:
+        raise ScenarioError(f"--limit: must be >= 0, got {args.limit}")
+    spec = load_study(args.file)
+    out = Path(args.out)
+    show = not args.quiet and sys.stderr.isatty()
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+        TimeRemainingColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(), TextColumn("ETA"),
+                  TimeRemainingColumn(), disable=not show, transient=True) as bar:
+        task = bar.add_task(spec.name, total=None, failed=0)
+
+        def progress(done: int, total: int, failed: int) -> None:
+            bar.update(task, completed=done, total=total, failed=failed)
+
+        res = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                        limit=args.limit, outputs=args.outputs, on_progress=progress)
+    report, _ = write_report(out)
+    left = res.total - res.skipped - res.ran
+    print(f"{spec.name}: {res.ran} runs in {res.wall_s:.0f} s ({res.failed} failed, {res.skipped} already in the "
+          f"ledger, {left} left{', pool restarted ' + str(res.restarts) + 'x' if res.restarts else ''}); "
+          f"report {report}")
+    for line in res.errors[:10]:
+        print(f"  failed: {line}")
+    return 0
+
+
+def cmd_study_report(args: argparse.Namespace) -> int:
+    from scenarios.study_report import write_report
+
+    path, _ = write_report(Path(args.dir))
+    print(f"wrote {path}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pour", description="A simulated Panda that learns a pouring target from "
                                                          "a person's pushes.")
@@ -157,11 +183,26 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario and write summary.json, trace.csv and plots")
     r.add_argument("file", nargs="?", help="scenario TOML (default: the shipped rice_150g.toml)")
     r.add_argument("--out", help="output folder (default: out/<scenario name>)")
-    r.add_argument("--policy", choices=("belief_mpc", "admittance_only"), help="override [robot] policy")
+    r.add_argument("--policy", choices=SCHEMA["robot"]["policy"].choices, help="override [robot] policy")
     r.add_argument("--no-trace", action="store_true", help="skip trace.csv")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary print")
     r.set_defaults(fn=cmd_run)
+    st = sub.add_parser("study", help="run a population study (people x policies) into a resumable ledger")
+    st.add_argument("file", help="study TOML (see studies/)")
+    st.add_argument("--out", required=True, help="study folder: ledger.sqlite, report.md, plots")
+    st.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
+    st.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT, or 'local' "
+                                                      "for a LocalCluster (needs phri-pour[cluster])")
+    st.add_argument("--resume", action="store_true", help="continue the study in --out, skipping recorded runs")
+    st.add_argument("--limit", type=int, default=None, help="run at most N runs now (resume later)")
+    st.add_argument("--outputs", action="store_true", help="also write each run's trace and plots under "
+                                                           "DIR/runs/")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.set_defaults(fn=cmd_study)
+    sr = sub.add_parser("study-report", help="(re)write DIR/report.md and its plots from a study's ledger")
+    sr.add_argument("dir")
+    sr.set_defaults(fn=cmd_study_report)
     v = sub.add_parser("validate", help="check scenario files without running them")
     v.add_argument("files", nargs="+")
     v.set_defaults(fn=cmd_validate)

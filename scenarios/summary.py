@@ -15,6 +15,19 @@ def _pct(values: list[float], q: float) -> float | None:
     return round(float(np.percentile(values, q)), 3) if values else None
 
 
+TIMING_KEYS = ("realtime_factor", "wall_s")
+SOLVER_TIMING_KEYS = ("qp_median_us", "qp_p99_us", "mpc_median_ms", "mpc_p99_ms")
+
+
+def without_timing(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary less its wall-clock figures: what must be identical for the same scenario and seed on
+    any machine, process or executor."""
+    out = {k: v for k, v in summary.items() if k not in TIMING_KEYS}
+    if "solver" in out:
+        out["solver"] = {k: v for k, v in out["solver"].items() if k not in SOLVER_TIMING_KEYS}
+    return out
+
+
 def version() -> str:
     try:
         return metadata.version("phri-pour")

@@ -1,0 +1,37 @@
+"""Writing a run's files (summary.json, trace.csv, plots) all at once or not at all.
+
+Files go to a temporary folder beside the destination first and are moved in only when every one of
+them is complete, so a failure never leaves a half-written run behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from scenarios.runner import EpisodeResult
+
+
+def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = True, plots: bool = True) -> list[str]:
+    """Write the run into ``out``; returns the names written."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        written = ["summary.json"]
+        if trace:
+            result.trace.write_csv(tmp / "trace.csv")
+            written.append("trace.csv")
+        if plots:
+            from scenarios.plots import write_plots
+
+            written += write_plots(result, tmp)
+        out.mkdir(parents=True, exist_ok=True)
+        for name in written:
+            os.replace(tmp / name, out / name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return written
