@@ -11,6 +11,8 @@
 - tick:   the robot's whole control tick in the default scenario's closed loop, with and without a
           replan in it.
 - granular: the particle check of the reduced granular model (not part of ``all``).
+- study:  study throughput on the process pool with 1 and 2 workers (not part of ``all``; ``--steps`` is
+          the number of people).
 """
 
 from __future__ import annotations
@@ -233,13 +235,60 @@ def bench_tick(steps: int) -> list[dict]:
     return rows
 
 
+BENCH_STUDY = """
+[study]
+name = "bench-study"
+base = "rice_150g"
+people = {people}
+seed = 5
+[policies]
+belief_mpc = {{}}
+admittance_only = {{}}
+[base]
+duration_s = 20.0
+[base.robot]
+particles = 2000
+[vary]
+"person.target_g" = {{ dist = "uniform", lo = 60.0, hi = 200.0 }}
+"""
+
+
+def bench_study(people: int) -> list[dict]:
+    """Study throughput on the process pool: simulated seconds per wall second per worker with 1 and 2
+    workers on the same small study (people x {belief_mpc, admittance_only}, 20 s pours), and the
+    speed-up from 1 to 2 workers. Each row's median_us is the median wall time of one run."""
+    import tempfile
+    import tomllib
+    from pathlib import Path
+
+    from scenarios.ledger import Ledger
+    from scenarios.study_run import run_study
+    from scenarios.study_spec import parse
+
+    text = BENCH_STUDY.format(people=people)
+    spec = parse(tomllib.loads(text), "<bench study>", text)
+    rows, walls = [], {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as tmp:
+            res = run_study(spec, Path(tmp), workers=workers)
+            with Ledger(tmp) as ledger:
+                done = [r for r in ledger.rows() if r.status == "done"]
+            sim_s = sum(r.summary["task_s"] for r in done)
+            walls[workers] = res.wall_s
+            rows.append(_stats(f"study_run_wall_{workers}_worker", [r.wall_s for r in done],
+                               sim_s_per_wall_s_per_worker=round(sim_s / res.wall_s / workers, 3),
+                               study_wall_s=round(res.wall_s, 2), runs=len(done)))
+    rows[-1]["speedup_1_to_2_workers"] = round(walls[1] / walls[2], 3)
+    return rows
+
+
 BENCHES = {"qp": (bench_qp, 3000), "tick": (bench_tick, 15000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200),
-           "granular": (bench_granular, 200)}
+           "granular": (bench_granular, 200), "study": (bench_study, 4)}
 
 
 def run(which: str, steps: int | None = None) -> list[dict]:
     """One benchmark, or all of them except the minute-long granular check."""
-    names = [b for b in BENCHES if b != "granular"] if which == "all" else [which]
+    names = [b for b in BENCHES if b not in ("granular", "study")] if which == "all" else [which]
     rows = []
     for name in names:
         fn, default = BENCHES[name]
@@ -261,6 +310,11 @@ def print_table(rows: list[dict]) -> None:
             cells.append(f"{r['x_faster_than_pink']:.1f}" if "x_faster_than_pink" in r else "")
         table.add_row(*cells)
     Console().print(table)
+    for r in rows:
+        if "sim_s_per_wall_s_per_worker" in r:
+            extra = f", speed-up 1 -> 2 workers x{r['speedup_1_to_2_workers']}" if "speedup_1_to_2_workers" in r else ""
+            print(f"{r['name']}: {r['runs']} runs in {r['study_wall_s']} s, "
+                  f"{r['sim_s_per_wall_s_per_worker']} simulated s per wall s per worker{extra}")
 
 
 def compare(old: list[dict], new: list[dict], threshold: float = 0.10) -> list[dict]:

@@ -212,7 +212,7 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--out", default="out/flow_vs_tilt.png")
     f.set_defaults(fn=cmd_flowplot)
     b = sub.add_parser("bench", help="timing benchmarks (median/p95/p99)")
-    b.add_argument("which", choices=("qp", "tick", "belief", "mpc", "granular", "all"))
+    b.add_argument("which", choices=("qp", "tick", "belief", "mpc", "granular", "study", "all"))
     b.add_argument("--json", help="write {'rows': [...]} here")
     b.add_argument("--steps", type=int, default=None, help="samples per row (default per benchmark)")
     b.set_defaults(fn=cmd_bench)

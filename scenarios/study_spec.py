@@ -401,10 +401,13 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
     if not isinstance(vary, dict):
         raise ScenarioError(f"{path}: [vary]: must be a table of \"section.key\" = distribution")
     dists = tuple(_parse_dist(path, k, v) for k, v in vary.items())
-    drawn = [d.dotted for d in dists]
-    for i, d in enumerate(dists):
-        if d.times not in (None, "nominal") and d.times in drawn[i:]:
-            raise ScenarioError(f"{path}: [vary] {d.dotted}: times = {d.times!r} must be drawn before it")
+    order = [d for d in dists if d.when] + [d for d in dists if not d.when]        # the draw order
+    drawn = [d.dotted for d in order]
+    for i, d in enumerate(order):
+        ref = "material.name" if d.times == "nominal" else d.times
+        if ref is not None and ref in drawn[i:]:
+            raise ScenarioError(f"{path}: [vary] {d.dotted}: times = {d.times!r} needs {ref} drawn before it "
+                                f"(list {ref} earlier, or give it a 'when' table)")
     spec = StudySpec(path=path, name=name, people=people, seed=seed, ours=ours, policies=policies,
                      base_raw=base_raw, dists=dists, text=text)
     spec.person_scenario(0)                          # fail now, not in the middle of a study

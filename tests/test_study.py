@@ -79,7 +79,10 @@ BAD = {
     "share above 1": ('"person.noise" = { dist = "uniform", lo = 0.0, hi = 0.2, share = 1.5 }', "share 1.5"),
     "times drawn later": ('"person.change_target_g" = { dist = "uniform", lo = 0.5, hi = 1.5, times = '
                           '"person.target_g" }\n"person.target_g" = { dist = "uniform", lo = 60.0, hi = 90.0 }',
-                          "must be drawn before it"),
+                          "needs person.target_g drawn before it"),
+    "nominal before the material": ('"material.beverloo_c" = { dist = "uniform", lo = 0.7, hi = 1.3, times = '
+                                    '"nominal" }\n"material.name" = { dist = "choice", values = ["rice", "beans"] }',
+                                    "needs material.name drawn before it"),
     "unknown field": ('"person.target_g" = { dist = "uniform", lo = 60.0, hi = 90.0, mean = 3.0 }',
                       "unknown field 'mean'"),
     "policy varied": ('"robot.policy" = { dist = "fixed", value = "fixed" }', "set by the study itself"),
