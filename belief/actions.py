@@ -2,14 +2,17 @@
 
 Features (world-aligned twist at the lip, tilt axis = world x, positive tilt
 pours):
-- ``stop``:  mean upward speed v_z > ``stop_vz`` (the person lifts the cup back).
+- ``stop``:  mean upward speed v_z > ``stop_vz`` while the cup is not tilted forward, and the lift
+  dominates the tilt-back (v_z > ``stop_lift_ratio_m`` |w_x|): the person lifts the cup back. A real
+  hand's tilt push comes with a few newtons of incidental lift (``sim.hand``); a deliberate stop pull
+  (14 N with 2.2 N m back) has v_z / |w_x| ~ 0.5 m, incidental lift on a tilt push stays below ~0.15 m.
 - ``shake``: the lateral speed v_y changes sign at least ``shake_crossings`` times in the
   window with RMS above ``shake_rms``; the frequency is (sign changes - 1) / (2 x time from the
   first to the last change), which has no quantisation to the window length.
 - ``tap``:   short impulses: every stretch with |v_z| above tap_peak/2 is shorter than ``tap_max_s``
   and at least one of them peaks above ``tap_peak`` (a held lift is a stop, not a tap).
 - ``more`` / ``less``: mean tilt rate about x above ``tilt_rate`` / below ``-tilt_rate``, unless the
-  window also moves sideways (v_y RMS above ``shake_rms`` without the sign changes of a shake): a
+  window also moves sideways (v_y RMS above ``side_rms`` without the sign changes of a shake): a
   sideways shove, or the first half-swing of a shake, tilts the cup a little through the lever arm
   and is no tilt correction.
 - ``none``:  the twist is exactly zero over the latest tick (no push), or nothing above applies.
@@ -27,9 +30,15 @@ import numpy as np
 class ClassifierParams:
     window_s: float = 0.5
     decision_s: float = 0.1     # one action every decision_s (not every tick: pushes are correlated)
-    stop_vz: float = 0.04
+    stop_vz: float = 0.06
     tilt_rate: float = 0.05
     shake_rms: float = 0.03
+    # Thresholds chosen on drawn realistic hands (tests/test_classifier_hands.py, 120 hands drawn like
+    # studies/population.toml's), not on any scenario: lift 0.06 m/s (5.6 N through the 60 N s/m damping)
+    # and ratio 0.2 m: tilt pushes read "stop" <= 5 %, stops read "stop" >= 85 % (was 10 % and 94 %); sideways
+    # 0.06 m/s (5.6 N) is above a tilt push's incidental sideways force, below a shake's half-swing (~0.12 m/s RMS).
+    stop_lift_ratio_m: float = 0.2
+    side_rms: float = 0.06
     shake_crossings: int = 2
     tap_peak: float = 0.08
     tap_max_s: float = 0.15     # a knock is shorter than this above half its peak
@@ -81,14 +90,15 @@ class PushClassifier:
             span = (flips[-1] - flips[0]) * self.dt
             freq = (len(flips) - 1) / (2.0 * span) if span > 0 else 0.0
             return ActionEvent("shake", frequency_hz=freq, amplitude=rms * np.sqrt(2.0))
-        if float(np.mean(recent[:, 2])) > p.stop_vz:
+        wx = float(np.mean(recent[:, 3]))
+        vz = float(np.mean(recent[:, 2]))
+        if vz > p.stop_vz and wx < p.tilt_rate and vz > p.stop_lift_ratio_m * abs(wx):
             return ActionEvent("stop")
         pulses, longest = _pulses(np.abs(window[:, 2]), 0.5 * p.tap_peak, p.tap_peak, self.dt)
         if pulses >= 1 and longest <= p.tap_max_s:
             return ActionEvent("tap", amplitude=float(np.abs(window[:, 2]).max()))
-        if rms > p.shake_rms:
+        if rms > p.side_rms:
             return ActionEvent("none")
-        wx = float(np.mean(recent[:, 3]))
         if wx > p.tilt_rate:
             return ActionEvent("more")
         if wx < -p.tilt_rate:
