@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from belief.kernels import ExactKernel, SigmoidKernel, kernel_for
+from belief.lapse import LapsePrior, uniform_share
 from belief.observation import ObservationModel
 
 
@@ -97,23 +98,33 @@ class ParticleBelief(_WeightedSet):
     returns NaN or all zeros) is rejected and counted in ``rejected_updates``; the weights are unchanged.
     """
 
-    def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01) -> None:
+    def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01,
+                 lapse: LapsePrior | None = None) -> None:
         if not (0 < lo < hi) or n < 1:
             raise ValueError(f"belief needs 0 < lo < hi and n >= 1, got lo={lo}, hi={hi}, n={n}")
         self.lo, self.hi, self.n = float(lo), float(hi), int(n)
         self.rng = rng
         self.jitter_rel = jitter_rel
-        self._set_particles(rng.uniform(lo, hi, n))
+        self.lapse = lapse
+        beta = rng.uniform(lo, hi, n)
+        eps = None if lapse is None else rng.choice(np.asarray(lapse.levels), n, p=lapse.probabilities)
+        self._set_particles(beta, eps)
         self.resamples = 0
         self.rejected_updates = 0
         self._kernels: dict[int, tuple[ObservationModel, ExactKernel | SigmoidKernel]] = {}
         self._spare = np.empty(n)
 
-    def _set_particles(self, beta: np.ndarray) -> None:
+    def _set_particles(self, beta: np.ndarray, eps: np.ndarray | None = None) -> None:
         """New particles with equal weights, sorted (resampled particles are nearly sorted already: the
-        sort costs ~20 us for 5000 of them, once per resample instead of once per summary)."""
-        beta.sort()
+        sort costs ~20 us for 5000 of them, once per resample instead of once per summary). With a lapse
+        dimension each particle's eps moves with its beta."""
+        if eps is None:
+            beta.sort()
+        else:
+            order = np.argsort(beta, kind="stable")
+            beta, eps = beta[order], eps[order]
         self.beta = beta
+        self.eps = eps
         self.inv_beta = (1.0 / beta).astype(np.float32)
         self._w = np.full(self.n, 1.0)   # unnormalised; the normalised weights are _w / _total
         self._total = float(self.n)
@@ -156,6 +167,11 @@ class ParticleBelief(_WeightedSet):
         lik = self._kernel(model)(action, self.inv_beta, self.beta, x_e)
         new = self._spare
         new[:] = lik  # float32 kernels: one cast, then a float64 product (cheaper than a mixed product)
+        if self.eps is not None:                       # (1 - eps_i) g + eps_i u  (belief.lapse)
+            u = uniform_share(action)
+            new -= u
+            new *= 1.0 - self.eps
+            new += u
         new *= self._w
         total = float(new.sum())
         if not (0.0 < total < np.inf):
@@ -169,6 +185,10 @@ class ParticleBelief(_WeightedSet):
         if self._ess < 0.5 * self.n:
             self.resample()
 
+    def lapse_mean(self) -> float | None:
+        """Posterior mean of the lapse rate eps (None without a lapse dimension)."""
+        return None if self.eps is None else float(np.dot(self.weights, self.eps))
+
     def resample(self) -> None:
         """Systematic resampling and jitter (roughening).
 
@@ -181,20 +201,25 @@ class ParticleBelief(_WeightedSet):
         counts = np.diff(marks, prepend=-1.0).astype(np.intp)
         counts[-1] += self.n - counts.sum()           # rounding at the very end of the cdf
         beta = np.repeat(self.beta, counts)
+        eps = None if self.eps is None else np.repeat(self.eps, counts)
         beta += self.jitter_rel * (self.hi - self.lo) * 0.1 * self.rng.standard_normal(self.n)
-        self._set_particles(np.clip(beta, self.lo, self.hi, out=beta))
+        self._set_particles(np.clip(beta, self.lo, self.hi, out=beta), eps)
         self.resamples += 1
 
 
 class GridBelief(_WeightedSet):
     """Exact Bayes on a fine uniform grid of beta: the reference for tests, selectable in scenarios."""
 
-    def __init__(self, lo: float, hi: float, n: int = 2001) -> None:
+    def __init__(self, lo: float, hi: float, n: int = 2001, lapse: LapsePrior | None = None) -> None:
         if not (0 < lo < hi) or n < 2:
             raise ValueError(f"grid needs 0 < lo < hi and n >= 2, got lo={lo}, hi={hi}, n={n}")
         self.lo, self.hi, self.n = float(lo), float(hi), int(n)
         self.beta = np.linspace(lo, hi, n)
         self.logw = np.full(n, -np.log(n))
+        self.lapse = lapse
+        # With a lapse dimension: joint log-weights over (eps level, beta); logw is their beta marginal.
+        self._eps = None if lapse is None else np.asarray(lapse.levels, float)[:, None]
+        self._joint = None if lapse is None else np.log(lapse.probabilities)[:, None] + self.logw[None, :]
         self.resamples = 0
         self.rejected_updates = 0
 
@@ -205,4 +230,17 @@ class GridBelief(_WeightedSet):
         if not np.all(np.isfinite(lik)) or not np.any(lik > 0):
             self.rejected_updates += 1
             return
-        self.logw = _normalise_log(self.logw + np.log(np.maximum(lik, 1e-300)))
+        if self._joint is None:
+            self.logw = _normalise_log(self.logw + np.log(np.maximum(lik, 1e-300)))
+            return
+        joint = self._joint + np.log(np.maximum((1.0 - self._eps) * lik + self._eps * uniform_share(action), 1e-300))
+        m = np.max(joint)
+        self._joint = joint - (m + np.log(np.sum(np.exp(joint - m))))
+        m0 = np.max(self._joint, axis=0)
+        self.logw = m0 + np.log(np.sum(np.exp(self._joint - m0), axis=0))
+
+    def lapse_mean(self) -> float | None:
+        """Posterior mean of the lapse rate eps (None without a lapse dimension)."""
+        if self._joint is None:
+            return None
+        return float(np.sum(np.exp(self._joint) * self._eps))

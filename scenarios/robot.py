@@ -17,6 +17,7 @@ import pinocchio as pin
 from belief.actions import ClassifierParams, PushClassifier
 from belief.observation import MODELS as OBSERVATION_MODELS
 from belief.particles import GridBelief, ParticleBelief
+from belief.lapse import LapsePrior
 from belief.point import FixedGuess, PointEstimate
 from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
@@ -42,9 +43,10 @@ def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
         return FixedGuess(cfg.prior_min_g, cfg.prior_max_g)
     if cfg.policy == "point_estimate":
         return PointEstimate(cfg.prior_min_g, cfg.prior_max_g)
+    lapse = LapsePrior() if cfg.lapse == "joint" else None
     if cfg.belief == "grid":
-        return GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200))
-    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng)
+        return GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200), lapse=lapse)
+    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng, lapse=lapse)
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,7 @@ class RobotConfig:
     particles: int = 500
     belief: str = "particles"             # particles | grid
     observation: str = "sigmoid"          # sigmoid | boltzmann
+    lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"

@@ -103,6 +103,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "particles": Key(int, 5000, 10, 1_000_000),
         "belief": Key(str, "particles", choices=("particles", "grid"), doc="particle filter or exact grid"),
         "observation": Key(str, "sigmoid", choices=("sigmoid", "boltzmann"), doc="observation model g"),
+        "lapse": Key(str, "off", choices=("off", "joint"), doc="joint: a lapse rate eps (random pushes) inferred "
+                                                            "with beta, so unexplained pushes widen the belief"),
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),
         "qp_backend": Key(str, "osqp", choices=("osqp", "daqp", "proxqp")),

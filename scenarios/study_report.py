@@ -109,23 +109,28 @@ def build(rows: list[Row], meta: dict[str, str]) -> tuple[str, dict[str, Any]]:
              f"Regenerate: `pour study-report DIR`.", ""]
     labelled = [{**r.summary, "_label": r.policy} for p in policies for r in done if r.policy == p]
     lines += ["## Per policy", "", *_policy_table(labelled, "policy"), ""]
-    figures: dict[str, Any] = {"paired": {}, "policies": {}}
+    figures: dict[str, Any] = {"paired": {}, "paired_by": {}, "policies": {}}
     for p in policies:
         inter = [r.summary["interaction_s"] for r in done if r.policy == p]
         figures["policies"][p] = {"runs": len(inter), "interaction_median_s": _q(inter, 50)}
-    lines += ["## Ours against each baseline (paired, same person and seed)", "",
-              f"Reduction of interaction time per person, (baseline - {ours}) / baseline, over people whose "
-              f"baseline run had any interaction; 'worse off': more interaction under {ours}.", "",
-              "| baseline | pairs | reduction median | p10 | p90 | worse off | median saved s | Wilcoxon p |",
-              "|---|---|---|---|---|---|---|---|"]
-    for base in policies:
-        if base == ours:
-            continue
-        pr = paired_reduction(by_person, ours, base)
-        figures["paired"][base] = pr
-        lines.append(f"| {base} | {pr.pairs} | {_fmt(pr.median, 1, True)} | {_fmt(pr.p10, 1, True)} | "
-                     f"{_fmt(pr.p90, 1, True)} | {100 * pr.worse_share:.0f} % | {pr.median_diff_s:.2f} | "
-                     f"{'–' if pr.wilcoxon_p is None else f'{pr.wilcoxon_p:.2g}'} |")
+    compare = meta.get("compare", "").split(",") if meta.get("compare") else [ours]
+    for mine in compare:
+        lines += [f"## {mine} against each other policy (paired, same person and seed)", "",
+                  f"Reduction of interaction time per person, (other - {mine}) / other, over people whose "
+                  f"other run had any interaction; 'worse off': more interaction under {mine}.", "",
+                  "| other | pairs | reduction median | p10 | p90 | worse off | median saved s | Wilcoxon p |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for base in policies:
+            if base == mine:
+                continue
+            pr = paired_reduction(by_person, mine, base)
+            figures["paired_by"].setdefault(mine, {})[base] = pr
+            if mine == ours:
+                figures["paired"][base] = pr
+            lines.append(f"| {base} | {pr.pairs} | {_fmt(pr.median, 1, True)} | {_fmt(pr.p10, 1, True)} | "
+                         f"{_fmt(pr.p90, 1, True)} | {100 * pr.worse_share:.0f} % | {pr.median_diff_s:.2f} | "
+                         f"{'–' if pr.wilcoxon_p is None else f'{pr.wilcoxon_p:.2g}'} |")
+        lines.append("")
     lines.append("")
     for key, title in (("material", "material"), ("person_model", "person model")):
         values = sorted({r.summary[key] for r in done})

@@ -171,13 +171,18 @@ def open_ledger(spec: StudySpec, out: Path, resume: bool, version: str) -> Ledge
         ledger.close()
         raise ScenarioError(f"{out}: already holds the ledger of study {meta.get('name')!r}; pass --resume to "
                             f"continue it, or choose another --out")
-    if meta and (meta.get("name") != spec.name or meta.get("spec") != spec.text):
+    if meta and meta.get("name") != spec.name:
         ledger.close()
-        raise ScenarioError(f"{out}: its ledger belongs to another study file (or an edited one: "
-                            f"{meta.get('name')!r}); choose another --out")
-    if not meta:
-        ledger.set_meta(name=spec.name, spec=spec.text, path=spec.path, version=version, ours=spec.ours,
-                        policies=",".join(spec.policies))
+        raise ScenarioError(f"{out}: its ledger belongs to study {meta.get('name')!r}, not {spec.name!r}; choose "
+                            f"another --out")
+    if meta and meta.get("version") != version:
+        ledger.close()
+        raise ScenarioError(f"{out}: its ledger was written by version {meta.get('version')}, this is {version} "
+                            f"(every run key would differ); choose another --out")
+    # A resumed study may have gained people or policies: runs already recorded keep their keys (the
+    # key is the resolved scenario), only the new ones run; the report follows the latest file.
+    ledger.set_meta(name=spec.name, spec=spec.text, path=spec.path, version=version, ours=spec.ours,
+                    policies=",".join(spec.policies), compare=",".join(spec.compare))
     return ledger
 
 

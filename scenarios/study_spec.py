@@ -8,6 +8,7 @@ A study file (TOML)::
     people = 24                             # population size
     seed = 1                                # seed of the population draw
     ours = "belief_mpc"                     # the policy compared against every other one in the report
+    compare = ["belief_mpc"]                # optional: more policies (variants of ours) to pair likewise
 
     [policies]                              # name = robot keys; a name that is a [robot] policy value needs none
     belief_mpc = {}
@@ -62,7 +63,7 @@ DIST_KEYS = {"uniform": {"lo", "hi"}, "loguniform": {"lo", "hi"}, "normal": {"me
 COMMON_KEYS = {"dist", "share", "group", "times", "round"}
 REQUIRED_KEYS = {"uniform": {"lo", "hi"}, "loguniform": {"lo", "hi"}, "normal": {"mean", "std"},
                  "choice": {"values"}, "fixed": {"value"}}
-STUDY_KEYS = {"name", "base", "people", "seed", "ours", "description"}
+STUDY_KEYS = {"name", "base", "people", "seed", "ours", "compare", "description"}
 MAX_REDRAWS = 50
 
 
@@ -221,6 +222,7 @@ class StudySpec:
     people: int
     seed: int
     ours: str
+    compare: tuple[str, ...]
     policies: dict[str, dict[str, Any]]
     base_raw: dict[str, Any]
     dists: tuple[Dist, ...]
@@ -397,6 +399,10 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
     ours = st.get("ours", "belief_mpc")
     if ours not in policies:
         raise ScenarioError(f"{path}: [study] ours: {ours!r} is not one of the policies ({', '.join(policies)})")
+    compare = st.get("compare", [ours])
+    if not isinstance(compare, list) or any(c not in policies for c in compare) or ours not in compare:
+        raise ScenarioError(f"{path}: [study] compare: a list of policy names that includes ours ({ours!r}), "
+                            f"got {compare!r}")
     vary = raw.get("vary", {})
     if not isinstance(vary, dict):
         raise ScenarioError(f"{path}: [vary]: must be a table of \"section.key\" = distribution")
@@ -408,7 +414,8 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
         if ref is not None and ref in drawn[i:]:
             raise ScenarioError(f"{path}: [vary] {d.dotted}: times = {d.times!r} needs {ref} drawn before it "
                                 f"(list {ref} earlier, or give it a 'when' table)")
-    spec = StudySpec(path=path, name=name, people=people, seed=seed, ours=ours, policies=policies,
+    spec = StudySpec(path=path, name=name, people=people, seed=seed, ours=ours, compare=tuple(compare),
+                     policies=policies,
                      base_raw=base_raw, dists=dists, text=text)
     spec.person_scenario(0)                          # fail now, not in the middle of a study
     return spec

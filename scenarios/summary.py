@@ -28,6 +28,12 @@ def without_timing(summary: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _lapse(belief) -> float | None:
+    fn = getattr(belief, "lapse_mean", None)
+    value = fn() if fn is not None else None
+    return None if value is None else round(value, 4)
+
+
 def version() -> str:
     try:
         return metadata.version("phri-pour")
@@ -90,7 +96,8 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
                    "evidence": [{"t": round(t, 3), "action": a, "poured_g": round(x, 2)} for t, a, x in robot.evidence],
                    "disturbances_flagged_ticks": robot.counters.disturbances,
                    "final_mean_g": round(robot.belief.mean(), 3), "final_p05_g": round(robot.belief.quantile(0.05), 3),
-                   "final_p95_g": round(robot.belief.quantile(0.95), 3)},
+                   "final_p95_g": round(robot.belief.quantile(0.95), 3),
+                   "lapse_mean": _lapse(robot.belief)},
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
         "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],

@@ -1,7 +1,9 @@
 """Write a validated scenario back to TOML, canonically (the study ledger hashes this text).
 
 Canonical means: top-level keys first, then the sections in schema order, keys in schema order,
-``None`` (unset) omitted, floats written with ``repr`` (round-trips exactly). Only the value types the
+``None`` (unset) and values equal to the schema default omitted (so a new key with a default does not
+change the hash of any existing scenario; a changed default is a behaviour change, which bumps the
+package version, which is part of the key), floats written with ``repr`` (round-trips exactly). Only the value types the
 schema allows occur: str, bool, int, float and lists of numbers.
 """
 
@@ -32,11 +34,15 @@ def _value(v: Any) -> str:
 
 def dumps(s: Scenario) -> str:
     """The scenario as TOML text; ``schema.validate(tomllib.loads(dumps(s)))`` gives ``s`` back."""
-    lines = [f"{k} = {_value(s[''][k])}" for k in SCHEMA[""] if s[""].get(k) is not None]
+    def keep(section: str, key: str) -> bool:
+        v = s[section].get(key)
+        return v is not None and not (v == SCHEMA[section][key].default and type(v) is type(SCHEMA[section][key].default))
+
+    lines = [f"{k} = {_value(s[''][k])}" for k in SCHEMA[""] if keep("", k)]
     for section, keys in SCHEMA.items():
         if not section:
             continue
-        body = [f"{k} = {_value(s[section][k])}" for k in keys if s[section].get(k) is not None]
+        body = [f"{k} = {_value(s[section][k])}" for k in keys if keep(section, k)]
         if body:
             lines += ["", f"[{section}]", *body]
     return "\n".join(lines) + "\n"

@@ -353,3 +353,22 @@ def test_report_lists_every_baseline_and_the_failures():
     assert "| fixed | 3 | 66.7 %" in text and "| point_estimate | 3 | 50.0 %" in text
     assert "- person 3, fixed: ValueError: boom" in text
     assert figures["paired"]["fixed"].median == pytest.approx(2 / 3)
+
+
+def test_a_resumed_study_with_a_new_policy_runs_only_the_new_runs(uninterrupted, tmp_path):
+    """Keys are the resolved scenarios: adding a policy (or a schema key with a default) keeps the recorded
+    runs; only the new policy's runs execute."""
+    path, ref = uninterrupted
+    out = tmp_path / "out"
+    import shutil
+
+    shutil.copytree(ref, out)
+    before = {r[0]: r[4] for r in _ledger_rows(out)}
+    grown = _study(tmp_path, TINY.replace("fixed = {}", "fixed = {}\npoint_estimate = {}"), "grown.toml")
+    res = run_study(load_study(grown), out, workers=1, resume=True)
+    assert res.skipped == 4 and res.ran == 2 and res.failed == 0
+    after = {r[0]: r[4] for r in _ledger_rows(out)}
+    assert len(after) == 6 and all(after[k] == v for k, v in before.items())
+    other = _study(tmp_path, TINY.replace('name = "tiny"', 'name = "other"'), "other.toml")
+    with pytest.raises(ScenarioError, match="belongs to study 'tiny'"):
+        run_study(load_study(other), out, workers=1, resume=True)
