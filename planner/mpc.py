@@ -42,6 +42,12 @@ class MPCParams:
     min_rate_g_s: float = 8.0          # slower granular streams sit at the jamming threshold
     approach_s: float = 3.0            # the stream may be at most (expected remaining) / approach_s
     effort_weight: float = 0.05
+    # The person's pushes priced from the observation model g (see ``_expected_cost``). A push costs like a
+    # ``push_weight`` (in (100 g)^2) error: 4e-3 = a 6.3 g error ~ 1.5 s of the person's time at ten times
+    # the robot's time_weight. 0 switches the term off.
+    push_weight: float = 0.0
+    push_slope: float = 46.0           # g's resume slope (120) widened by the planner's 2 % stop error
+    push_offset: float = 0.005         # g's resume_offset: "not done yet" down to half a percent
     solver: str = "sqpmethod"          # or "ipopt"
     max_iter: int = 40
 
@@ -90,8 +96,20 @@ class PourMPC:
 
     # ---------------------------------------------------------------- builders
     def _expected_cost(self, final_g, betas, weights):
+        """E_b[(x_T - beta)^2 + w_o max(x_T - beta, 0)^2] + w_push E_b[P(resume | beta, x_T)], in (100 g)^2.
+
+        The last term prices the person's effort: a robot that stops at x_T short of beta draws a "resume"
+        push with g's probability P = s(k (Delta - c)), Delta = (beta - x_T) / beta (belief.observation's
+        resume law, its slope widened by the robot's own stop error so that the planner does not bet on
+        grams it cannot hit). Overshoot needs no push price: it is irreversible and already penalised,
+        and the stop push that ends it is cheap."""
         err = (final_g - betas) / SCALE_G
-        return ca.sum1(weights * (err ** 2 + self.p.overshoot_weight * fl.hinge(err, 1e-3) ** 2))
+        cost = ca.sum1(weights * (err ** 2 + self.p.overshoot_weight * fl.hinge(err, 1e-3) ** 2))
+        if self.p.push_weight > 0.0:
+            gap = (betas - final_g) / betas
+            resume = 0.5 * (1.0 + ca.tanh(0.5 * self.p.push_slope * (gap - self.p.push_offset)))
+            cost = cost + self.p.push_weight * ca.sum1(weights * resume)
+        return cost
 
     def _build_tilt_pour(self) -> None:
         z = ca.SX.sym("z", 2)                      # [extra tilt above onset (rad), pour time after onset / 10 s]

@@ -58,6 +58,7 @@ class RobotConfig:
     belief: str = "particles"             # particles | grid
     observation: str = "sigmoid"          # sigmoid | boltzmann
     lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
+    push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
@@ -122,7 +123,7 @@ class RobotStack:
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
-        self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver), cfg.skill_weight)
+        self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver, push_weight=cfg.push_weight), cfg.skill_weight)
                         if cfg.policy != "admittance_only" else None)
         self.observer = PourObserver(pour_model, fill_g)
         self.cup_com = np.array(cfg.cup_com_in_cup)

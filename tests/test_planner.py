@@ -8,6 +8,7 @@ import pytest
 
 from belief.particles import GridBelief
 from planner.api import Observation, Planner
+from planner.mpc import MPCParams
 from planner.pour_model import simulate_tilt_pour
 from scenarios.runner import robot_pour_model
 from scenarios.schema import default_scenario_path, load
@@ -31,10 +32,11 @@ def _belief(kind: str) -> GridBelief:
     return b
 
 
+@pytest.mark.parametrize("push_weight", [0.0, 4e-3])
 @pytest.mark.parametrize("kind", ["narrow", "wide", "bimodal"])
 @pytest.mark.parametrize("x0, tilt", [(0.0, 0.0), (60.0, 1.5)])
-def test_tilt_pour_is_near_the_grid_optimum(model, kind, x0, tilt):
-    planner = Planner(model)
+def test_tilt_pour_is_near_the_grid_optimum(model, kind, x0, tilt, push_weight):
+    planner = Planner(model, MPCParams(push_weight=push_weight))
     b = _belief(kind)
     planner.plan(b, Observation(0.0, x0, 400.0 - x0, tilt))
     betas, weights = b.compressed(planner.mpc.K)
@@ -164,3 +166,23 @@ def test_exact_cup_spline_matches_the_exact_geometry():
     for f in np.linspace(0.02, 0.98, 50):
         assert float(m.onset(ca.DM(f * m.capacity))) == pytest.approx(float(exact_onset(f, 0.045, 0.11)), abs=1e-4)
         assert m.onset(f * m.capacity) == pytest.approx(float(exact_onset(f, 0.045, 0.11)), abs=1e-4)
+
+
+def test_priced_pushes_stop_later_on_a_belief_that_straddles_the_amount(model):
+    """A belief over 60-70 g with 55 g poured: unpriced, the overshoot penalty stops the pour in the lower
+    part of the belief (64 g); priced, the resume push predicted for every target above the stop moves it
+    up (65.3 g here). Checks the direction the push price must move the plan, and the cost against g."""
+    b = GridBelief(60.0, 70.0, 301)
+    x0 = 55.0
+    finals = {}
+    for w in (0.0, 4e-3):
+        planner = Planner(model, MPCParams(push_weight=w))
+        betas, weights = b.compressed(planner.mpc.K)
+        p = planner.mpc.tilt_parameters(x0, 300.0, 1.2, betas, weights)
+        assert planner.mpc.p.push_slope == 46.0
+        finals[w] = planner.mpc.plan_tilt_pour(p).predicted_final_g
+        stop = planner.mpc.stop_candidate(p)
+        unpriced = float(np.sum(weights * (((x0 - betas) / 100.0) ** 2)))
+        resume = float(np.sum(weights * 0.5 * (1 + np.tanh(0.5 * 46.0 * ((betas - x0) / betas - 0.005)))))
+        assert stop.cost == pytest.approx(unpriced + w * resume, rel=1e-6)       # the documented formula
+    assert finals[4e-3] > finals[0.0] + 0.8
