@@ -16,6 +16,7 @@ from scenarios.schema import SCHEMA, ScenarioError, default_scenario_path, load,
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
+MAX_FALLBACK_SHARE = 0.01     # a run with more fallback ticks than this exits non-zero
 
 
 def _fail(msg: str, code: int = EXIT_USAGE) -> int:
@@ -32,6 +33,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = load(path)
     if args.policy:
         scenario = scenario.replace("robot", policy=args.policy)
+    for w in scenario.warnings:
+        print(f"pour: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("out") / scenario.name
     result = _run_with_progress(scenario, run_episode, quiet=args.quiet)
     summary = summarise(result)
@@ -39,6 +42,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                         plots=scenario["record"]["plots"] and not args.no_plots)
     if not args.quiet:
         _print_summary(summary, out, written)
+    if summary["fallback_share"] > MAX_FALLBACK_SHARE:
+        return _fail(f"{path}: {100 * summary['fallback_share']:.1f} % of ticks fell back to a safe action (more "
+                     f"than {100 * MAX_FALLBACK_SHARE:g} %): the run's results are not the controller's; see "
+                     f"{out / 'summary.json'} solver", EXIT_FAILED)
     return 0
 
 
@@ -74,10 +81,19 @@ def _print_summary(s: dict, out: Path, written: list[str]) -> None:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    """Check every file; one line per file (ok, warning or the error), exit 2 if any is invalid."""
+    bad = 0
     for f in args.files:
-        s = load(f)
+        try:
+            s = load(f)
+        except ScenarioError as exc:
+            print(f"pour: error: {exc}", file=sys.stderr)
+            bad += 1
+            continue
         print(f"{f}: ok ({s.name})")
-    return 0
+        for w in s.warnings:
+            print(f"pour: warning: {w}", file=sys.stderr)
+    return EXIT_USAGE if bad else 0
 
 
 def cmd_list(args: argparse.Namespace) -> int:

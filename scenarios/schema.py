@@ -9,6 +9,7 @@ allowed. The loaded scenario is a frozen dataclass tree.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import tomllib
 from dataclasses import dataclass
@@ -36,6 +37,24 @@ class Key:
 
 _NUM = (int, float)
 _P, _H = PersonParams(), HandParams()
+# Physically meaningful ranges of the world's material parameters, each with its reason.
+MATERIAL_RANGES: dict[str, tuple[float, float, str]] = {
+    "density_kg_m3": (50.0, 3000.0, "bulk density: flakes ~100, water 1000, no food above ~1500"),
+    "discharge_coeff": (0.1, 1.0, "a weir's discharge coefficient is at most 1"),
+    "lip_width_m": (0.002, 0.1, "a spout narrower than 2 mm or wider than the cup is no cup"),
+    "repose_deg": (5.0, 60.0, "granular angles of repose lie between ~5 (beads) and ~60 deg (cohesive powders)"),
+    "beverloo_c": (0.3, 1.0, "Beverloo C is 0.55-0.65 for most grains"),
+    "beverloo_k": (0.5, 5.0, "Beverloo k is 1.3-3"),
+    "grain_diameter_m": (1e-4, 0.03, "from 0.1 mm powder to 3 cm pieces"),
+    "jam_rate_per_s": (0.0, 20.0, "a jam hazard; 0 never jams"),
+    "jam_scale": (0.1, 10.0, "decay of the jam hazard per grain of opening"),
+    "shake_threshold_mps2": (0.1, 50.0, "cup acceleration below which shaking does nothing"),
+    "shake_rate_per_s": (0.0, 50.0, "un-jam hazard per unit of excess shaking"),
+    "tap_threshold_mps2": (0.1, 100.0, "peak acceleration a knock must exceed"),
+    "tap_probability": (0.0, 1.0, "a probability"),
+}
+assert set(MATERIAL_RANGES) == {f for f in MATERIAL_FIELDS if f not in ("name", "kind")}
+QP_BACKEND_PACKAGES = {"osqp": "osqp", "daqp": "daqp", "proxqp": "proxsuite"}
 SCHEMA: dict[str, dict[str, Key]] = {
     "": {
         "name": Key(str, None, doc="scenario name (required)"),
@@ -46,8 +65,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "material": {
         "name": Key(str, "rice", choices=tuple(sorted(BUILTIN)), doc="built-in material; any parameter below "
                                                                     "overrides the world's truth only"),
-        **{f: Key(_NUM, None, 0.0, 1e4, doc="override of the world's material parameter")
-           for f, t in MATERIAL_FIELDS.items() if f not in ("name", "kind")},
+        **{f: Key(_NUM, None, lo, hi, doc=f"override of the world's material parameter ({why})")
+           for f, (lo, hi, why) in MATERIAL_RANGES.items()},
         "kind": Key(str, None, choices=("liquid", "granular"), doc="for an inline material"),
     },
     "cup": {
@@ -138,6 +157,7 @@ class Scenario:
 
     path: str
     values: dict[str, dict[str, Any]]
+    warnings: tuple[str, ...] = ()
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.values[section]
@@ -184,8 +204,8 @@ def _check(path: str, section: str, key: str, value: Any, spec: Key) -> Any:
         raise ScenarioError(f"{where}: {value!r} is out of range [{spec.lo:g}, {spec.hi:g}]")
     if spec.type is list:
         for item in value:
-            if not isinstance(item, _NUM) or isinstance(item, bool) or item < 0:
-                raise ScenarioError(f"{where}: expected a list of times >= 0 s, got {value!r}")
+            if not isinstance(item, _NUM) or isinstance(item, bool) or not math.isfinite(item) or item < 0:
+                raise ScenarioError(f"{where}: expected a list of finite times >= 0 s, got {value!r}")
     return value
 
 
@@ -214,7 +234,19 @@ def validate(raw: dict[str, Any], path: str = "<scenario>") -> Scenario:
                     raise ScenarioError(f"{path}: {where}: required key is missing")
                 values[section][key] = spec.default
     _cross_checks(path, values)
-    return Scenario(path=path, values=values)
+    return Scenario(path=path, values=values, warnings=_warnings(path, values))
+
+
+def _warnings(path: str, v: dict[str, dict[str, Any]]) -> tuple[str, ...]:
+    """Runnable but probably not meant: one line each, printed by ``pour run`` and kept in summary.json."""
+    out = []
+    r, p = v["robot"], v["person"]
+    for key in ("target_g", "change_target_g"):
+        t = p[key]
+        if t is not None and r["policy"] != "admittance_only" and not r["prior_min_g"] <= t <= r["prior_max_g"]:
+            out.append(f"{path}: [person] {key}: {t:g} g is outside the robot's prior [{r['prior_min_g']:g}, "
+                       f"{r['prior_max_g']:g}] g: the belief can never reach it")
+    return tuple(out)
 
 
 def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
@@ -232,6 +264,14 @@ def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
         raise ScenarioError(f"{path}: [person] change_target_g and change_at_s go together")
     if v["material"]["name"] not in BUILTIN:
         raise ScenarioError(f"{path}: [material] name: unknown (allowed: {', '.join(sorted(BUILTIN))})")
+    builtin_kind = BUILTIN[v["material"]["name"]].kind
+    if v["material"]["kind"] is not None and v["material"]["kind"] != builtin_kind:
+        raise ScenarioError(f"{path}: [material] kind: {v['material']['kind']!r} contradicts "
+                            f"{v['material']['name']!r}, which is {builtin_kind}")
+    backend = r["qp_backend"]
+    if importlib.util.find_spec(QP_BACKEND_PACKAGES[backend]) is None:
+        raise ScenarioError(f"{path}: [robot] qp_backend: {backend!r} needs the package "
+                            f"{QP_BACKEND_PACKAGES[backend]!r}, not installed (pip install {QP_BACKEND_PACKAGES[backend]})")
     density = v["material"].get("density_kg_m3") or BUILTIN[v["material"]["name"]].density_kg_m3
     capacity_g = 1000.0 * density * math.pi * c["radius_m"] ** 2 * c["height_m"]
     if c["fill_g"] > 0.95 * capacity_g:

@@ -104,5 +104,10 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "tracking_free_motion": robot.tracking.summary(),
         "realtime_factor": round(sim_s / res.wall_s, 3) if res.wall_s > 0 else None,
         "wall_s": round(res.wall_s, 3),
+        "warnings": list(s.warnings),
+        # the larger of: QP fallback ticks / ticks, planner fallbacks / replans
+        "fallback_share": round(max(qp.fallbacks / max(trace.n, 1),
+                                    (robot.planner.stats.fallbacks / max(robot.planner.stats.plans, 1))
+                                    if robot.planner else 0.0), 5),
         "version": version(),
     }

@@ -42,6 +42,14 @@ def test_shipped_scenarios_validate():
     (GOOD + "[robot]\nprior_min_g = 300.0\nprior_max_g = 200.0\n", "prior_min_g: must be below prior_max_g"),
     ("name = \n", "not valid TOML"),
     (GOOD + "[material]\nname = 'cereal'\n[cup]\nfill_g = 400.0\n", "[cup] fill_g: 400 g of cereal does not fit"),
+    # Input that used to validate and then crash or run meaninglessly (the audit of issue 13):
+    (GOOD + "[faults]\nft_nan_at_s = [nan]\n", "[faults] ft_nan_at_s: expected a list of finite times"),
+    (GOOD + "[faults]\nft_spike_at_s = [1.0, inf]\n", "[faults] ft_spike_at_s: expected a list of finite times"),
+    (GOOD + "[material]\ndensity_kg_m3 = 0.0\n", "[material] density_kg_m3: 0.0 is out of range [50, 3000]"),
+    (GOOD + "[material]\ngrain_diameter_m = 0.0\n", "[material] grain_diameter_m: 0.0 is out of range [0.0001, 0.03]"),
+    (GOOD + "[material]\nrepose_deg = 9000.0\n", "[material] repose_deg: 9000.0 is out of range [5, 60]"),
+    (GOOD + "[material]\nname = 'rice'\nkind = 'liquid'\n", "[material] kind: 'liquid' contradicts 'rice'"),
+    (GOOD + "[robot]\nqp_backend = 'proxqp'\n", "[robot] qp_backend: 'proxqp' needs the package 'proxsuite'"),
 ])
 def test_bad_files_name_file_key_and_range(tmp_path, text, needle):
     p = _write(tmp_path, text)
@@ -59,6 +67,21 @@ def test_cli_bad_file_one_line_nonzero_and_nothing_written(tmp_path, capsys):
     assert err.count("\n") == 0 and "particles" in err and str(p) in err
     assert not out.exists()
     assert main(["validate", str(p)]) == 2
+
+
+def test_validate_reports_every_file_and_warns_on_a_target_outside_the_prior(tmp_path, capsys):
+    bad1 = tmp_path / "a.toml"
+    bad1.write_text(GOOD + "[robot]\nparticles = -1\n")
+    good = tmp_path / "b.toml"
+    good.write_text(GOOD + "[robot]\nprior_min_g = 150.0\nprior_max_g = 300.0\n")
+    bad2 = tmp_path / "c.toml"
+    bad2.write_text(GOOD + "[material]\nrepose_deg = 1.0\n")
+    assert main(["validate", str(bad1), str(good), str(bad2)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 3 and str(bad1) in err[0] and "outside the robot's prior" in err[1] and str(bad2) in err[2]
+    assert f"{good}: ok" in captured.out
+    assert load(good).warnings and not load(_write(tmp_path, GOOD)).warnings
 
 
 def test_console_script_exit_code(tmp_path):
@@ -141,3 +164,24 @@ def test_bench_qp_and_tick_write_their_rows(tmp_path):
     assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
     names = [r["name"] for r in json.loads(out.read_text())["rows"]]
     assert names == ["robot_tick_no_replan", "robot_tick_with_replan"]
+
+
+def test_a_run_that_mostly_falls_back_exits_nonzero_with_one_line(tmp_path, capsys, monkeypatch):
+    """Every replan fails (the planner's test hook): the run still ends and writes its files, but its
+    results are not the controller's, so it exits 1 with one line."""
+    from scenarios import runner
+
+    real_build = runner.build
+
+    def failing_build(s, policy=None):
+        world, robot, person = real_build(s, policy)
+        robot.planner.force_failure = True
+        return world, robot, person
+
+    monkeypatch.setattr(runner, "build", failing_build)
+    p = _write(tmp_path, "duration_s = 2.0\n" + GOOD + "[robot]\nparticles = 100\n[record]\nplots = false\n")
+    out = tmp_path / "out"
+    assert main(["run", str(p), "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "fell back to a safe action" in err
+    assert (out / "summary.json").exists()
