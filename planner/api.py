@@ -35,6 +35,7 @@ class Observation:
     tilt: float
     stalled: bool = False
     skill_prior: dict[str, float] | None = None
+    flow_gain: float = 1.0    # measured / nominal outflow (planner.flow_gain); 1 = trust the nominal model
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ class Planner:
     def _plan(self, belief: Belief, obs: Observation) -> Plan:
         betas, weights = belief.compressed(self.mpc.K)
         betas, weights = _pad(betas, weights, self.mpc.K)
-        p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights)
+        p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights, obs.flow_gain)
         stop = self.mpc.stop_candidate(p)
         candidates: list[Candidate] = [stop]
         tilt = None if self.force_failure else self.mpc.plan_tilt_pour(p)
@@ -187,6 +188,8 @@ class PourObserver:
     measure_delay_s: float = 0.45      # stream in flight + scale lag + rate filter: when a change shows
     scale_g: float = 0.0
     dropouts: int = 0
+    flow_gain: float = 1.0              # the robot's estimate of real / nominal outflow (planner.flow_gain)
+    expected_g_s: float = 0.0           # nominal outflow of the material now reaching the scale
     _fast: float = 0.0
     _slow: float = 0.0
     _stall_time: float = 0.0
@@ -206,6 +209,8 @@ class PourObserver:
             expected = self._expected.popleft()
         else:
             expected = 0.0
+        self.expected_g_s = expected
+        expected *= self.flow_gain
         starved = expected > self.stall_model_rate_g_s and self.rate_g_s < self.stall_fraction * expected
         self._stall_time = self._stall_time + dt if starved else 0.0
 

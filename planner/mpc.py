@@ -116,14 +116,15 @@ class PourMPC:
         x0, cup_g, tilt0, onset, rate_cap, reach = (ca.SX.sym(n) for n in ("x0", "cup", "tilt0", "onset", "cap",
                                                                             "reach"))
         betas, weights = ca.SX.sym("b", self.K), ca.SX.sym("w", self.K)
-        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights)
+        gain = ca.SX.sym("gain")                   # flow gain: the robot's online estimate (planner.flow_gain)
+        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain)
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
-        poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, z[0], stop_s)
+        poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain)
         final = x0 + 1000.0 * poured
         cost = (self._expected_cost(final, betas, weights) + self.p.time_weight * stop_s
                 + self.p.tilt_weight * z[0] ** 2)
-        rate_g_s = 1000.0 * mass_rate(self.model, cup_g / 1000.0, onset + z[0])
+        rate_g_s = 1000.0 * mass_rate(self.model, cup_g / 1000.0, onset + z[0], gain=gain)
         self.tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
         self.tilt_rate = ca.Function("tilt_rate", [z, p], [rate_g_s])
         nlp = {"x": z, "p": p, "f": cost, "g": rate_g_s - rate_cap}
@@ -193,14 +194,14 @@ class PourMPC:
         return np.clip(z, lbx, ubx)
 
     def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
-                        weights: np.ndarray) -> np.ndarray:
+                        weights: np.ndarray, flow_gain: float = 1.0) -> np.ndarray:
         """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
         slows as it nears the believed target (a person can still correct it, the scale lag matters less)."""
         onset = onset_tilt(self.model, cup_g / 1000.0)
         remaining = float(np.sum(weights * np.maximum(betas - x0_g, 0.0)))
         cap = float(np.clip(remaining / self.p.approach_s, self.p.min_rate_g_s, self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
-        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights])
+        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain]])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
         """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables)."""

@@ -43,13 +43,14 @@ class PourModelParams:
     head_model: str = "side_wall"    # side_wall | exact (planner.cup_model)
 
 
-def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None) -> Any:
-    """Outflow (kg/s) for contents ``cup_kg`` at ``tilt`` under the nominal parameters."""
+def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None, gain: Any = 1.0) -> Any:
+    """Outflow (kg/s) for contents ``cup_kg`` at ``tilt`` under the nominal parameters, times ``gain`` (the
+    robot's online estimate of how much faster the real material flows than its nominal law; 1 = nominal)."""
     s = p.smooth_m if smooth is None else smooth
     volume = cup_kg / p.density_kg_m3
     head = cup_model.head_over_lip(p.head_model, volume, tilt, p.cup_radius_m, p.cup_height_m, p.repose_rad)
-    return fl.outflow(head, p.granular, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, p.beverloo_c,
-                      p.beverloo_k, p.grain_diameter_m, s)
+    return gain * fl.outflow(head, p.granular, p.density_kg_m3, p.discharge_coeff, p.lip_width_m, p.beverloo_c,
+                             p.beverloo_k, p.grain_diameter_m, s)
 
 
 def onset_tilt(p: PourModelParams, cup_kg: Any) -> Any:
@@ -78,7 +79,7 @@ def return_share(p: PourModelParams, since_stop_s: float) -> float:
 
 def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: Any, t_stop: Any,
                        n_hold: int = 40, n_return: int = 16, return_s: float = 2.4,
-                       smooth: float | None = None) -> Any:
+                       smooth: float | None = None, gain: Any = 1.0) -> Any:
     """Mass (kg) poured by: approach ``onset(fill) + extra_tilt`` from ``tilt0`` for ``t_stop`` s (the target
     follows the onset as the cup empties, so the stream stays steady), then return upright."""
     ops = fl.backend(cup_kg) if not isinstance(cup_kg, (int, float)) else fl.backend(t_stop)
@@ -92,7 +93,7 @@ def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: 
     for k in range(n_hold + n_return):
         dt = dt_hold if k < n_hold else dt_ret
         # An explicit step never takes more than the cup holds.
-        dm = ops.fmin(mass_rate(p, m, tilt, smooth) * dt, ops.fmax(m, 0.0))
+        dm = ops.fmin(mass_rate(p, m, tilt, smooth, gain) * dt, ops.fmax(m, 0.0))
         poured = poured + dm
         m = m - dm
         if k < n_hold:

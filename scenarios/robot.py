@@ -27,6 +27,7 @@ from control.tracking import TrackingLog
 from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
+from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams
 from planner.pour_model import PourModelParams, onset_tilt
 from planner.primitives import PRIMITIVE_CODES
@@ -59,6 +60,7 @@ class RobotConfig:
     observation: str = "sigmoid"          # sigmoid | boltzmann
     lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
     push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
+    adapt_flow: bool = False              # learn a flow gain from the scale (planner.flow_gain)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
@@ -126,6 +128,7 @@ class RobotStack:
         self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver, push_weight=cfg.push_weight), cfg.skill_weight)
                         if cfg.policy != "admittance_only" else None)
         self.observer = PourObserver(pour_model, fill_g)
+        self.flow_gain = FlowGainEstimator()
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()
         home = self.model.kinematics(self.q_ref)
@@ -200,6 +203,9 @@ class RobotStack:
         kin = self.model.kinematics(q)
         tilt = tilt_angle(kin.cup_rot)
         self.observer.update(scale_g, tilt, self.dt)
+        if self.cfg.adapt_flow:
+            self.observer.flow_gain = self.flow_gain.update(self.observer.rate_g_s, self.observer.expected_g_s,
+                                                            self.observer.stalled, self.dt)
         twist_meas = kin.jacobian @ dq
         self.tracking.measured(twist_meas)
         a_raw = (twist_meas[:3] - self._prev_twist[:3]) / self.dt
@@ -231,7 +237,8 @@ class RobotStack:
         if self.planner is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t:
             self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
             obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
-                              stalled=self.observer.stalled, skill_prior=self.skills.posterior())
+                              stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
+                              flow_gain=self.observer.flow_gain)
             self.plan = self.planner.plan(self.belief, obs)
             self.counters.replans += 1
         u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)

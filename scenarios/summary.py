@@ -99,6 +99,8 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
                    "final_p95_g": round(robot.belief.quantile(0.95), 3),
                    "lapse_mean": _lapse(robot.belief)},
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
+        "flow_gain": {"gain": round(robot.flow_gain.gain, 4), "samples": robot.flow_gain.samples,
+                      "adapted": robot.cfg.adapt_flow},
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
         "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],
         "tracking_free_motion": robot.tracking.summary(),

@@ -1,0 +1,57 @@
+"""The online flow gain (planner/flow_gain.py): the estimator's law, and in the closed loop against the
+world's true mismatch (the world's Beverloo C is the robot's nominal one times 1.3)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.flow_gain import FlowGainEstimator
+from scenarios.runner import run_episode
+from scenarios.schema import default_scenario_path, load
+from scenarios.summary import summarise
+from sim.materials import BUILTIN
+
+DT = 0.001
+
+
+def test_steady_flow_gives_the_ratio_and_the_prior_weighs_as_documented():
+    est = FlowGainEstimator()
+    phi, ratio = 10.0, 1.3
+    # After t seconds of steady flow at phi_ref: g = (2 * 1 + s * 1.3) / (2 + s), s = memory-weighted time.
+    for k in range(2000):
+        est.update(ratio * phi, phi, False, DT)
+    s = 20.0 * (1 - np.exp(-2.0 / 20.0))
+    assert est.gain == pytest.approx((2.0 + s * ratio) / (2.0 + s), rel=2e-3)
+    for k in range(30000):
+        est.update(ratio * phi, phi, False, DT)
+    assert est.gain == pytest.approx(ratio, rel=0.03)
+
+
+def test_jams_stalls_and_trickles_are_not_a_slower_material():
+    est = FlowGainEstimator()
+    for k in range(5000):
+        est.update(0.0, 20.0, False, DT)            # jammed: nothing arrives although the model says 20 g/s
+        est.update(20.0, 20.0, True, DT)            # flagged stall
+        est.update(0.5, 1.0, False, DT)             # a trickle below the minimum rate
+    assert est.gain == 1.0 and est.samples == 0
+    est.update(float("nan"), 20.0, False, DT)
+    assert est.gain == 1.0
+
+
+def test_gain_is_bounded():
+    est = FlowGainEstimator()
+    for k in range(60000):
+        est.update(100.0, 10.0, False, DT)
+    assert est.gain == est.hi
+
+
+def test_closed_loop_gain_finds_the_worlds_mismatch():
+    c = BUILTIN["rice"].beverloo_c * 1.3
+    s = (load(default_scenario_path()).replace("", duration_s=25.0).replace("material", beverloo_c=c)
+         .replace("person", model="passive").replace("robot", adapt_flow=True, particles=500, prior_min_g=140.0,
+                                                      prior_max_g=160.0))
+    summary = summarise(run_episode(s))
+    assert summary["flow_gain"]["samples"] > 1000
+    assert summary["flow_gain"]["gain"] == pytest.approx(1.3, rel=0.1)      # 1.21 here: the delayed nominal
+    # rate lags the emptying cup a little, which biases the fit low by ~7 %
