@@ -20,7 +20,7 @@ import numpy as np
 
 from belief.kernels import ExactKernel, SigmoidKernel, kernel_for
 from belief.lapse import LapsePrior, uniform_share
-from belief.observation import ObservationModel
+from belief.observation import GOAL_EQUIVALENT, ObservationModel
 
 
 def _normalise_log(logw: np.ndarray) -> np.ndarray:
@@ -89,6 +89,12 @@ class _WeightedSet:
         return pts, ms / ms.sum()
 
 
+def _floor(model: ObservationModel, action: str) -> float:
+    """The model's smallest probability for this action (its noise floor); 0 if it has none."""
+    noise = float(getattr(model, "noise", 0.0))
+    return noise if GOAL_EQUIVALENT.get(action) == "resume" else noise / 3.0
+
+
 class ParticleBelief(_WeightedSet):
     """Particles beta_i on [lo, hi] with normalised linear weights (float64).
 
@@ -99,13 +105,17 @@ class ParticleBelief(_WeightedSet):
     """
 
     def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01,
-                 lapse: LapsePrior | None = None) -> None:
+                 lapse: LapsePrior | None = None, move: bool = False) -> None:
         if not (0 < lo < hi) or n < 1:
             raise ValueError(f"belief needs 0 < lo < hi and n >= 1, got lo={lo}, hi={hi}, n={n}")
         self.lo, self.hi, self.n = float(lo), float(hi), int(n)
         self.rng = rng
         self.jitter_rel = jitter_rel
         self.lapse = lapse
+        self.move = move
+        self.history: list[tuple[ObservationModel, str, float]] = []   # evidence so far (for the move step)
+        self.moves_accepted = 0
+        self.surprise_level = 2.0     # resample-move when the push is less likely than 2x the model's floor
         beta = rng.uniform(lo, hi, n)
         eps = None if lapse is None else rng.choice(np.asarray(lapse.levels), n, p=lapse.probabilities)
         self._set_particles(beta, eps)
@@ -164,6 +174,8 @@ class ParticleBelief(_WeightedSet):
         """
         if action == "none":
             return
+        if self.move:
+            self.history.append((model, action, x_e))
         lik = self._kernel(model)(action, self.inv_beta, self.beta, x_e)
         new = self._spare
         new[:] = lik  # float32 kernels: one cast, then a float64 product (cheaper than a mixed product)
@@ -177,12 +189,14 @@ class ParticleBelief(_WeightedSet):
         if not (0.0 < total < np.inf):
             self.rejected_updates += 1
             return
+        # Predictive probability of this push under the particles: low means no particle explains it.
+        surprised = self.move and total / self._total < self.surprise_level * _floor(model, action)
         if not (1e-100 < total < 1e100):   # keeps sum w^2 representable too
             new /= total                    # not * (1 / total): that overflows for a denormal sum
             total = 1.0
         self._spare, self._w, self._total = self._w, new, total
         self._ess = total * total / float(np.dot(new, new))
-        if self._ess < 0.5 * self.n:
+        if self._ess < 0.5 * self.n or surprised:
             self.resample()
 
     def lapse_mean(self) -> float | None:
@@ -205,6 +219,44 @@ class ParticleBelief(_WeightedSet):
         beta += self.jitter_rel * (self.hi - self.lo) * 0.1 * self.rng.standard_normal(self.n)
         self._set_particles(np.clip(beta, self.lo, self.hi, out=beta), eps)
         self.resamples += 1
+        if self.move and self.history:
+            self._move()
+
+    def _log_likelihood(self, beta: np.ndarray, eps: np.ndarray | None) -> np.ndarray:
+        """log P(all evidence so far | beta_i, eps_i), with the models' exact float64 formulas."""
+        total = np.zeros(len(beta))
+        for model, action, x_e in self.history:
+            lik = model.likelihood(action, beta, x_e)
+            if eps is not None:
+                u = uniform_share(action)
+                lik = (1.0 - eps) * lik + eps * u
+            total += np.log(np.maximum(lik, 1e-300))
+        return total
+
+    def _move(self) -> None:
+        """Resample-move (Gilks & Berzuini 2001): one Metropolis-Hastings step per particle that leaves the
+        posterior given all evidence invariant, so resampled copies spread out again and regions the
+        particles had left (a change of mind) are found when the evidence turns to them. Proposal: with
+        probability 1/2 a fresh draw from the (uniform) prior, else a reflected random walk of 2 % of the
+        prior range; eps is redrawn from its prior with the independent proposal. Both proposals are
+        symmetric in the uniform prior, so the acceptance ratio is the likelihood ratio."""
+        rng, n = self.rng, self.n
+        fresh = rng.random(n) < 0.5
+        prop = np.where(fresh, rng.uniform(self.lo, self.hi, n),
+                        self.beta + 0.02 * (self.hi - self.lo) * rng.standard_normal(n))
+        prop = np.where(prop < self.lo, 2 * self.lo - prop, prop)
+        prop = np.where(prop > self.hi, 2 * self.hi - prop, prop)
+        prop = np.clip(prop, self.lo, self.hi)
+        eps_prop = None
+        if self.eps is not None:
+            redraw = rng.choice(np.asarray(self.lapse.levels), n, p=self.lapse.probabilities)
+            eps_prop = np.where(fresh, redraw, self.eps)
+        accept = np.log(rng.random(n)) < self._log_likelihood(prop, eps_prop) - self._log_likelihood(self.beta,
+                                                                                                        self.eps)
+        self.moves_accepted += int(accept.sum())
+        beta = np.where(accept, prop, self.beta)
+        eps = None if self.eps is None else np.where(accept, eps_prop, self.eps)
+        self._set_particles(beta, eps)
 
 
 class GridBelief(_WeightedSet):

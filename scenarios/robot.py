@@ -47,7 +47,7 @@ def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
     lapse = LapsePrior() if cfg.lapse == "joint" else None
     if cfg.belief == "grid":
         return GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200), lapse=lapse)
-    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng, lapse=lapse)
+    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng, lapse=lapse, move=cfg.resample_move)
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,7 @@ class RobotConfig:
     lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
     push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
     adapt_flow: bool = False              # learn a flow gain from the scale (planner.flow_gain)
+    resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"

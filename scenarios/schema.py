@@ -125,6 +125,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lapse": Key(str, "off", choices=("off", "joint"), doc="joint: a lapse rate eps (random pushes) inferred "
                                                             "with beta, so unexplained pushes widen the belief"),
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
+        "resample_move": Key(bool, False, doc="particles: a Metropolis-Hastings move after resampling and on a push "
+                                             "no particle explains (follows a late change of mind like the grid)"),
         "adapt_flow": Key(bool, False, doc="learn the real/nominal outflow ratio from the scale (planner/flow_gain.py) "
                                           "and plan with it"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "

@@ -75,3 +75,34 @@ def test_no_push_is_still_likelihood_one_with_lapse(rng):
     w, eps = pf.weights.copy(), pf.eps.copy()
     pf.update(MODEL, "none", 120.0)
     assert np.array_equal(pf.weights, w) and np.array_equal(pf.eps, eps)
+
+
+def _sample(model, target, x, r):
+    p = model.probabilities(np.array([target]), x)
+    names = list(p)
+    return names[r.choice(len(names), p=np.array([p[a][0] for a in names]))]
+
+
+def test_resample_move_follows_a_late_change_of_mind_like_the_grid():
+    """Converged on 120 g (stops at 120), then the person wants 200 g: "resume" pushes at 121 g, then the
+    bowl fills at 1 g a push while the person's pushes follow the model with 200 g. The exact grid moves
+    to ~200; plain particles have none left there (this fails without the move step: they end near 125),
+    the resample-move particles follow the grid."""
+    model = SigmoidGapModel()
+    ends = []
+    for seed in range(3):
+        r = np.random.default_rng(seed)
+        grid = GridBelief(50.0, 350.0, 3001)
+        plain = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(100 + seed))
+        moved = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(100 + seed), move=True)
+        evidence = [(_sample(model, 120.0, float(x), r), float(x)) for x in range(0, 121, 2)]
+        evidence += [("stop", 120.0)] * 4 + [("resume", 121.0)] * 3
+        evidence += [(_sample(model, 200.0, float(x), r), float(x)) for x in range(121, 200)]
+        for a, x in evidence:
+            for b in (grid, plain, moved):
+                b.update(model, a, x)
+        assert abs(grid.mean() - 200.0) < 10.0
+        assert abs(moved.mean() - grid.mean()) < 5.0, (moved.mean(), grid.mean())
+        ends.append(abs(plain.mean() - grid.mean()))
+        assert moved.moves_accepted > 0
+    assert max(ends) > 20.0          # without the move step the particles stay behind (the mutation caught)
