@@ -60,7 +60,7 @@ class RobotConfig:
     observation: str = "sigmoid"          # sigmoid | boltzmann
     lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
     push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
-    adapt_flow: bool = False              # learn a flow gain from the scale (planner.flow_gain)
+    adapt_flow: bool = True               # learn a flow gain from the scale (planner.flow_gain)
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"

@@ -127,7 +127,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
         "resample_move": Key(bool, False, doc="particles: a Metropolis-Hastings move after resampling and on a push "
                                              "no particle explains (follows a late change of mind like the grid)"),
-        "adapt_flow": Key(bool, False, doc="learn the real/nominal outflow ratio from the scale (planner/flow_gain.py) "
+        "adapt_flow": Key(bool, True, doc="learn the real/nominal outflow ratio from the scale (planner/flow_gain.py) "
                                           "and plan with it"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                   "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced"),
