@@ -283,18 +283,22 @@ def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
                             f"(at most {0.95 * capacity_g:.0f} g, 95 % of the cup)")
 
 
-def load(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+def read_toml(path: str | Path) -> tuple[str, dict[str, Any]]:
+    """A TOML file's text and table; one-line ``ScenarioError`` if it cannot be read or parsed."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
     try:
-        raw = tomllib.loads(text)
+        return text, tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    return validate(raw, str(path))
+
+
+def load(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    return validate(read_toml(path)[1], str(path))
 
 
 def default_scenario_path() -> Path:

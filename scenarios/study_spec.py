@@ -46,14 +46,13 @@ from __future__ import annotations
 
 import hashlib
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from scenarios.schema import SCHEMA, Scenario, ScenarioError, _check, shipped_scenarios, validate
+from scenarios.schema import SCHEMA, Scenario, ScenarioError, _check, read_toml, shipped_scenarios, validate
 from scenarios.toml_out import dumps
 from sim.materials import BUILTIN
 
@@ -365,11 +364,7 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
     if "base" in st:
         if not isinstance(st["base"], str):
             raise ScenarioError(f"{path}: [study] base: expected a path string, got {st['base']!r}")
-        bp = _base_path(Path(path), st["base"])
-        try:
-            base_raw = tomllib.loads(bp.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(f"{bp}: not valid TOML ({exc})") from None
+        base_raw = read_toml(_base_path(Path(path), st["base"]))[1]
     over = raw.get("base", {})
     if not isinstance(over, dict):
         raise ScenarioError(f"{path}: [base]: must be a table of scenario keys")
@@ -422,13 +417,6 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
 
 
 def load(path: str | Path) -> StudySpec:
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    """Read and validate a study file."""
+    text, raw = read_toml(path)
     return parse(raw, str(path), text)

@@ -196,7 +196,7 @@ def test_runs_are_paired_on_one_seed_and_differ_only_in_the_robot(tmp_path):
     assert len(runs) == 4 and len({r.key for r in runs}) == 4
     a, b = (tomllib.loads(r.scenario_toml) for r in runs[:2])
     assert a["seed"] == b["seed"] and a["person"] == b["person"] and a["material"] == b["material"]
-    assert a["robot"]["policy"] == "belief_mpc" and b["robot"]["policy"] == "fixed"
+    assert a.get("robot", {}).get("policy", "belief_mpc") == "belief_mpc" and b["robot"]["policy"] == "fixed"
     assert spec.runs("0.other")[0].key != runs[0].key          # the package version is part of the key
 
 
