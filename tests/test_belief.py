@@ -106,8 +106,11 @@ def test_updates_that_cannot_be_normalised_are_rejected_and_counted(rng):
         for _ in range(8):
             pf.update(broken, "more", 100.0)
             _assert_valid(pf)
-    assert pf.rejected_updates >= 6  # NaN, zero and inf sums (denormal ones normalise)
-    assert np.all(np.isfinite(pf.weights)) and not np.array_equal(before, np.zeros_like(before))
+    # zeros, inf, denormal (normalises), NaN, zeros, inf, denormal (now underflows to a zero sum), NaN
+    assert pf.rejected_updates == 7
+    # Rejected updates leave the weights alone and a constant likelihood does not change them, so the
+    # belief is still the prior (an update that half-applied a rejected likelihood would show here).
+    np.testing.assert_allclose(pf.weights, before, rtol=1e-12)
 
 
 @pytest.mark.parametrize("action", ["more", "less", "stop", "resume", "shake", "tap"])
