@@ -249,7 +249,11 @@ class RobotStack:
         if not res.fallback and not pushed:            # free motion: log how well the twist is realised
             self.tracking.commanded(u, kin.jacobian @ res.dq)
         band = self.cfg.tracking_band_rad
-        self.q_ref = np.clip(self.q_ref + res.dq * self.dt, q - band, q + band)
+        # q_ref follows the measured q within a band (a push is yielded to, not fought) but never leaves the
+        # position limit's inner line: otherwise a sustained push drags q_ref, and the joint with it, past
+        # the limit a band at a time (measured: 25 N down for 6 s took joint 4 0.18 mrad past its URDF limit).
+        pos = self.qp.joint_limits[1]
+        self.q_ref = np.clip(np.clip(self.q_ref + res.dq * self.dt, q - band, q + band), pos.lo_q, pos.hi_q)
         tau_ff = self.model.feedforward_torque(q, (res.dq - self._dq_cmd) / self.dt)
         self._dq_cmd = res.dq
         return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tau_ff=tau_ff, tilt=tilt,

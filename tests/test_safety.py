@@ -144,3 +144,55 @@ def test_pour_plane_band_holds_on_mujoco_states():
 def test_band_holds_under_shoves_within_servo_compliance():
     out, _ = _run(shove=True)
     assert out["sideways"] <= QPParams().orientation_band_rad + 0.02
+
+
+class _Puller:
+    """A person who pushes the hand with one constant wrench (after the bias is learnt)."""
+
+    mode = "none"
+
+    def __init__(self, wrench) -> None:
+        self.w = np.asarray(wrench, float)
+
+    def wrench(self, seen, granular: bool) -> np.ndarray:
+        return self.w.copy() if seen.t > 0.3 else np.zeros(6)
+
+    def target_g(self, t: float) -> float:
+        return 150.0
+
+    def new_pour(self) -> None:
+        pass
+
+
+def _margins_under_a_sustained_push(wrench, seconds: float, widen: float = 0.0) -> np.ndarray:
+    """Smallest distance of each joint to its URDF limit on the MuJoCo states, through the robot's own tick
+    (yield, slew, hold, QP, q_ref), while a person pushes with ``wrench``; ``widen`` moves the QP's
+    position limit outwards by that many rad (the mutation: no position limit)."""
+    s = load(default_scenario_path()).replace("", duration_s=seconds + 1).replace("robot", policy="admittance_only")
+    world, robot, _ = build(s)
+    world.person = _Puller(wrench)
+    pos = robot.qp.joint_limits[1]
+    pos.lo_q -= widen                 # in place: the compiled tick reads the same arrays
+    pos.hi_q += widen
+    q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
+    margin = np.full(7, np.inf)
+    for _ in range(int(seconds / world.dt)):
+        rd = world.step(q_ref, dq_ref, tau, brake)
+        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+        q_ref, dq_ref, tau, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+        margin = np.minimum(margin, np.minimum(rd.q - robot.model.q_min, robot.model.q_max - rd.q))
+    return margin
+
+
+def test_a_sustained_push_drives_joints_into_their_position_limits_and_no_further():
+    """25 N down for 6 s straightens the elbow (joint 4) into its limit and 25 N towards the base folds
+    joint 2 into its own: both reach the limit's inner line (margin <= 0.035 rad) and stay inside the URDF
+    range on the MuJoCo states. Mutations caught: with the QP's position limit widened by 1000 rad, joints 2
+    and 6 go 3-6 mrad past theirs (the arm folds another way); without the q_ref clamp in RobotStack.tick
+    (q_ref dragged along by the push) joint 4 went 0.18 mrad past."""
+    down = _margins_under_a_sustained_push([0, 0, -25.0, 0, 0, 0], 6.0)
+    assert down[3] <= 0.035 and np.all(down >= 0.0), down
+    back = _margins_under_a_sustained_push([-25.0, 0, 0, 0, 0, 0], 6.0)
+    assert back[1] <= 0.035 and np.all(back >= 0.0), back
+    unlimited = _margins_under_a_sustained_push([0, 0, -25.0, 0, 0, 0], 6.0, widen=1000.0)
+    assert unlimited.min() < -0.002, unlimited
