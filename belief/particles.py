@@ -116,6 +116,7 @@ class ParticleBelief(_WeightedSet):
         self.history: list[tuple[ObservationModel, str, float]] = []   # evidence so far (for the move step)
         self.moves_accepted = 0
         self.surprise_level = 2.0     # resample-move when the push is less likely than 2x the model's floor
+        self.move_steps = 3           # MH steps per resample (one left the lapse marginal 0.1 off the grid's)
         beta = rng.uniform(lo, hi, n)
         eps = None if lapse is None else rng.choice(np.asarray(lapse.levels), n, p=lapse.probabilities)
         self._set_particles(beta, eps)
@@ -174,8 +175,6 @@ class ParticleBelief(_WeightedSet):
         """
         if action == "none":
             return
-        if self.move:
-            self.history.append((model, action, x_e))
         lik = self._kernel(model)(action, self.inv_beta, self.beta, x_e)
         new = self._spare
         new[:] = lik  # float32 kernels: one cast, then a float64 product (cheaper than a mixed product)
@@ -189,8 +188,14 @@ class ParticleBelief(_WeightedSet):
         if not (0.0 < total < np.inf):
             self.rejected_updates += 1
             return
-        # Predictive probability of this push under the particles: low means no particle explains it.
-        surprised = self.move and total / self._total < self.surprise_level * _floor(model, action)
+        if self.move:                       # accepted evidence only: a NaN would stall every later move
+            self.history.append((model, action, x_e))
+        # Predictive probability of this push under the particles: low means no particle explains it. The
+        # floor is what the least fitting hypothesis still gives: the model's floor, mixed with the lapse.
+        floor = _floor(model, action)
+        if self.eps is not None:
+            floor = float(np.dot(self.weights, (1.0 - self.eps) * floor + self.eps * uniform_share(action)))
+        surprised = self.move and total / self._total < self.surprise_level * floor
         if not (1e-100 < total < 1e100):   # keeps sum w^2 representable too
             new /= total                    # not * (1 / total): that overflows for a denormal sum
             total = 1.0
@@ -220,7 +225,8 @@ class ParticleBelief(_WeightedSet):
         self._set_particles(np.clip(beta, self.lo, self.hi, out=beta), eps)
         self.resamples += 1
         if self.move and self.history:
-            self._move()
+            for _ in range(self.move_steps):
+                self._move()
 
     def _log_likelihood(self, beta: np.ndarray, eps: np.ndarray | None) -> np.ndarray:
         """log P(all evidence so far | beta_i, eps_i), with the models' exact float64 formulas."""

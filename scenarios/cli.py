@@ -173,7 +173,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             bar.update(task, completed=done, total=total, failed=failed)
 
         res = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                        limit=args.limit, outputs=args.outputs, on_progress=progress)
+                        limit=args.limit, outputs=args.outputs, on_progress=progress,
+                        warn=lambda w: print(f"pour: warning: {w}", file=sys.stderr))
     report, _ = write_report(out)
     left = res.total - res.skipped - res.ran
     print(f"{spec.name}: {res.ran} runs in {res.wall_s:.0f} s ({res.failed} failed, {res.skipped} already in the "

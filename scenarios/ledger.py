@@ -79,7 +79,14 @@ class Ledger:
 
     # ----------------------------------------------------------------- runs
     def done_keys(self) -> set[str]:
-        return {k for (k,) in self.db.execute("SELECT key FROM runs")}
+        """Runs that need no rerun: done, or failed by their own error (deterministic for the same scenario);
+        failures of the infrastructure (a dead worker, a lost scheduler) are run again on resume."""
+        return {k for (k,) in self.db.execute("SELECT key FROM runs WHERE status = 'done' OR error NOT LIKE "
+                                               "'infrastructure:%'")}
+
+    def pairs(self) -> dict[tuple[int, str], str]:
+        """(person, policy) -> key of every recorded run."""
+        return {(p, pol): k for k, p, pol in self.db.execute("SELECT key, person, policy FROM runs")}
 
     def record(self, key: str, person: int, policy: str, scenario_toml: str, summary: dict | None,
                error: str | None, wall_s: float | None) -> None:

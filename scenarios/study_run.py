@@ -16,6 +16,7 @@ Executors:
 from __future__ import annotations
 
 import concurrent.futures as cf
+import hashlib
 import multiprocessing
 import os
 import time
@@ -29,6 +30,7 @@ from scenarios.schema import ScenarioError, validate
 from scenarios.study_spec import RunSpec, StudySpec
 
 MAX_ATTEMPTS = 3
+INFRA = "infrastructure:"    # prefix of failures that are not the run's own (a dead worker): retried by --resume
 
 
 def one_line(exc: BaseException) -> str:
@@ -77,31 +79,44 @@ class PoolExecutor:
         return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
 
     def run(self, runs: list[RunSpec], outputs: Callable[[RunSpec], str | None]) -> Iterator[Outcome]:
+        """At most ``workers`` runs in flight, so a worker's death breaks only runs that were running."""
         attempts = {r.key: 0 for r in runs}
         todo = list(runs)
         while todo:
             self.pool = self._new_pool()
-            futures = {self.pool.submit(run_one, r.scenario_toml, outputs(r)): r for r in todo}
-            todo = []
+            in_flight: dict[cf.Future, RunSpec] = {}
             broken = False
             try:
-                for fut in cf.as_completed(futures):
-                    r = futures[fut]
-                    try:
-                        res = fut.result()
-                    except cf.process.BrokenProcessPool:
-                        broken = True
+                while (todo or in_flight) and not broken:
+                    while todo and len(in_flight) < self.workers:
+                        r = todo.pop(0)
+                        in_flight[self.pool.submit(run_one, r.scenario_toml, outputs(r))] = r
+                    done, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
+                    for fut in done:
+                        r = in_flight.pop(fut)
+                        try:
+                            res = fut.result()
+                        except cf.process.BrokenProcessPool:
+                            broken = True
+                            attempts[r.key] += 1
+                            if attempts[r.key] >= MAX_ATTEMPTS:
+                                yield Outcome(r, None, f"{INFRA} worker died {MAX_ATTEMPTS} times while running it",
+                                              None)
+                            else:
+                                todo.insert(0, r)
+                            continue
+                        yield Outcome(r, res["summary"], res["error"], res["wall_s"])
+                if broken:                      # the runs still in flight died with the pool: run them again
+                    for fut, r in in_flight.items():
                         attempts[r.key] += 1
                         if attempts[r.key] >= MAX_ATTEMPTS:
-                            yield Outcome(r, None, f"worker died {MAX_ATTEMPTS} times while running it", None)
+                            yield Outcome(r, None, f"{INFRA} worker died {MAX_ATTEMPTS} times while running it",
+                                          None)
                         else:
-                            todo.append(r)
-                        continue
-                    yield Outcome(r, res["summary"], res["error"], res["wall_s"])
+                            todo.insert(0, r)
+                    self.restarts += 1
             finally:
                 self.pool.shutdown(wait=True, cancel_futures=True)
-            if broken:
-                self.restarts += 1
 
     def close(self) -> None:
         if self.pool is not None:
@@ -141,7 +156,7 @@ class DaskExecutor:
             try:
                 res = fut.result()
             except Exception as exc:        # KilledWorker after dask's own retries, a lost scheduler, ...
-                yield Outcome(r, None, one_line(exc), None)
+                yield Outcome(r, None, f"{INFRA} {one_line(exc)}", None)
                 continue
             yield Outcome(r, res["summary"], res["error"], res["wall_s"])
 
@@ -162,8 +177,21 @@ class StudyResult:
     errors: list[str] = field(default_factory=list)
 
 
-def open_ledger(spec: StudySpec, out: Path, resume: bool, version: str) -> Ledger:
-    """The study folder's ledger; refuses to mix studies or to overwrite one without ``--resume``."""
+def source_fingerprint() -> str:
+    """A hash of the package's source files: run keys hold the version, this tells code edits within one."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for pkg in ("sim", "control", "belief", "planner", "scenarios"):
+        for f in sorted((root / pkg).glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def open_ledger(spec: StudySpec, out: Path, resume: bool, version: str, runs: list[RunSpec] | None = None,
+                warn: Callable[[str], None] | None = None) -> Ledger:
+    """The study folder's ledger; refuses to mix studies, versions or changed runs, or to overwrite a study
+    without ``--resume``; warns when the source changed within the version."""
     exists = (out / LEDGER_NAME).exists()
     ledger = Ledger(out)
     meta = ledger.meta()
@@ -180,7 +208,20 @@ def open_ledger(spec: StudySpec, out: Path, resume: bool, version: str) -> Ledge
         raise ScenarioError(f"{out}: its ledger was written by version {meta.get('version')}, this is {version} "
                             f"(every run key would differ); choose another --out")
     # A resumed study may have gained people or policies: runs already recorded keep their keys (the
-    # key is the resolved scenario), only the new ones run; the report follows the latest file.
+    # key is the resolved scenario), only the new ones run; the report follows the latest file. A run
+    # whose (person, policy) is recorded under another key means the file changed what it runs: refused.
+    recorded = ledger.pairs()
+    for r in runs or ():
+        old = recorded.get((r.person, r.policy))
+        if old is not None and old != r.key:
+            ledger.close()
+            raise ScenarioError(f"{spec.path}: person {r.person}, {r.policy}: the study file now resolves to another "
+                                f"scenario than the one recorded in {out}; choose another --out")
+    fingerprint = source_fingerprint()
+    if meta and meta.get("source") not in (None, fingerprint) and warn is not None:
+        warn(f"{out}: the source changed since this ledger began (fingerprint {meta.get('source')} -> "
+             f"{fingerprint}, same version {version}); recorded runs stand as they are")
+    ledger.set_meta(source=fingerprint)
     ledger.set_meta(name=spec.name, spec=spec.text, path=spec.path, version=version, ours=spec.ours,
                     policies=",".join(spec.policies), compare=",".join(spec.compare))
     return ledger
@@ -192,17 +233,15 @@ def make_executor(scheduler: str | None, workers: int):
 
 def run_study(spec: StudySpec, out: Path, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, limit: int | None = None, outputs: bool = False,
-              on_progress: Callable[[int, int, int], None] | None = None) -> StudyResult:
+              on_progress: Callable[[int, int, int], None] | None = None,
+              warn: Callable[[str], None] | None = None) -> StudyResult:
     """Run every (person, policy) run not yet in the ledger (at most ``limit`` of them)."""
     from scenarios.summary import version
 
     ver = version()
     runs = spec.runs(ver)
-    keys = [r.key for r in runs]
-    if len(set(keys)) != len(keys):
-        raise ScenarioError(f"{spec.path}: two runs resolve to the same scenario (identical policies?)")
     out.mkdir(parents=True, exist_ok=True)
-    ledger = open_ledger(spec, out, resume, ver)
+    ledger = open_ledger(spec, out, resume, ver, runs, warn)
     try:
         done = ledger.done_keys()
         pending = [r for r in runs if r.key not in done]

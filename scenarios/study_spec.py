@@ -390,6 +390,10 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
             base.replace("robot", **keys)
         except ScenarioError as exc:
             raise ScenarioError(f"{path}: [policies] {pname}: {str(exc).split(': ', 1)[-1]}") from None
+        for other, okeys in policies.items():
+            if base.replace("robot", **okeys).values["robot"] == base.replace("robot", **keys).values["robot"]:
+                raise ScenarioError(f"{path}: [policies] {pname}: the same robot as {other} (every run would be "
+                                    f"run twice)")
         policies[pname] = keys
     ours = st.get("ours", "belief_mpc")
     if ours not in policies:
@@ -402,18 +406,42 @@ def parse(raw: dict[str, Any], path: str, text: str = "") -> StudySpec:
     if not isinstance(vary, dict):
         raise ScenarioError(f"{path}: [vary]: must be a table of \"section.key\" = distribution")
     dists = tuple(_parse_dist(path, k, v) for k, v in vary.items())
-    order = [d for d in dists if d.when] + [d for d in dists if not d.when]        # the draw order
-    drawn = [d.dotted for d in order]
-    for i, d in enumerate(order):
-        ref = "material.name" if d.times == "nominal" else d.times
-        if ref is not None and ref in drawn[i:]:
-            raise ScenarioError(f"{path}: [vary] {d.dotted}: times = {d.times!r} needs {ref} drawn before it "
-                                f"(list {ref} earlier, or give it a 'when' table)")
+    _check_draw_order(path, dists)
     spec = StudySpec(path=path, name=name, people=people, seed=seed, ours=ours, compare=tuple(compare),
                      policies=policies,
                      base_raw=base_raw, dists=dists, text=text)
     spec.person_scenario(0)                          # fail now, not in the middle of a study
     return spec
+
+
+def _check_draw_order(path: str, dists: tuple[Dist, ...]) -> None:
+    """Every key is drawn after what it refers to, in the order ``_draw_into`` uses: keys with ``when``
+    tables first, then the others in file order, then keys that only ``when`` tables set. A ``when`` may
+    not override a key that has its own ``when`` or that is drawn before the choice deciding it."""
+    order = [d for d in dists if d.when] + [d for d in dists if not d.when]
+    pos = {d.dotted: i for i, d in enumerate(order)}
+    late = len(order)
+    extras = [(d, value, e) for d in order for value, es in d.when.items() for e in es]
+    for d, value, e in extras:
+        if e.dotted not in pos:
+            pos[e.dotted] = late
+            late += 1
+    def need(where: str, ref: str | None, at: int) -> None:
+        if ref is None:
+            return
+        if ref in pos and pos[ref] >= at:
+            raise ScenarioError(f"{path}: [vary] {where}: times = {ref!r} (or its material) needs {ref} drawn "
+                                f"before it (list {ref} earlier, or give it a 'when' table)")
+    for d in order:
+        need(d.dotted, "material.name" if d.times == "nominal" else d.times, pos[d.dotted])
+    for d, value, e in extras:
+        where = f"{d.dotted} when.{value} {e.dotted}"
+        if any(x.dotted == e.dotted and x.when for x in dists):
+            raise ScenarioError(f"{path}: [vary] {where}: {e.dotted} has its own 'when' table; a 'when' cannot "
+                                f"override it")
+        if pos[e.dotted] < pos[d.dotted]:
+            raise ScenarioError(f"{path}: [vary] {where}: {e.dotted} is drawn before {d.dotted}; list it after")
+        need(where, "material.name" if e.times == "nominal" else e.times, pos[e.dotted])
 
 
 def load(path: str | Path) -> StudySpec:

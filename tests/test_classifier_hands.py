@@ -57,7 +57,7 @@ def _confusion(mode: str, people: int = 120, seed: int = 0) -> dict[str, float]:
 
 @pytest.mark.parametrize("mode", ["more", "less", "stop", "shake"])
 def test_realistic_pushes_are_read_as_meant(mode):
-    c = _confusion(mode)
+    c = _confusion(mode, seed=7)          # hands the thresholds were not chosen on (those: seeds 0 and 1)
     assert c.get(mode, 0.0) >= 0.80, c
     if mode in ("more", "less"):
         assert c.get("stop", 0.0) <= 0.06, c            # a tilt push is seldom a stop

@@ -28,15 +28,21 @@ def test_steady_flow_gives_the_ratio_and_the_prior_weighs_as_documented():
     assert est.gain == pytest.approx(ratio, rel=0.03)
 
 
-def test_jams_stalls_and_trickles_are_not_a_slower_material():
+@pytest.mark.parametrize("measured, nominal, stalled", [(0.0, 20.0, False),   # jammed: nothing arrives
+                                                        (20.0, 20.0, True),   # flagged stall
+                                                        (0.2, 1.0, False),    # a trickle below the minimum rate
+                                                        (float("nan"), 20.0, False)])
+def test_jams_stalls_and_trickles_are_not_a_slower_material(measured, nominal, stalled):
+    """Each case held steady for 5 s (so only its own exclusion can keep it out): no sample, gain 1.
+    The same steady block of real flow at half the nominal rate moves the gain, so the blocks would count."""
     est = FlowGainEstimator()
     for k in range(5000):
-        est.update(0.0, 20.0, False, DT)            # jammed: nothing arrives although the model says 20 g/s
-        est.update(20.0, 20.0, True, DT)            # flagged stall
-        est.update(0.5, 1.0, False, DT)             # a trickle below the minimum rate
+        est.update(measured, nominal, stalled, DT)
     assert est.gain == 1.0 and est.samples == 0
-    est.update(float("nan"), 20.0, False, DT)
-    assert est.gain == 1.0
+    slow = FlowGainEstimator()
+    for k in range(5000):
+        slow.update(0.5 * 20.0, 20.0, False, DT)
+    assert slow.samples > 4000 and slow.gain < 0.8
 
 
 def test_gain_is_bounded():

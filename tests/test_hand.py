@@ -85,8 +85,13 @@ def test_grip_load_and_off_axis_parts():
 
 
 def test_a_new_push_draws_a_new_error_and_a_held_push_keeps_it():
+    """A held push keeps its rotation and offset; the next push gets new ones (a hand that drew its error
+    once for its lifetime would give the second push the first one's rotation and offset: caught)."""
     hand = Hand(_quiet(jitter_deg=10.0, off_axis=0.2), DT, np.random.default_rng(4))
     a = hand.apply("more", PUSH, 0.0, SIZE)
+    rot, off = hand._rot.copy(), hand._off.copy()
     assert np.array_equal(hand.apply("more", PUSH, DT, SIZE), a)
     b = hand.apply("less", -PUSH, 2 * DT, SIZE)
-    assert not np.allclose(b, -a)
+    same_error = np.concatenate([rot @ -PUSH[:3], rot @ -PUSH[3:]]) + off
+    assert not np.allclose(b, same_error)
+    assert not np.allclose(hand._rot, rot) and not np.allclose(hand._off, off)

@@ -83,7 +83,8 @@ def _sample(model, target, x, r):
     return names[r.choice(len(names), p=np.array([p[a][0] for a in names]))]
 
 
-def test_resample_move_follows_a_late_change_of_mind_like_the_grid():
+@pytest.mark.parametrize("lapse", [None, LapsePrior()], ids=["no-lapse", "lapse"])
+def test_resample_move_follows_a_late_change_of_mind_like_the_grid(lapse):
     """Converged on 120 g (stops at 120), then the person wants 200 g: "resume" pushes at 121 g, then the
     bowl fills at 1 g a push while the person's pushes follow the model with 200 g. The exact grid moves
     to ~200; plain particles have none left there (this fails without the move step: they end near 125),
@@ -92,9 +93,9 @@ def test_resample_move_follows_a_late_change_of_mind_like_the_grid():
     ends = []
     for seed in range(3):
         r = np.random.default_rng(seed)
-        grid = GridBelief(50.0, 350.0, 3001)
-        plain = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(100 + seed))
-        moved = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(100 + seed), move=True)
+        grid = GridBelief(50.0, 350.0, 3001, lapse=lapse)
+        plain = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(100 + seed), lapse=lapse)
+        moved = ParticleBelief(50.0, 350.0, 2000, np.random.default_rng(100 + seed), lapse=lapse, move=True)
         evidence = [(_sample(model, 120.0, float(x), r), float(x)) for x in range(0, 121, 2)]
         evidence += [("stop", 120.0)] * 4 + [("resume", 121.0)] * 3
         evidence += [(_sample(model, 200.0, float(x), r), float(x)) for x in range(121, 200)]
@@ -105,4 +106,27 @@ def test_resample_move_follows_a_late_change_of_mind_like_the_grid():
         assert abs(moved.mean() - grid.mean()) < 5.0, (moved.mean(), grid.mean())
         ends.append(abs(plain.mean() - grid.mean()))
         assert moved.moves_accepted > 0
+        if lapse is not None:                        # eps moves with the particles (a move that froze it fails)
+            # The lapse marginal lags: 0.06-0.11 off the grid after the change (MH mixing over a discrete eps).
+            assert moved.lapse_mean() == pytest.approx(grid.lapse_mean(), abs=0.15)
     assert max(ends) > 20.0          # without the move step the particles stay behind (the mutation caught)
+
+
+def test_the_move_step_finds_the_posterior_of_eps_from_a_wrong_start():
+    """Particles on the exact beta marginal but all with eps = 0.7: thirty MH moves bring the eps marginal
+    to the grid's exact one (a move that accepted beta but kept the old eps stays at 0.7: caught)."""
+    prior = LapsePrior()
+    rng = np.random.default_rng(12)
+    seq = RATIONAL + [("less", 60.0), ("more", 170.0)]
+    grid = GridBelief(50.0, 350.0, 3001, lapse=prior)
+    pf = ParticleBelief(50.0, 350.0, 4000, rng, lapse=prior, move=True)
+    for a, x in seq:
+        grid.update(MODEL, a, x)
+        pf.history.append((MODEL, a, x))
+    cols = rng.choice(len(grid.beta), pf.n, p=grid.weights / grid.weights.sum())
+    pf._set_particles(grid.beta[cols] + rng.uniform(-0.05, 0.05, pf.n), np.full(pf.n, 0.7))
+    for _ in range(30):
+        pf._move()
+    assert pf.moves_accepted > 0
+    assert pf.lapse_mean() == pytest.approx(grid.lapse_mean(), abs=0.05)
+    assert pf.mean() == pytest.approx(grid.mean(), abs=1.5)

@@ -85,6 +85,20 @@ BAD = {
                                     "needs material.name drawn before it"),
     "unknown field": ('"person.target_g" = { dist = "uniform", lo = 60.0, hi = 90.0, mean = 3.0 }',
                       "unknown field 'mean'"),
+    "times a key drawn only by a when": ('"person.target_g" = { dist = "uniform", lo = 0.2, hi = 0.8, times = '
+                                         '"cup.fill_g" }\n[vary."material.name"]\ndist = "choice"\nvalues = '
+                                         '["rice", "cereal"]\n[vary."material.name".when.cereal]\n"cup.fill_g" = 80.0',
+                                         "needs cup.fill_g drawn before it"),
+    "when times a later key": ('"cup.fill_g" = 400.0\n"person.target_g" = { dist = "uniform", lo = 60.0, hi = 90.0 }\n'
+                               '[vary."material.name"]\ndist = "choice"\nvalues = ["rice", "water"]\n'
+                               '[vary."material.name".when.water]\n"cup.fill_g" = { dist = "uniform", lo = 2.0, '
+                               'hi = 3.0, times = "person.target_g" }', "needs person.target_g drawn before it"),
+    "when overrides a choice with its own when": ('[vary."person.model"]\ndist = "choice"\nvalues = ["rational", '
+                                                  '"noisy"]\n[vary."person.model".when.noisy]\n"person.noise" = 0.1\n'
+                                                  '[vary."material.name"]\ndist = "choice"\nvalues = ["rice", '
+                                                  '"cereal"]\n[vary."material.name".when.cereal]\n"person.model" = '
+                                                  '"passive"', "has its own 'when' table"),
+    "two identical policies": ('"person.target_g" = 100.0\n', None),
     "policy varied": ('"robot.policy" = { dist = "fixed", value = "fixed" }', "set by the study itself"),
 }
 
@@ -92,7 +106,10 @@ BAD = {
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_study_file_is_one_line_and_exit_2(tmp_path, capsys, case):
     vary, expected = BAD[case]
-    path = _study(tmp_path, TINY.split("[vary]")[0] + "[vary]\n" + vary + "\n")
+    head = TINY.split("[vary]")[0]
+    if expected is None:                         # the policies case: a second name for the same robot
+        head, expected = head.replace("fixed = {}", "fixed = {}\nsame = { policy = \"fixed\" }"), "the same robot"
+    path = _study(tmp_path, head + "[vary]\n" + vary + "\n")
     assert cli.main(["study", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(path) in err and expected in err, err
@@ -341,6 +358,10 @@ def test_paired_reduction_against_a_hand_computed_example():
     assert pr.median == pytest.approx(np.median(reductions))
     assert pr.p10 == pytest.approx(np.percentile(reductions, 10))
     assert pr.worse_share == pytest.approx(1 / 7)            # person 3 only
+    assert pr.median_diff_s == pytest.approx(np.median([9.0, 2.0, 0.0, -1.0, 3.0, 1.0, 6.0]))   # base - ours > 0
+    zero_base = paired_reduction({0: {"belief_mpc": {"interaction_s": 2.0}, "admittance_only": {"interaction_s": 0.0}}},
+                                 "belief_mpc", "admittance_only")
+    assert zero_base.worse_share == 1.0 and zero_base.median is None and zero_base.median_diff_s == -2.0
     from scipy.stats import wilcoxon
 
     assert pr.wilcoxon_p == pytest.approx(wilcoxon([9.0, 2.0, -1.0, 3.0, 1.0, 6.0]).pvalue)
