@@ -65,6 +65,15 @@ class Outcome:
     wall_s: float | None
 
 
+def _retry_or_fail(r: RunSpec, attempts: dict[str, int], todo: list[RunSpec]) -> Iterator[Outcome]:
+    """A run that died with its worker: queue it again, or after ``MAX_ATTEMPTS`` record it failed."""
+    attempts[r.key] += 1
+    if attempts[r.key] >= MAX_ATTEMPTS:
+        yield Outcome(r, None, f"{INFRA} worker died {MAX_ATTEMPTS} times while running it", None)
+    else:
+        todo.insert(0, r)
+
+
 class PoolExecutor:
     """A local process pool (the default; needs nothing beyond the standard library)."""
 
@@ -98,22 +107,12 @@ class PoolExecutor:
                             res = fut.result()
                         except cf.process.BrokenProcessPool:
                             broken = True
-                            attempts[r.key] += 1
-                            if attempts[r.key] >= MAX_ATTEMPTS:
-                                yield Outcome(r, None, f"{INFRA} worker died {MAX_ATTEMPTS} times while running it",
-                                              None)
-                            else:
-                                todo.insert(0, r)
+                            yield from _retry_or_fail(r, attempts, todo)
                             continue
                         yield Outcome(r, res["summary"], res["error"], res["wall_s"])
                 if broken:                      # the runs still in flight died with the pool: run them again
-                    for fut, r in in_flight.items():
-                        attempts[r.key] += 1
-                        if attempts[r.key] >= MAX_ATTEMPTS:
-                            yield Outcome(r, None, f"{INFRA} worker died {MAX_ATTEMPTS} times while running it",
-                                          None)
-                        else:
-                            todo.insert(0, r)
+                    for r in in_flight.values():
+                        yield from _retry_or_fail(r, attempts, todo)
                     self.restarts += 1
             finally:
                 self.pool.shutdown(wait=True, cancel_futures=True)
