@@ -119,6 +119,8 @@ class RobotStack:
         self.reflex = OverloadReflex(self.model.tau_max, dt)
         self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
                               QPParams(backend=cfg.qp_backend))
+        pos = self.qp.joint_limits[1]
+        self._q_ref_lo, self._q_ref_hi = pos.lo_q, pos.hi_q     # the position limit's inner line (same arrays)
         self.classifier = PushClassifier(ClassifierParams(), dt)
         if cfg.policy not in POLICIES:
             raise ValueError(f"unknown policy {cfg.policy!r} (allowed: {', '.join(POLICIES)})")
@@ -252,8 +254,8 @@ class RobotStack:
         # q_ref follows the measured q within a band (a push is yielded to, not fought) but never leaves the
         # position limit's inner line: otherwise a sustained push drags q_ref, and the joint with it, past
         # the limit a band at a time (measured: 25 N down for 6 s took joint 4 0.18 mrad past its URDF limit).
-        pos = self.qp.joint_limits[1]
-        self.q_ref = np.clip(np.clip(self.q_ref + res.dq * self.dt, q - band, q + band), pos.lo_q, pos.hi_q)
+        self.q_ref = np.clip(np.clip(self.q_ref + res.dq * self.dt, q - band, q + band), self._q_ref_lo,
+                             self._q_ref_hi)
         tau_ff = self.model.feedforward_torque(q, (res.dq - self._dq_cmd) / self.dt)
         self._dq_cmd = res.dq
         return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tau_ff=tau_ff, tilt=tilt,
