@@ -193,8 +193,20 @@ class RobotStack:
         self._ur = self._ur + np.clip(target - self._ur, -step, step)
         return self._ur
 
-    def new_pour(self, t: float, fill_g: float) -> None:
-        """The cup was refilled (upright, at rest): learn the F/T bias again with the new load."""
+    def new_pour(self, t: float, fill_g: float, q: np.ndarray | None = None) -> None:
+        """The cup was refilled (upright, at rest, at ``q``): learn the F/T bias again with the new load and
+        start the motion state afresh there (what is learnt about the person is kept)."""
+        if q is not None:
+            self.q_ref = np.asarray(q, float).copy()
+            self.admittance.reset()
+            self.qp.reset()
+            self._ur[:] = 0.0
+            self._dq_cmd = np.zeros(7)
+            self._prev_twist = np.zeros(6)
+            self._accel = np.zeros(3)
+            self.plan = hold_plan(t)
+            if self.planner is not None:
+                self.planner.last = None
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t

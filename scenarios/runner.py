@@ -149,9 +149,10 @@ def run_episode(s: Scenario, policy: str | None = None,
     stalls = StallRecorder()
     for k in range(pours_n):
         if k > 0:
-            world.refill(fill)
+            world.refill(fill)                  # the arm is back at its start pose, at rest
             person.new_pour()
-            robot.new_pour(t_global, fill)
+            robot.new_pour(t_global, fill, world.q)
+            q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
         start = t_global
         interaction = work = 0.0
         mass_t, mass_v = [], []

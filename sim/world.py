@@ -132,9 +132,20 @@ class World:
         self.model.body_inertia[self._contents] = [i_xx, i_xx, 0.5 * kg * cup.radius_m ** 2]
 
     def refill(self, fill_g: float) -> None:
+        """Between the pours of a session: the cup is brought back upright to the start pose, at rest, and
+        refilled there. Nobody refills a tipped cup held wherever the last pour left it (a refill at the
+        last pose spilled the whole next pour when a timed-out pour ended tilted off the bowl)."""
+        m, d = self.model, self.data
+        d.qpos[self._qadr] = m.key_qpos[0][self._qadr]
+        d.qvel[self._vadr] = 0.0
+        d.qacc[self._vadr] = 0.0
+        d.xfrc_applied[:] = 0.0
         self.pour.refill(fill_g / 1000.0)
         self.scale.reset()
         self._set_contents()
+        mujoco.mj_forward(m, d)
+        self._prev_center_vel = np.zeros(3)
+        self._tilt = cup_tilt(self.cup_rotation())
 
     # ------------------------------------------------------------------- step
     def step(self, q_ref: np.ndarray, dq_ref: np.ndarray, tau_ff: np.ndarray | None = None,
