@@ -23,6 +23,7 @@ from belief.skills import SkillBelief
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.reflex import OverloadReflex
 from control.robot_model import RobotModel, ToolMount, tilt_angle
+from control.shared_control import yield_to_push
 from control.tracking import TrackingLog
 from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
@@ -177,17 +178,6 @@ class RobotStack:
         err[0] = 0.0
         return np.concatenate([v, c.hold_gain_rot * err])
 
-    @staticmethod
-    def _yield(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
-        """Shared control: the part of the robot's own motion that opposes the person's push gives way
-        (fully once the push is firm); motion along the push is kept, so a "stop" or "more" is obeyed fast."""
-        n2 = float(uh @ uh)
-        along = float(u_plan @ uh)
-        if n2 == 0.0 or along >= 0.0:
-            return u_plan
-        firm = min(1.0, max(norm(uh[:3]) / 0.05, norm(uh[3:]) / 0.1))
-        return u_plan - firm * (along / n2) * uh
-
     def _slew(self, target: np.ndarray) -> np.ndarray:
         step = self._slew_step
         self._ur = self._ur + np.clip(target - self._ur, -step, step)
@@ -256,7 +246,7 @@ class RobotStack:
                               flow_gain=self.observer.flow_gain)
             self.plan = self.planner.plan(self.belief, obs)
             self.counters.replans += 1
-        u_plan = self._yield(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
+        u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         u = ur + uh
         res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
