@@ -61,6 +61,12 @@ def shift_wrench(wrench: np.ndarray, from_point: np.ndarray, to_point: np.ndarra
     return np.concatenate([f, tau + cross(from_point - to_point, f)])
 
 
+def shift_twist(twist: np.ndarray, from_point: np.ndarray, to_point: np.ndarray) -> np.ndarray:
+    """Same rigid-body twist seen at another point (world-aligned): v' = v + w x (p_to - p_from)."""
+    v, w = twist[:3], twist[3:]
+    return np.concatenate([v + cross(w, to_point - from_point), w])
+
+
 class WrenchEstimator:
     """External wrench at the lip, world-aligned, from a raw sensor-frame reading."""
 

@@ -20,9 +20,9 @@ from belief.particles import GridBelief, ParticleBelief
 from belief.lapse import LapsePrior
 from belief.point import FixedGuess, PointEstimate
 from belief.skills import SkillBelief
-from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
+from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator, shift_twist, shift_wrench
 from control.reflex import OverloadReflex
-from control.robot_model import RobotModel, ToolMount, tilt_angle
+from control.robot_model import Kinematics, RobotModel, ToolMount, tilt_angle
 from control.shared_control import yield_to_push
 from control.tracking import TrackingLog
 from control.vec3 import norm
@@ -178,6 +178,18 @@ class RobotStack:
         err[0] = 0.0
         return np.concatenate([v, c.hold_gain_rot * err])
 
+    def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One admittance tick: the person's twist (at the lip, at the grip) from their wrench at the lip.
+
+        The person holds the cup by its body: the admittance reads the push about the grip (the empty cup's
+        centre of mass in the robot's model) and moves the cup as a rigid body about it. Read at the lip
+        instead, a stop's upward pull on a steeply tilted cup has a moment that tilts it *further*
+        (measured, population 0.2.2 person 46: 28 N up with 2.2 N m back at 1.1 rad read as +0.09 rad/s, a
+        "more", and the cup tipped on to 1.4 rad while the person pulled it back)."""
+        grip = kin.sensor_pos + kin.cup_rot @ self.cup_com
+        uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))
+        return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip
+
     def _slew(self, target: np.ndarray) -> np.ndarray:
         step = self._slew_step
         self._ur = self._ur + np.clip(target - self._ur, -step, step)
@@ -220,11 +232,11 @@ class RobotStack:
                                                 self._accel)
         if self.reflex.update(kin.jacobian, wrench):
             return self._brake(q, tilt)
-        uh = self.admittance.step(wrench)
-        pushed = bool(np.any(uh))
+        uh, uh_grip = self.read_push(kin, wrench)
+        pushed = bool(np.any(uh_grip))
         if pushed:
             self.last_push_t = t
-        event = self.classifier.push(uh, self.admittance.disturbance)
+        event = self.classifier.push(uh_grip, self.admittance.disturbance)
         action = None
         if self.admittance.disturbance:
             self.counters.disturbances += 1
