@@ -48,6 +48,13 @@ class MPCParams:
     push_weight: float = 0.0
     push_slope: float = 46.0           # g's resume slope (120) widened by the planner's 2 % stop error
     push_offset: float = 0.005         # g's resume_offset: "not done yet" down to half a percent
+    # The person watches the pour: if it passes their target they push "stop" and it ends a lag later, not at
+    # the plan's end. ``stop_share`` is the probability that they do (0: the plan's end is the outcome, as
+    # before); ``stop_lag_s`` how long the stream runs on after the bowl reaches their target: a visual
+    # simple reaction, ~0.25-0.5 s (Welford 1980, "Reaction times"), the classifier's ~0.2 s to read the
+    # push, and ~0.25 s of material in flight.
+    stop_share: float = 0.0
+    stop_lag_s: float = 0.8
     solver: str = "sqpmethod"          # or "ipopt"
     max_iter: int = 40
 
@@ -95,8 +102,13 @@ class PourMPC:
         self._warm: dict[str, np.ndarray] = {}
 
     # ---------------------------------------------------------------- builders
-    def _expected_cost(self, final_g, betas, weights):
-        """E_b[(x_T - beta)^2 + w_o max(x_T - beta, 0)^2] + w_push E_b[P(resume | beta, x_T)], in (100 g)^2.
+    def _expected_cost(self, final_g, betas, weights, rate_g_s=0.0):
+        """E_b[f(x_T - beta)] + w_push E_b[P(resume | beta, x_T)], f(e) = e^2 + w_o max(e, 0)^2, in (100 g)^2.
+
+        With ``stop_share`` q > 0 the person stops a pour that passes their target: with probability q the
+        error is min(x_T - beta, rate * stop_lag_s) (the stream runs on for the lag after the bowl reaches
+        beta), else x_T - beta. A long pour is then not an overshoot of every hypothesis below its end,
+        only of the grams that fall during the person's lag; a slow stream makes that small.
 
         The last term prices the person's effort: a robot that stops at x_T short of beta draws a "resume"
         push with g's probability P = s(k (Delta - c)), Delta = (beta - x_T) / beta (belief.observation's
@@ -104,7 +116,17 @@ class PourMPC:
         grams it cannot hit). Overshoot needs no push price: it is irreversible and already penalised,
         and the stop push that ends it is cheap."""
         err = (final_g - betas) / SCALE_G
-        cost = ca.sum1(weights * (err ** 2 + self.p.overshoot_weight * fl.hinge(err, 1e-3) ** 2))
+
+        def f(e):
+            return e ** 2 + self.p.overshoot_weight * fl.hinge(e, 1e-3) ** 2
+
+        q = self.p.stop_share
+        if q > 0.0:
+            lag = fl.hinge(rate_g_s, 1e-3) * self.p.stop_lag_s / SCALE_G
+            stopped = 0.5 * (err + lag - ca.sqrt((err - lag) ** 2 + 1e-6))      # smooth min(err, lag)
+            cost = ca.sum1(weights * ((1.0 - q) * f(err) + q * f(stopped)))
+        else:
+            cost = ca.sum1(weights * f(err))
         if self.p.push_weight > 0.0:
             gap = (betas - final_g) / betas
             resume = 0.5 * (1.0 + ca.tanh(0.5 * self.p.push_slope * (gap - self.p.push_offset)))
@@ -122,9 +144,9 @@ class PourMPC:
         stop_s = reach + STOP_UNIT_S * z[1]
         poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain)
         final = x0 + 1000.0 * poured
-        cost = (self._expected_cost(final, betas, weights) + self.p.time_weight * stop_s
-                + self.p.tilt_weight * z[0] ** 2)
         rate_g_s = 1000.0 * mass_rate(self.model, cup_g / 1000.0, onset + z[0], gain=gain)
+        cost = (self._expected_cost(final, betas, weights, rate_g_s) + self.p.time_weight * stop_s
+                + self.p.tilt_weight * z[0] ** 2)
         self.tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
         self.tilt_rate = ca.Function("tilt_rate", [z, p], [rate_g_s])
         nlp = {"x": z, "p": p, "f": cost, "g": rate_g_s - rate_cap}
@@ -194,12 +216,14 @@ class PourMPC:
         return np.clip(z, lbx, ubx)
 
     def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
-                        weights: np.ndarray, flow_gain: float = 1.0) -> np.ndarray:
+                        weights: np.ndarray, flow_gain: float = 1.0, approach_s: float | None = None) -> np.ndarray:
         """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
-        slows as it nears the believed target (a person can still correct it, the scale lag matters less)."""
+        slows as it nears the believed target (a person can still correct it, the scale lag matters less):
+        remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s)."""
         onset = onset_tilt(self.model, cup_g / 1000.0)
         remaining = float(np.sum(weights * np.maximum(betas - x0_g, 0.0)))
-        cap = float(np.clip(remaining / self.p.approach_s, self.p.min_rate_g_s, self.p.max_rate_g_s))
+        approach = self.p.approach_s if approach_s is None else approach_s
+        cap = float(np.clip(remaining / approach, self.p.min_rate_g_s, self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain]])
 

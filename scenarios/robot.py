@@ -16,6 +16,7 @@ import pinocchio as pin
 
 from belief.actions import ClassifierParams, PushClassifier
 from belief.observation import MODELS as OBSERVATION_MODELS
+from belief.pace import PaceBelief
 from belief.particles import GridBelief, ParticleBelief
 from belief.lapse import LapsePrior
 from belief.point import FixedGuess, PointEstimate
@@ -63,6 +64,9 @@ class RobotConfig:
     push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
     adapt_flow: bool = True               # learn a flow gain from the scale (planner.flow_gain)
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
+    min_stream_g_s: float = 8.0           # the planner's slowest stream cap (planner.mpc.MPCParams.min_rate_g_s)
+    expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
+    learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
@@ -129,10 +133,12 @@ class RobotStack:
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
-        self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver, push_weight=cfg.push_weight), cfg.skill_weight)
+        self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver, push_weight=cfg.push_weight,
+                                                     min_rate_g_s=cfg.min_stream_g_s, stop_share=cfg.expect_stop), cfg.skill_weight)
                         if cfg.policy != "admittance_only" else None)
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
+        self.pace = PaceBelief() if cfg.learn_pace else None
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()
         home = self.model.kinematics(self.q_ref)
@@ -177,6 +183,11 @@ class RobotStack:
         err = pin.log3(r_des @ cup_rot.T)
         err[0] = 0.0
         return np.concatenate([v, c.hold_gain_rot * err])
+
+    def _expected_gap_g(self) -> float:
+        """E_belief[max(beta - poured, 0)] (g): what is left to pour, as the robot believes it."""
+        betas, weights = self.belief.compressed(32)
+        return float(np.sum(weights * np.maximum(betas - self.observer.poured_g, 0.0)))
 
     def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One admittance tick: the person's twist (at the lip, at the grip) from their wrench at the lip.
@@ -243,6 +254,8 @@ class RobotStack:
         if event is not None:
             action = self._evidence(t, event.action)
             if action is not None:
+                if self.pace is not None:       # before the goal update: the gap the person saw the push in
+                    self.pace.update(action, self.observer.rate_g_s, self._expected_gap_g())
                 self.belief.update(self.obs_model, action, self.observer.poured_g)
                 self.evidence.append((t, action, self.observer.poured_g))
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
@@ -255,7 +268,8 @@ class RobotStack:
             self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
             obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
-                              flow_gain=self.observer.flow_gain)
+                              flow_gain=self.observer.flow_gain,
+                              approach_s=None if self.pace is None else self.pace.median_s())
             self.plan = self.planner.plan(self.belief, obs)
             self.counters.replans += 1
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)

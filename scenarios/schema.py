@@ -129,6 +129,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                              "no particle explains (follows a late change of mind like the grid)"),
         "adapt_flow": Key(bool, True, doc="learn the real/nominal outflow ratio from the scale (planner/flow_gain.py) "
                                           "and plan with it"),
+        "min_stream_g_s": Key(_NUM, 8.0, 1.0, 25.0, doc="the slowest stream the planner asks for near the target "
+                                                      "(g/s); a slower cap is raised to it"),
+        "expect_stop": Key(_NUM, 0.0, 0.0, 1.0, doc="the planner's probability that the person stops a pour that "
+                                                  "passes their target (then only the grams of their lag overshoot); "
+                                                  "0: the plan's end is the outcome"),
+        "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
+                                           "belief/pace.py) from more/less pushes and slow the pour to it"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                   "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced"),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),

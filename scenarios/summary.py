@@ -101,6 +101,9 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
         "flow_gain": {"gain": round(robot.flow_gain.gain, 4), "samples": robot.flow_gain.samples,
                       "adapted": robot.cfg.adapt_flow},
+        "pace": (None if robot.pace is None else
+                 {"median_s": round(robot.pace.median_s(), 3), "p10_s": round(robot.pace.quantile(0.1), 3),
+                  "p90_s": round(robot.pace.quantile(0.9), 3), "updates": robot.pace.updates}),
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
         "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],
         "tracking_free_motion": robot.tracking.summary(),

@@ -32,11 +32,11 @@ def _belief(kind: str) -> GridBelief:
     return b
 
 
-@pytest.mark.parametrize("push_weight", [0.0, 4e-3])
+@pytest.mark.parametrize("push_weight, stop_share", [(0.0, 0.0), (4e-3, 0.0), (0.0, 0.9)])
 @pytest.mark.parametrize("kind", ["narrow", "wide", "bimodal"])
 @pytest.mark.parametrize("x0, tilt", [(0.0, 0.0), (60.0, 1.5)])
-def test_tilt_pour_is_near_the_grid_optimum(model, kind, x0, tilt, push_weight):
-    planner = Planner(model, MPCParams(push_weight=push_weight))
+def test_tilt_pour_is_near_the_grid_optimum(model, kind, x0, tilt, push_weight, stop_share):
+    planner = Planner(model, MPCParams(push_weight=push_weight, stop_share=stop_share))
     b = _belief(kind)
     planner.plan(b, Observation(0.0, x0, 400.0 - x0, tilt))
     betas, weights = b.compressed(planner.mpc.K)
