@@ -34,7 +34,7 @@ class PersonParams:
     model: str = "rational"          # rational | noisy | delayed | passive
     target_g: float = 150.0
     delay_s: float = 0.2             # reaction delay on what they see
-    noise: float = 0.0               # probability per decision of a random action, and wrench noise share
+    noise: float = 0.0               # probability per decision of a random action (until satisfied), and wrench noise share
     change_target_g: float | None = None
     change_at_s: float | None = None
     finish_s: float = 3.0            # wants to finish the remaining gap in about this long
@@ -164,7 +164,13 @@ class Person:
         if t >= self._next_decision:
             self._next_decision = t + p.decision_s
             mode = self.decide(seen, t, granular)
-            if p.noise > 0 and self.rng.random() < p.noise:
+            # Noise is error in a person's corrections while they are still correcting: once the pour is
+            # done to their satisfaction they let go of the cup. People correct a robot when it errs and
+            # stop touching it when it does what they want (Bajcsy et al. 2017, "Learning robot objectives
+            # from physical human interaction"; Losey & O'Malley 2018, "Trajectory deformations from
+            # physical human-robot interaction"); random pokes after the task is over kept every noisy
+            # person's pour running to the time limit under every policy.
+            if p.noise > 0 and not self.satisfied and self.rng.random() < p.noise:
                 mode = MODES[self.rng.integers(0, 3)]      # none / more / less at random
             if mode != self.mode:
                 self.mode, self._mode_since = mode, t
