@@ -108,7 +108,7 @@ class PourMPC:
         With ``stop_share`` q > 0 the person stops a pour that passes their target: with probability q the
         error is min(x_T - beta, rate * stop_lag_s) (the stream runs on for the lag after the bowl reaches
         beta), else x_T - beta. A long pour is then not an overshoot of every hypothesis below its end,
-        only of the grams that fall during the person's lag; a slow stream makes that small.
+        only of the grams that fall during the person's lag at the stream the robot has there.
 
         The last term prices the person's effort: a robot that stops at x_T short of beta draws a "resume"
         push with g's probability P = s(k (Delta - c)), Delta = (beta - x_T) / beta (belief.observation's
@@ -139,13 +139,17 @@ class PourMPC:
                                                                             "reach"))
         betas, weights = ca.SX.sym("b", self.K), ca.SX.sym("w", self.K)
         gain = ca.SX.sym("gain")                   # flow gain: the robot's online estimate (planner.flow_gain)
-        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain)
+        arrive = ca.SX.sym("arrive", self.K)      # the stream cap the robot will have when the bowl reaches beta_i
+        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain, arrive)
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
         poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain)
         final = x0 + 1000.0 * poured
         rate_g_s = 1000.0 * mass_rate(self.model, cup_g / 1000.0, onset + z[0], gain=gain)
-        cost = (self._expected_cost(final, betas, weights, rate_g_s) + self.p.time_weight * stop_s
+        # When the bowl reaches beta_i the robot streams at most its cap there (it replans at 10 Hz and the cap
+        # shrinks with what it believes is left): the person's lag overshoots by that stream, not this plan's.
+        arrive_rate = 0.5 * (rate_g_s + arrive - ca.sqrt((rate_g_s - arrive) ** 2 + 1e-4))   # smooth min
+        cost = (self._expected_cost(final, betas, weights, arrive_rate) + self.p.time_weight * stop_s
                 + self.p.tilt_weight * z[0] ** 2)
         self.tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
         self.tilt_rate = ca.Function("tilt_rate", [z, p], [rate_g_s])
@@ -225,7 +229,10 @@ class PourMPC:
         approach = self.p.approach_s if approach_s is None else approach_s
         cap = float(np.clip(remaining / approach, self.p.min_rate_g_s, self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
-        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain]])
+        # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
+        left = np.array([float(np.sum(weights * np.maximum(betas - b, 0.0))) for b in betas])
+        arrive = np.clip(left / approach, self.p.min_rate_g_s, self.p.max_rate_g_s)
+        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
         """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables)."""
