@@ -35,6 +35,8 @@ from planner.pour_model import PourModelParams, onset_tilt
 from planner.primitives import PRIMITIVE_CODES
 
 
+ONSET_QUIET_S = 0.2     # a push that follows this long without one is a new push
+
 POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate")
 """belief_mpc: ours (Bayes over beta + MPC); admittance_only: yields, never moves by itself; fixed: plans for the
 prior's mean and never learns; point_estimate: plans for one estimate stepped by each push (belief.point)."""
@@ -66,6 +68,7 @@ class RobotConfig:
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float = 8.0           # the planner's slowest stream cap (planner.mpc.MPCParams.min_rate_g_s)
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
+    onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
@@ -158,6 +161,8 @@ class RobotStack:
         self._last_evidence_t = -math.inf
         self._done_since: float | None = None
         self.last_push_t = -math.inf
+        self._onset_g = 0.0
+        self._push_evidence = 0
         self.pour_start_t = 0.0
 
     # ---------------------------------------------------------------- helpers
@@ -183,6 +188,18 @@ class RobotStack:
         err = pin.log3(r_des @ cup_rot.T)
         err[0] = 0.0
         return np.concatenate([v, c.hold_gain_rot * err])
+
+    def _evidence_amount(self, action: str) -> float:
+        """The poured amount a push is evidence at. With ``onset_evidence``: the amount when the push began,
+        for a stop and for the first reading of any push (the person decided then; the classifier reads a
+        push 0.1-0.5 s later, while the stream still runs, and a stop read late says the target is higher
+        than it is); a held more/less read again later is read at the amount then (the person still
+        holds it). Else the amount when the classifier reads it."""
+        n = self._push_evidence
+        self._push_evidence += 1
+        if self.cfg.onset_evidence and (action == "stop" or n == 0):
+            return self._onset_g
+        return self.observer.poured_g
 
     def _expected_gap_g(self) -> float:
         """E_belief[max(beta - poured, 0)] (g): what is left to pour, as the robot believes it."""
@@ -246,6 +263,9 @@ class RobotStack:
         uh, uh_grip = self.read_push(kin, wrench)
         pushed = bool(np.any(uh_grip))
         if pushed:
+            if t - self.last_push_t > ONSET_QUIET_S:    # a new push: what the bowl held when the person began it
+                self._onset_g = self.observer.poured_g
+                self._push_evidence = 0
             self.last_push_t = t
         event = self.classifier.push(uh_grip, self.admittance.disturbance)
         action = None
@@ -256,8 +276,9 @@ class RobotStack:
             if action is not None:
                 if self.pace is not None:       # before the goal update: the gap the person saw the push in
                     self.pace.update(action, self.observer.rate_g_s, self._expected_gap_g())
-                self.belief.update(self.obs_model, action, self.observer.poured_g)
-                self.evidence.append((t, action, self.observer.poured_g))
+                x_e = self._evidence_amount(action)
+                self.belief.update(self.obs_model, action, x_e)
+                self.evidence.append((t, action, x_e))
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
                 self._next_plan_t = t              # new evidence: replan now

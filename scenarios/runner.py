@@ -109,8 +109,10 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
                   faults=SensorFaults(nan_at_s=tuple(f["ft_nan_at_s"]), spike_at_s=tuple(f["ft_spike_at_s"])))
     r = s["robot"]
     cfg = RobotConfig(policy=policy or r["policy"], prior_min_g=r["prior_min_g"], prior_max_g=r["prior_max_g"],
-                      particles=r["particles"], belief=r["belief"], observation=r["observation"], lapse=r["lapse"], push_weight=r["push_weight"],
-                      adapt_flow=r["adapt_flow"], resample_move=r["resample_move"], learn_pace=r["learn_pace"], min_stream_g_s=r["min_stream_g_s"], expect_stop=r["expect_stop"],
+                      particles=r["particles"], belief=r["belief"], observation=r["observation"], lapse=r["lapse"],
+                      push_weight=r["push_weight"], adapt_flow=r["adapt_flow"], resample_move=r["resample_move"],
+                      learn_pace=r["learn_pace"], min_stream_g_s=r["min_stream_g_s"], expect_stop=r["expect_stop"],
+                      onset_evidence=r["onset_evidence"],
                       mpc_hz=r["mpc_hz"], solver=r["solver"], skill_prior_shake=r["skill_prior_shake"],
                       skill_prior_tap=r["skill_prior_tap"], skill_weight=r["skill_weight"],
                       qp_backend=r["qp_backend"], cup_empty_kg=cup.empty_mass_kg,

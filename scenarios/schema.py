@@ -134,6 +134,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "expect_stop": Key(_NUM, 0.0, 0.0, 1.0, doc="the planner's probability that the person stops a pour that "
                                                   "passes their target (then only the grams of their lag overshoot); "
                                                   "0: the plan's end is the outcome"),
+        "onset_evidence": Key(bool, False, doc="read a push as evidence at the poured amount when it began (not when "
+                                               "the classifier read it, while the stream ran on)"),
         "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "

@@ -36,3 +36,4 @@ def test_firmness_is_per_axis():
     out = yield_to_push(u_plan, half)
     assert out[3] == 0.0                                            # a firm tilt-back stops the tilt
     assert np.isclose(out[1], 0.05)                                 # a light sideways push halves that axis
+
