@@ -1,0 +1,66 @@
+"""Mutation check: remove one safety limit or break one physical law, run the safety and physics tests, and
+report which test catches it (every mutation must be caught).
+
+    python tests/mutation_check.py [NAME ...]        # all mutations by default; ~10 min on 2 cores
+
+Works on a throw-away clone of the repository's HEAD (commit first), never on the working tree.
+"""
+import pathlib
+import subprocess
+import sys
+import tempfile
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+# name: (file, code as it is, code with the limit removed or the law broken)
+MUT = {
+ "position_limit": ("control/wbqp.py", "JointPositionLimit(np.asarray(q_min, float), np.asarray(q_max, float)",
+                    "JointPositionLimit(np.asarray(q_min, float) - 1000.0, np.asarray(q_max, float) + 1000.0"),
+ "velocity_limit": ("control/wbqp.py", "JointVelocityLimit(np.asarray(dq_max, float) * self.p.velocity_scale)",
+                    "JointVelocityLimit(np.asarray(dq_max, float) * 1000.0)"),
+ "acceleration_limit": ("control/wbqp.py", "self.ddq_max = np.asarray(ddq_max, float) * self.p.acceleration_scale",
+                        "self.ddq_max = np.asarray(ddq_max, float) * 1000.0"),
+ "speed_limit": ("control/wbqp.py", "self.v_cmd_max, self.w_cmd_max = keep * self.p.max_linear_speed, keep * self.p.max_angular_speed",
+                 "self.v_cmd_max, self.w_cmd_max = 1000.0 * self.p.max_linear_speed, 1000.0 * self.p.max_angular_speed"),
+ "pour_plane_band": ("control/wbqp.py", "OrientationBandLimit(self.p.orientation_band_rad,", "OrientationBandLimit(1.5707963,"),
+ "overload_reflex": ("control/reflex.py", "if not self.engaged and share > self.p.trigger_share:", "if False:"),
+ "unjam_threshold": ("sim/flow_laws.py", "hinge(accel_amplitude_mps2 / threshold_mps2 - 1.0, smooth)",
+                     "hinge(accel_amplitude_mps2 / threshold_mps2, smooth)"),
+ "mass_ledger_contents": ("sim/world.py", "        self._last_flow = flow\n        self._set_contents()\n", "        self._last_flow = flow\n"),
+ "push_read_at_lip": ("scenarios/robot.py",
+                      "        uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))\n"
+                      "        return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip",
+                      "        uh_grip = self.admittance.step(wrench_at_lip)\n        return uh_grip, uh_grip"),
+ "yield_projection": ("control/shared_control.py", "    return np.where(oppose, u_plan * (1.0 - firm), u_plan)",
+                      "    n2 = float(uh @ uh); along = float(u_plan @ uh)\n    f = min(1.0, max(float(np.linalg.norm(uh[:3])) / 0.05, float(np.linalg.norm(uh[3:])) / 0.1))\n    return u_plan - f * (along / n2) * uh if along < 0 else u_plan"),
+}
+TESTS = ["tests/test_safety.py", "tests/test_wbqp.py", "tests/test_unjam_law.py", "tests/test_mass_ledger.py",
+         "tests/test_flow.py", "tests/test_admittance.py", "tests/test_shared_control.py", "tests/test_push_reading.py"]
+
+
+def main(names: list[str]) -> int:
+    missed = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        R = pathlib.Path(tmp) / "repo"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(R)], check=True)
+        for name in names or MUT:
+            missed += not _one(R, name)
+    return 1 if missed else 0
+
+
+def _one(R: pathlib.Path, name: str) -> bool:
+    path, old, new = MUT[name]
+    subprocess.run(["git", "checkout", "-q", "--", "."], cwd=R, check=True)
+    f = R / path
+    text = f.read_text()
+    assert text.count(old) == 1, f"{name}: the code to mutate is no longer in {path}"
+    f.write_text(text.replace(old, new))
+    r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *TESTS],
+                       cwd=R, capture_output=True, text=True)
+    failed = [l for l in r.stdout.splitlines() if l.startswith("FAILED")]
+    caught = failed[0][7:].split(" - ")[0] if failed else None
+    print(f"{name}: {'caught by ' + caught if caught else 'NOT CAUGHT (exit %d)' % r.returncode}", flush=True)
+    return caught is not None
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
