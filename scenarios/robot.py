@@ -69,6 +69,7 @@ class RobotConfig:
     min_stream_g_s: float = 8.0           # the planner's slowest stream cap (planner.mpc.MPCParams.min_rate_g_s)
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
+    push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
     mpc_hz: float = 10.0
     solver: str = "sqpmethod"
@@ -213,9 +214,13 @@ class RobotStack:
         centre of mass in the robot's model) and moves the cup as a rigid body about it. Read at the lip
         instead, a stop's upward pull on a steeply tilted cup has a moment that tilts it *further*
         (measured, population 0.2.2 person 46: 28 N up with 2.2 N m back at 1.1 rad read as +0.09 rad/s, a
-        "more", and the cup tipped on to 1.4 rad while the person pulled it back)."""
+        "more", and the cup tipped on to 1.4 rad while the person pulled it back).
+        ``push_pivot`` = "grip": the cup turns about the grip (a rigid body held there; the lip swings and the
+        hold twist brings it back); "lip": the same twist turns it about the lip (the pour point stays put)."""
         grip = kin.sensor_pos + kin.cup_rot @ self.cup_com
         uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))
+        if self.cfg.push_pivot == "lip":        # the same twist, its rotation about the lip: the lip stays put
+            return uh_grip, uh_grip
         return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip
 
     def _slew(self, target: np.ndarray) -> np.ndarray:

@@ -112,7 +112,7 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
                       particles=r["particles"], belief=r["belief"], observation=r["observation"], lapse=r["lapse"],
                       push_weight=r["push_weight"], adapt_flow=r["adapt_flow"], resample_move=r["resample_move"],
                       learn_pace=r["learn_pace"], min_stream_g_s=r["min_stream_g_s"], expect_stop=r["expect_stop"],
-                      onset_evidence=r["onset_evidence"],
+                      onset_evidence=r["onset_evidence"], push_pivot=r["push_pivot"],
                       mpc_hz=r["mpc_hz"], solver=r["solver"], skill_prior_shake=r["skill_prior_shake"],
                       skill_prior_tap=r["skill_prior_tap"], skill_weight=r["skill_weight"],
                       qp_backend=r["qp_backend"], cup_empty_kg=cup.empty_mass_kg,

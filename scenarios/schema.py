@@ -136,6 +136,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                                   "0: the plan's end is the outcome"),
         "onset_evidence": Key(bool, False, doc="read a push as evidence at the poured amount when it began (not when "
                                                "the classifier read it, while the stream ran on)"),
+        "push_pivot": Key(str, "grip", choices=("grip", "lip"), doc="a push is read about the grip; its rotation "
+                                                                 "turns the cup about the grip (rigid body) or about "
+                                                                 "the lip (the pour point stays put)"),
         "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "

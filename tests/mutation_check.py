@@ -27,9 +27,8 @@ MUT = {
                      "hinge(accel_amplitude_mps2 / threshold_mps2, smooth)"),
  "mass_ledger_contents": ("sim/world.py", "        self._last_flow = flow\n        self._set_contents()\n", "        self._last_flow = flow\n"),
  "push_read_at_lip": ("scenarios/robot.py",
-                      "        uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))\n"
-                      "        return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip",
-                      "        uh_grip = self.admittance.step(wrench_at_lip)\n        return uh_grip, uh_grip"),
+                      "uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))",
+                      "uh_grip = self.admittance.step(wrench_at_lip)"),
  "yield_projection": ("control/shared_control.py", "    return np.where(oppose, u_plan * (1.0 - firm), u_plan)",
                       "    n2 = float(uh @ uh); along = float(u_plan @ uh)\n    f = min(1.0, max(float(np.linalg.norm(uh[:3])) / 0.05, float(np.linalg.norm(uh[3:])) / 0.1))\n    return u_plan - f * (along / n2) * uh if along < 0 else u_plan"),
 }

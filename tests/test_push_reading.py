@@ -27,9 +27,9 @@ PUSHES = {  # the textbook pushes of sim/person.py, at the cup body's centre of 
 }
 
 
-def _tilted(tilt: float):
+def _tilted(tilt: float, pivot: str = "grip"):
     """World and robot with the arm at ``tilt`` (reached by the robot's own QP tracking a pure tilt)."""
-    world, robot, _ = build(schema.load(schema.default_scenario_path()))
+    world, robot, _ = build(schema.load(schema.default_scenario_path()).replace("robot", push_pivot=pivot))
     q = world.q
     for _ in range(20000):
         kin = robot.model.kinematics(q)
@@ -57,8 +57,9 @@ def _read(robot, kin, wrench_at_lip: np.ndarray) -> tuple[list[str], np.ndarray]
 
 @pytest.mark.parametrize("tilt", [0.3, 0.8, 1.2, 1.4])
 @pytest.mark.parametrize("push", ["stop", "stop_real"])
-def test_a_stop_pull_reads_as_stop_and_tilts_back_at_any_tilt(tilt, push):
-    world, robot, kin = _tilted(tilt)
+@pytest.mark.parametrize("pivot", ["grip", "lip"])
+def test_a_stop_pull_reads_as_stop_and_tilts_back_at_any_tilt(tilt, push, pivot):
+    world, robot, kin = _tilted(tilt, pivot)
     assert abs(tilt_angle(kin.cup_rot) - tilt) < 0.02
     com = world.data.xipos[world._cup].copy()
     actions, uh = _read(robot, kin, shift_wrench(PUSHES[push], com, kin.lip_pos))
