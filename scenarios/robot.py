@@ -190,6 +190,26 @@ class RobotStack:
         err[0] = 0.0
         return np.concatenate([v, c.hold_gain_rot * err])
 
+    def _track_onset(self, t: float, pushed: bool) -> None:
+        """A push that follows ``ONSET_QUIET_S`` without one is a new push: note what the bowl held then."""
+        if pushed:
+            if t - self.last_push_t > ONSET_QUIET_S:
+                self._new_onset()
+            self.last_push_t = t
+
+    def _read_evidence(self, t: float, classified: str) -> str | None:
+        """``_evidence``, and a change of action within one push starts a new onset (a stop straight after
+        a held "less" was begun when the stop began, not when the less did)."""
+        previous = self._push_action
+        action = self._evidence(t, classified)
+        if action is not None and previous is not None and action != previous:
+            self._new_onset()
+        return action
+
+    def _new_onset(self) -> None:
+        self._onset_g = self.observer.poured_g
+        self._push_evidence = 0
+
     def _evidence_amount(self, action: str) -> float:
         """The poured amount a push is evidence at. With ``onset_evidence``: the amount when the push began,
         for a stop and for the first reading of any push (the person decided then; the classifier reads a
@@ -267,17 +287,13 @@ class RobotStack:
             return self._brake(q, tilt)
         uh, uh_grip = self.read_push(kin, wrench)
         pushed = bool(np.any(uh_grip))
-        if pushed:
-            if t - self.last_push_t > ONSET_QUIET_S:    # a new push: what the bowl held when the person began it
-                self._onset_g = self.observer.poured_g
-                self._push_evidence = 0
-            self.last_push_t = t
+        self._track_onset(t, pushed)
         event = self.classifier.push(uh_grip, self.admittance.disturbance)
         action = None
         if self.admittance.disturbance:
             self.counters.disturbances += 1
         if event is not None:
-            action = self._evidence(t, event.action)
+            action = self._read_evidence(t, event.action)
             if action is not None:
                 if self.pace is not None:       # before the goal update: the gap the person saw the push in
                     self.pace.update(action, self.observer.rate_g_s, self._expected_gap_g())

@@ -41,6 +41,11 @@ def main(names: list[str]) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         R = pathlib.Path(tmp) / "repo"
         subprocess.run(["git", "clone", "-q", str(ROOT), str(R)], check=True)
+        base = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *TESTS], cwd=R,
+                              capture_output=True, text=True)
+        if base.returncode != 0:            # a failing test would make every mutation look caught
+            print("the unmutated tests fail; fix them first:\n" + base.stdout[-2000:])
+            return 2
         for name in names or MUT:
             missed += not _one(R, name)
     return 1 if missed else 0

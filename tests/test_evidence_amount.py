@@ -26,3 +26,37 @@ def test_onset_evidence_reads_a_stop_at_the_amount_when_the_push_began():
             assert reads == [97.0, 104.0, 108.0, 137.0, 137.0]
         else:
             assert reads == [100.0, 104.0, 108.0, 140.0, 143.0]
+
+
+def test_onset_tracking_starts_a_new_push_after_quiet_and_on_a_new_action():
+    """RobotStack._track_onset and _read_evidence, as the tick calls them (mutations caught: the onset never
+    reset, or reset on every tick; a stop straight after a held "less" read at the less's onset)."""
+    s = schema.load(schema.default_scenario_path()).replace("robot", onset_evidence=True)
+    _, robot, _ = build(s)
+    robot.observer = SimpleNamespace(poured_g=0.0)
+    dt = 0.001
+    t = 1.0
+
+    def ticks(n: int, pushed: bool, grams_per_tick: float) -> None:
+        nonlocal t
+        for _ in range(n):
+            t += dt
+            robot.observer.poured_g += grams_per_tick
+            robot._track_onset(t, pushed)
+
+    ticks(10, True, 0.01)                                # a push begins at 0.01 g
+    onset = robot._onset_g
+    assert abs(onset - 0.01) < 1e-12
+    ticks(100, False, 0.01)                              # 0.1 s of quiet: the same push
+    ticks(10, True, 0.01)
+    assert robot._onset_g == onset
+    ticks(300, False, 0.01)                              # 0.3 s of quiet: a new push
+    ticks(1, True, 0.01)
+    assert robot._onset_g > onset + 2.9
+    # In one push: "less" read, then "stop" read 1 s later (the tick's rule): the stop's onset is the later one.
+    robot._push_action = None
+    assert robot._read_evidence(t, "less") == "less"
+    x_less = robot._evidence_amount("less")
+    ticks(1000, True, 0.01)
+    assert robot._read_evidence(t, "stop") == "stop"
+    assert robot._evidence_amount("stop") > x_less + 9.9

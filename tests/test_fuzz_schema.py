@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from scenarios.runner import run_episode
@@ -97,7 +97,7 @@ def test_unknown_keys_and_sections_are_named():
             raise AssertionError("accepted an unknown key")
 
 
-@settings(max_examples=24, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(max_examples=24, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(raw_scenarios(keys_per_section=3))
 def test_drawn_valid_scenarios_run_safely(raw):
     raw.setdefault("record", {}).update(trace=False, plots=False)
@@ -106,11 +106,11 @@ def test_drawn_valid_scenarios_run_safely(raw):
     try:
         s = validate(raw, "fuzz.toml")
     except ScenarioError:
-        return
+        assume(False)                      # only valid draws count towards the 24 examples
     res = run_episode(s)
     rows = res.trace.rows
     assert len(rows) > 0 and np.all(np.isfinite(rows[:, 2:16]))                  # q, dq on MuJoCo states
-    cmd = np.concatenate([rows[:, 22:34]], axis=1)                                  # u_h and u_r: the command
+    cmd = rows[:, 22:34]                                                            # u_h and u_r: the command
     assert np.all(np.isfinite(cmd))
     assert np.all(np.isfinite(res.robot.q_ref))
     model = res.robot.model

@@ -45,7 +45,8 @@ def _rest_force(world, q: np.ndarray, ticks: int = 1500) -> float:
 
 
 def test_the_wrist_weighs_what_the_ledger_says_left_the_cup():
-    world, robot, _ = build(schema.load(schema.default_scenario_path()))
+    # Nobody touches the cup: the wrist weighs only the payload.
+    world, robot, _ = build(schema.load(schema.default_scenario_path()).replace("person", model="passive"))
     world.ft = FTParams(bias_n=0.0, noise_n=0.0, noise_nm=0.0)
     world.ft_bias = np.zeros(6)
     world._ft_noise = np.zeros(6)
