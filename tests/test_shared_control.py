@@ -37,3 +37,18 @@ def test_firmness_is_per_axis():
     assert out[3] == 0.0                                            # a firm tilt-back stops the tilt
     assert np.isclose(out[1], 0.05)                                 # a light sideways push halves that axis
 
+
+
+def test_shifting_a_wrench_and_a_twist_to_another_point_keeps_their_power():
+    """control.admittance.shift_wrench / shift_twist: the power f.v + tau.w of a wrench on a rigid body's
+    twist is the same about any point (independent truth: rigid-body mechanics); and a twist shifted
+    there and back is unchanged. (Mutation caught: either sign of the cross product flipped.)"""
+    from control.admittance import shift_twist, shift_wrench
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        w, v = rng.normal(size=6), rng.normal(size=6)
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        w_b, v_b = shift_wrench(w, a, b), shift_twist(v, a, b)
+        assert np.isclose(w @ v, w_b @ v_b)
+        np.testing.assert_allclose(shift_twist(v_b, b, a), v, atol=1e-12)
