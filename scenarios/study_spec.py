@@ -276,7 +276,7 @@ class StudySpec:
             if spec.type is int and isinstance(value, float):
                 value = int(round(value))
             _section(raw, d.section)[d.key] = value
-            for extra in d.when.get(value, ()):
+            for extra in (d.when.get(value, ()) if d.when else ()):     # a list value (fixed) has no when
                 overrides[extra.dotted] = extra
                 if all(q.dotted != extra.dotted for q in queue):
                     queue.append(extra)

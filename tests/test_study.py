@@ -393,3 +393,11 @@ def test_a_resumed_study_with_a_new_policy_runs_only_the_new_runs(uninterrupted,
     other = _study(tmp_path, TINY.replace('name = "tiny"', 'name = "other"'), "other.toml")
     with pytest.raises(ScenarioError, match="belongs to study 'tiny'"):
         run_study(load_study(other), out, workers=1, resume=True)
+
+
+def test_a_fixed_list_value_is_drawn_as_is():
+    """A list-valued key (fault times) set by a ``fixed`` distribution: was a raw TypeError (the draw looked
+    the list up among the ``when`` tables)."""
+    text = TINY + '\n"faults.ft_nan_at_s" = { dist = "fixed", value = [1.0, 3.3] }\n'     # TINY ends in [vary]
+    spec = parse(tomllib.loads(text), "s.toml")
+    assert spec.person_scenario(0)["faults"]["ft_nan_at_s"] == [1.0, 3.3]
