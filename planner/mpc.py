@@ -75,6 +75,13 @@ class Candidate:
     predicted_final_g: float
 
 
+def expected_left(betas: np.ndarray, weights: np.ndarray, poured_g: np.ndarray | float) -> np.ndarray | float:
+    """E_b[max(beta - x, 0)] (g) for each amount x: what the belief leaves to pour once the bowl holds x."""
+    x = np.asarray(poured_g, float)
+    left = np.maximum(betas - x[..., None], 0.0) @ weights
+    return float(left) if left.ndim == 0 else left
+
+
 def _solver(name: str, nlp: dict, opts_iter: int, kind: str) -> ca.Function:
     if kind == "ipopt":
         opts = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -225,13 +232,12 @@ class PourMPC:
         slows as it nears the believed target (a person can still correct it, the scale lag matters less):
         remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s)."""
         onset = onset_tilt(self.model, cup_g / 1000.0)
-        remaining = float(np.sum(weights * np.maximum(betas - x0_g, 0.0)))
+        remaining = expected_left(betas, weights, x0_g)
         approach = self.p.approach_s if approach_s is None else approach_s
         cap = float(np.clip(remaining / approach, self.p.min_rate_g_s, self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
-        left = np.array([float(np.sum(weights * np.maximum(betas - b, 0.0))) for b in betas])
-        arrive = np.clip(left / approach, self.p.min_rate_g_s, self.p.max_rate_g_s)
+        arrive = np.clip(expected_left(betas, weights, betas) / approach, self.p.min_rate_g_s, self.p.max_rate_g_s)
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:

@@ -30,7 +30,7 @@ from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
 from planner.flow_gain import FlowGainEstimator
-from planner.mpc import MPCParams
+from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
 from planner.primitives import PRIMITIVE_CODES
 
@@ -137,9 +137,9 @@ class RobotStack:
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
-        self.planner = (Planner(pour_model, MPCParams(solver=cfg.solver, push_weight=cfg.push_weight,
-                                                     min_rate_g_s=cfg.min_stream_g_s, stop_share=cfg.expect_stop), cfg.skill_weight)
-                        if cfg.policy != "admittance_only" else None)
+        mpc = MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
+                        stop_share=cfg.expect_stop)
+        self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
         self.pace = PaceBelief() if cfg.learn_pace else None
@@ -224,8 +224,7 @@ class RobotStack:
 
     def _expected_gap_g(self) -> float:
         """E_belief[max(beta - poured, 0)] (g): what is left to pour, as the robot believes it."""
-        betas, weights = self.belief.compressed(32)
-        return float(np.sum(weights * np.maximum(betas - self.observer.poured_g, 0.0)))
+        return expected_left(*self.belief.compressed(32), self.observer.poured_g)
 
     def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One admittance tick: the person's twist (at the lip, at the grip) from their wrench at the lip.
@@ -248,20 +247,19 @@ class RobotStack:
         self._ur = self._ur + np.clip(target - self._ur, -step, step)
         return self._ur
 
-    def new_pour(self, t: float, fill_g: float, q: np.ndarray | None = None) -> None:
+    def new_pour(self, t: float, fill_g: float, q: np.ndarray) -> None:
         """The cup was refilled (upright, at rest, at ``q``): learn the F/T bias again with the new load and
         start the motion state afresh there (what is learnt about the person is kept)."""
-        if q is not None:
-            self.q_ref = np.asarray(q, float).copy()
-            self.admittance.reset()
-            self.qp.reset()
-            self._ur[:] = 0.0
-            self._dq_cmd = np.zeros(7)
-            self._prev_twist = np.zeros(6)
-            self._accel = np.zeros(3)
-            self.plan = hold_plan(t)
-            if self.planner is not None:
-                self.planner.last = None
+        self.q_ref = np.asarray(q, float).copy()
+        self.admittance.reset()
+        self.qp.reset()
+        self._ur[:] = 0.0
+        self._dq_cmd = np.zeros(7)
+        self._prev_twist = np.zeros(6)
+        self._accel = np.zeros(3)
+        self.plan = hold_plan(t)
+        if self.planner is not None:
+            self.planner.last = None
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t

@@ -108,14 +108,8 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
                   scale=ScaleParams(dropout_prob=f["scale_dropout"]),
                   faults=SensorFaults(nan_at_s=tuple(f["ft_nan_at_s"]), spike_at_s=tuple(f["ft_spike_at_s"])))
     r = s["robot"]
-    cfg = RobotConfig(policy=policy or r["policy"], prior_min_g=r["prior_min_g"], prior_max_g=r["prior_max_g"],
-                      particles=r["particles"], belief=r["belief"], observation=r["observation"], lapse=r["lapse"],
-                      push_weight=r["push_weight"], adapt_flow=r["adapt_flow"], resample_move=r["resample_move"],
-                      learn_pace=r["learn_pace"], min_stream_g_s=r["min_stream_g_s"], expect_stop=r["expect_stop"],
-                      onset_evidence=r["onset_evidence"], push_pivot=r["push_pivot"],
-                      mpc_hz=r["mpc_hz"], solver=r["solver"], skill_prior_shake=r["skill_prior_shake"],
-                      skill_prior_tap=r["skill_prior_tap"], skill_weight=r["skill_weight"],
-                      qp_backend=r["qp_backend"], cup_empty_kg=cup.empty_mass_kg,
+    # Every [robot] key is a RobotConfig field of the same name (a new key fails here until it is one).
+    cfg = RobotConfig(**{**r, "policy": policy or r["policy"]}, cup_empty_kg=cup.empty_mass_kg,
                       cup_com_in_cup=(0.0, 0.0, -0.3 * cup.height_m))
     mount = ToolMount(rotation=layout.mount_rotation, lip_in_cup=cup.lip_in_cup())
     robot = RobotStack(cfg, str(urdf), mount, np.array(layout.home_q), robot_pour_model(s, cup), c["fill_g"],

@@ -34,7 +34,7 @@ class PersonParams:
     model: str = "rational"          # rational | noisy | delayed | passive
     target_g: float = 150.0
     delay_s: float = 0.2             # reaction delay on what they see
-    noise: float = 0.0               # probability per decision of a random action (until satisfied), and wrench noise share
+    noise: float = 0.0               # random-action probability per decision (until satisfied); wrench noise share
     change_target_g: float | None = None
     change_at_s: float | None = None
     finish_s: float = 3.0            # wants to finish the remaining gap in about this long
