@@ -25,6 +25,7 @@ from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEsti
 from control.reflex import OverloadReflex
 from control.robot_model import Kinematics, RobotModel, ToolMount, tilt_angle
 from control.shared_control import yield_to_push
+from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
 from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
@@ -128,6 +129,7 @@ class RobotStack:
         self.reflex = OverloadReflex(self.model.tau_max, dt)
         self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
                               QPParams(backend=cfg.qp_backend))
+        self.speed_guard = SpeedGuard(self.qp.v_cmd_max, self.qp.w_cmd_max, self.qp.ddq_max, dt)
         pos = self.qp.joint_limits[1]
         self._q_ref_lo, self._q_ref_hi = pos.lo_q, pos.hi_q     # the position limit's inner line (same arrays)
         self.classifier = PushClassifier(ClassifierParams(), dt)
@@ -316,17 +318,22 @@ class RobotStack:
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         u = ur + uh
         res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
+        dq_cmd = res.dq
+        if not res.fallback:               # the servo's give under a pull must not carry the hand too fast
+            dq_cmd = self.speed_guard.limit(res.dq, kin.jacobian, dq, self._dq_cmd)
+            if dq_cmd is not res.dq:
+                self.qp.reset(dq_cmd)      # the next tick's acceleration box is about what was sent
         if not res.fallback and not pushed:            # free motion: log how well the twist is realised
-            self.tracking.commanded(u, kin.jacobian @ res.dq)
+            self.tracking.commanded(u, kin.jacobian @ dq_cmd)
         band = self.cfg.tracking_band_rad
         # q_ref follows the measured q within a band (a push is yielded to, not fought) but never leaves the
         # position limit's inner line: otherwise a sustained push drags q_ref, and the joint with it, past
         # the limit a band at a time (measured: 25 N down for 6 s took joint 4 0.18 mrad past its URDF limit).
-        self.q_ref = np.clip(np.clip(self.q_ref + res.dq * self.dt, q - band, q + band), self._q_ref_lo,
+        self.q_ref = np.clip(np.clip(self.q_ref + dq_cmd * self.dt, q - band, q + band), self._q_ref_lo,
                              self._q_ref_hi)
-        tau_ff = self.model.feedforward_torque(q, (res.dq - self._dq_cmd) / self.dt)
-        self._dq_cmd = res.dq
-        return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=res.dq, tau_ff=tau_ff, tilt=tilt,
+        tau_ff = self.model.feedforward_torque(q, (dq_cmd - self._dq_cmd) / self.dt)
+        self._dq_cmd = dq_cmd
+        return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=dq_cmd, tau_ff=tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=res.fallback, pushing_action=action,
                         disturbance=self.admittance.disturbance)
 

@@ -85,6 +85,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "safety": {
             "max_ee_speed_mps": round(float(trace.column("ee_speed_mps").max()), 4) if trace.n else 0.0,
             "speed_clamps": qp.speed_clamps,
+            "speed_guard_ticks": robot.speed_guard.stats.scaled_ticks,
             "overload_reflexes": robot.reflex.triggers,
             "braked_s": round(robot.reflex.braked_ticks * robot.dt, 3),
             "peak_torque_share": round(robot.reflex.peak_share, 3),

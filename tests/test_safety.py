@@ -196,3 +196,31 @@ def test_a_sustained_push_drives_joints_into_their_position_limits_and_no_furthe
     assert back[1] <= 0.035 and np.all(back >= 0.0), back
     unlimited = _margins_under_a_sustained_push([0, 0, -25.0, 0, 0, 0], 6.0, widen=1000.0)
     assert unlimited.min() < -0.002, unlimited
+
+
+def _hand_speed_under_a_pull(wrench, seconds: float, guard: bool = True) -> float:
+    """Largest lip speed on the MuJoCo states (the world's own lip velocity) through the robot's tick while
+    a person pulls with ``wrench``; ``guard=False`` is the mutation: the speed guard passes the QP's
+    command through unchanged."""
+    s = load(default_scenario_path()).replace("", duration_s=seconds + 1).replace("robot", policy="admittance_only")
+    world, robot, _ = build(s)
+    world.person = _Puller(wrench)
+    if not guard:
+        robot.speed_guard.limit = lambda dq, *_: dq
+    q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
+    fastest = 0.0
+    for _ in range(int(seconds / world.dt)):
+        rd = world.step(q_ref, dq_ref, tau, brake)
+        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+        q_ref, dq_ref, tau, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+        fastest = max(fastest, float(np.linalg.norm(rd.lip_vel)))
+    return fastest
+
+
+def test_a_hard_pull_never_carries_the_hand_past_the_speed_limit():
+    """A 42 N pull (under the overload reflex's threshold at first) drives the admittance to its speed cap;
+    the servo's compliance adds ~0.05 m/s the QP's command does not contain. On the MuJoCo states the lip
+    stays under 0.25 m/s. Mutation caught: without the speed guard (control/speed_guard.py) the same pull
+    moves the lip at 0.257 m/s."""
+    assert _hand_speed_under_a_pull([0, -42.0, 0, 0, 0, 0], 1.2) <= 0.25
+    assert _hand_speed_under_a_pull([0, -42.0, 0, 0, 0, 0], 1.2, guard=False) > 0.25
