@@ -193,6 +193,41 @@ def cmd_study_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render(args: argparse.Namespace) -> int:
+    from scenarios.gl import choose_offscreen_backend
+
+    try:
+        choose_offscreen_backend()             # before mujoco is imported
+    except RuntimeError as e:
+        return _fail(str(e))
+    from scenarios.render import RenderError, RenderOptions, parse_size, render_run
+    from scenarios.video import VideoError
+
+    run_dir = Path(args.run_dir)
+    out = Path(args.out) if args.out else run_dir / "run.gif"
+    try:
+        w, h = parse_size(args.size)
+        opts = RenderOptions(fps=args.fps, width=w, height=h, camera=args.camera, start_s=args.start,
+                             end_s=args.end, speed=args.speed)
+        n = _render_with_progress(run_dir, out, opts, render_run, quiet=args.quiet)
+    except (RenderError, VideoError) as e:
+        return _fail(str(e))
+    if not args.quiet:
+        print(f"wrote {out} ({n} frames at {opts.fps:g} fps, {opts.width}x{opts.height})")
+    return 0
+
+
+def _render_with_progress(run_dir, out, opts, render_run, quiet: bool) -> int:
+    if quiet or not sys.stderr.isatty():
+        return render_run(run_dir, out, opts)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn(f"[bold]render {out.name}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                  transient=True) as bar:
+        task = bar.add_task("frames", total=None)
+        return render_run(run_dir, out, opts, progress=lambda k, n: bar.update(task, completed=k, total=n))
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pour", description="A simulated Panda that learns a pouring target from "
                                                          "a person's pushes.")
@@ -220,6 +255,18 @@ def parser() -> argparse.ArgumentParser:
     sr = sub.add_parser("study-report", help="(re)write DIR/report.md and its plots from a study's ledger")
     sr.add_argument("dir")
     sr.set_defaults(fn=cmd_study_report)
+    rn = sub.add_parser("render", help="a video (.gif, or .mp4 with phri-pour[video]) of a finished run, "
+                                       "from its trace, offscreen")
+    rn.add_argument("run_dir", help="a run folder written by pour run (scenario.toml, trace.csv)")
+    rn.add_argument("--out", help="output .gif or .mp4 (default RUN_DIR/run.gif)")
+    rn.add_argument("--fps", type=float, default=30.0, help="frames per second of video (default 30)")
+    rn.add_argument("--size", default="640x480", help="WIDTHxHEIGHT, caption strip included (default 640x480)")
+    rn.add_argument("--camera", default="overview", help="overview | side | front, or a camera in the model")
+    rn.add_argument("--start", type=float, default=0.0, help="first second of the run to show")
+    rn.add_argument("--end", type=float, default=None, help="last second of the run to show")
+    rn.add_argument("--speed", type=float, default=1.0, help="playback speed (2: twice as fast)")
+    rn.add_argument("--quiet", action="store_true", help="no progress bar")
+    rn.set_defaults(fn=cmd_render)
     v = sub.add_parser("validate", help="check scenario files without running them")
     v.add_argument("files", nargs="+")
     v.set_defaults(fn=cmd_validate)

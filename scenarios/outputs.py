@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 from scenarios.runner import EpisodeResult
+from scenarios.toml_out import dumps
 
 
 def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = True, plots: bool = True) -> list[str]:
@@ -21,7 +22,8 @@ def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = Tru
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        written = ["summary.json"]
+        (tmp / "scenario.toml").write_text(dumps(result.scenario))     # what ran, to re-run or render it
+        written = ["summary.json", "scenario.toml"]
         if trace:
             result.trace.write_csv(tmp / "trace.csv")
             written.append("trace.csv")

@@ -13,9 +13,14 @@ COLUMNS = (["t", "pour"] + [f"q{i}" for i in range(7)] + [f"dq{i}" for i in rang
            + ["fx", "fy", "fz", "tx", "ty", "tz"] + [f"uh_{a}" for a in AXES] + [f"ur_{a}" for a in AXES]
            + ["scale_g", "bowl_g", "cup_g", "spill_g", "tilt_rad", "primitive", "belief_mean_g", "belief_p05_g",
               "belief_p95_g", "ess", "person_pushing", "person_fx", "person_fy", "person_fz", "person_tx",
-              "person_ty", "person_tz", "ee_speed_mps", "qp_fallback"])
+              "person_ty", "person_tz", "ee_speed_mps", "qp_fallback", "push_class"])
 COL = {c: i for i, c in enumerate(COLUMNS)}
 PRIMITIVE_NAMES = {v: k for k, v in PRIMITIVE_CODES.items()}
+# The robot's reading of a push, on the ticks it became evidence ("none" elsewhere; resume = "more" with no
+# stream flowing).
+PUSH_CLASSES = ("none", "more", "less", "stop", "resume", "shake", "tap")
+PUSH_CODES = {name: i for i, name in enumerate(PUSH_CLASSES)}
+TEXT_COLUMNS = {"primitive": PRIMITIVE_CODES, "push_class": PUSH_CODES}
 
 
 class Trace:
@@ -48,6 +53,7 @@ class Trace:
         row[45:51] = rd.person_wrench
         row[51] = float(np.linalg.norm(rd.lip_vel))
         row[52] = float(info.fallback)
+        row[53] = PUSH_CODES.get(info.pushing_action or "none", 0)
 
     @property
     def rows(self) -> np.ndarray:
@@ -58,7 +64,7 @@ class Trace:
 
     def write_csv(self, path: Path) -> None:
         rows = self.rows
-        prim = COL["primitive"]
+        prim, push = COL["primitive"], COL["push_class"]
         ints = {COL["pour"], COL["person_pushing"], COL["qp_fallback"]}
         with open(path, "w") as fh:
             fh.write(",".join(COLUMNS) + "\n")
@@ -67,8 +73,27 @@ class Trace:
                 for j, v in enumerate(r):
                     if j == prim:
                         cells.append(PRIMITIVE_NAMES[int(v)])
+                    elif j == push:
+                        cells.append(PUSH_CLASSES[int(v)])
                     elif j in ints:
                         cells.append(str(int(v)))
                     else:
                         cells.append(f"{v:.6g}")
                 fh.write(",".join(cells) + "\n")
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """A written trace.csv back as columns (the text columns as their codes). Raises ValueError naming the
+    file and the column if a column this version writes is missing."""
+    path = Path(path)
+    with open(path) as fh:
+        header = fh.readline().strip().split(",")
+        missing = [c for c in ("t", "q0", "bowl_g", "tilt_rad") if c not in header]
+        if missing:
+            raise ValueError(f"{path}: not a trace (no column {missing[0]!r})")
+        text = {header.index(c): codes for c, codes in TEXT_COLUMNS.items() if c in header}
+        conv = {j: (lambda cell, codes=codes: float(codes.get(cell, 0))) for j, codes in text.items()}
+        rows = [[conv[j](c) if j in conv else float(c) for j, c in enumerate(line.rstrip("\n").split(","))]
+                for line in fh if line.strip()]
+    data = np.array(rows, dtype=float).reshape(len(rows), len(header))
+    return {c: data[:, j] for j, c in enumerate(header)}
