@@ -193,6 +193,48 @@ def cmd_study_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    from scenarios.viewer import NoDisplayError, require_display
+
+    path = Path(args.file) if args.file else default_scenario_path()
+    scenario = load(path)
+    if args.target is not None:
+        scenario = scenario.replace("person", target_g=args.target)
+    if args.policy:
+        scenario = scenario.replace("robot", policy=args.policy)
+    try:
+        require_display()
+    except NoDisplayError as e:
+        return _fail(str(e))
+    return _view(scenario, args, _viewer_window)
+
+
+def _viewer_window(model, data):
+    from scenarios.viewer import passive_viewer
+
+    return passive_viewer(model, data)
+
+
+def _view(scenario, args: argparse.Namespace, display_factory) -> int:
+    """The live run behind ``pour view`` (the display is a parameter: tests pass a stand-in)."""
+    from scenarios.outputs import write_run
+    from scenarios.summary import summarise
+    from scenarios.viewer import LiveSession, hidden_target_line, run_live
+
+    out = Path(args.out) if args.out else Path("out") / f"{scenario.name}-view"
+    session = LiveSession(display_factory, person_mode=args.person, realtime=not args.fast)
+    try:
+        result = run_live(scenario, session)
+    except Exception as e:            # a window that will not open: one line
+        return _fail(f"the viewer failed: {type(e).__name__}: {e}".splitlines()[0], EXIT_FAILED)
+    summary = summarise(result)
+    written = write_run(result, summary, out, trace=scenario["record"]["trace"], plots=scenario["record"]["plots"])
+    if not args.quiet:
+        print(hidden_target_line(result))
+        _print_summary(summary, out, written)
+    return 0
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from scenarios.gl import choose_offscreen_backend
 
@@ -255,6 +297,17 @@ def parser() -> argparse.ArgumentParser:
     sr = sub.add_parser("study-report", help="(re)write DIR/report.md and its plots from a study's ledger")
     sr.add_argument("dir")
     sr.set_defaults(fn=cmd_study_report)
+    vw = sub.add_parser("view", help="watch a run live in MuJoCo's viewer; drag the cup with the mouse to push "
+                                     "(needs a display)")
+    vw.add_argument("file", nargs="?", help="scenario TOML (default: the shipped rice_150g.toml)")
+    vw.add_argument("--person", choices=("mouse", "sim", "both"), default="mouse",
+                    help="who pushes: your mouse (default), the simulated person, or both")
+    vw.add_argument("--target", type=float, default=None, help="the hidden target (g) for this session")
+    vw.add_argument("--policy", choices=SCHEMA["robot"]["policy"].choices, help="override [robot] policy")
+    vw.add_argument("--out", help="where the run is written when the window closes (default out/<name>-view)")
+    vw.add_argument("--fast", action="store_true", help="do not pace to the wall clock")
+    vw.add_argument("--quiet", action="store_true", help="no summary print")
+    vw.set_defaults(fn=cmd_view)
     rn = sub.add_parser("render", help="a video (.gif, or .mp4 with phri-pour[video]) of a finished run, "
                                        "from its trace, offscreen")
     rn.add_argument("run_dir", help="a run folder written by pour run (scenario.toml, trace.csv)")

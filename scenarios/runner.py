@@ -125,10 +125,25 @@ def _convergence(times: np.ndarray, mass: np.ndarray, level: float = 0.9) -> flo
     return float(times[0] if len(below) == 0 else times[below[-1] + 1])
 
 
+@dataclass
+class EpisodeHooks:
+    """Calls into a run from outside it (the live viewer): ``on_build`` once the world and robot exist,
+    ``on_tick`` after every tick; ``on_tick`` returning False ends the run there (the window was closed),
+    and the pours so far are the result."""
+
+    on_build: Callable[[World, RobotStack, Person], None] | None = None
+    on_tick: Callable[[World, RobotStack, object, object], bool] | None = None
+
+
 def run_episode(s: Scenario, policy: str | None = None,
-                progress: Callable[[float, float], None] | None = None) -> EpisodeResult:
+                progress: Callable[[float, float], None] | None = None,
+                hooks: EpisodeHooks | None = None) -> EpisodeResult:
     """Run every pour of a scenario; never raises on run-time faults (they are counted)."""
     world, robot, person = build(s, policy)
+    on_tick = hooks.on_tick if hooks is not None else None
+    if hooks is not None and hooks.on_build is not None:
+        hooks.on_build(world, robot, person)
+    stopped = False
     dt = world.dt
     duration = s[""]["duration_s"]
     pours_n = s["session"]["pours"]
@@ -166,6 +181,9 @@ def run_episode(s: Scenario, policy: str | None = None,
             work += abs(float(w @ rd.cup_twist)) * dt
             trace.add(t_global, k, rd, info, robot, touching)
             stalls.tick(t_global, k, world.pour.jammed, robot.plan.name, person.mode)
+            if on_tick is not None and on_tick(world, robot, rd, info) is False:
+                stopped = True
+                break
             if i % 100 == 0:
                 target = person.target_g(t_global - start)
                 mass_t.append(t_global)
@@ -184,6 +202,8 @@ def run_episode(s: Scenario, policy: str | None = None,
                                   poured_g=1000.0 * world.pour.bowl_kg, spill_g=1000.0 * world.pour.spill_kg,
                                   interaction_s=interaction, human_work_j=work,
                                   convergence_s=None if conv is None else conv - start, finished=finished))
+        if stopped:
+            break
     return EpisodeResult(scenario=s, pours=results, trace=trace, belief_times=np.array(b_times),
                          belief_hist=np.array(b_hist), belief_edges=edges, robot=robot, world=world,
                          wall_s=time.perf_counter() - wall0, extra={"stalls": stalls.episodes})
