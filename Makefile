@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out/default
 
-.PHONY: run test bench clean venv
+.PHONY: run test bench clean venv figures
 
 venv: $(STAMP)
 
@@ -26,3 +26,12 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
+
+# The README's figures, regenerated from the commands that make them (docs/).
+figures: $(STAMP)
+	MPLBACKEND=Agg $(VENV)/bin/pour run --out out/default --quiet
+	for f in amount primitives belief wrench; do cp out/default/$$f.png docs/rice_150g_$$f.png; done
+	MPLBACKEND=Agg $(VENV)/bin/pour run scenarios/rice_shaker_person.toml --out out/shaker --quiet
+	cp out/shaker/primitives.png docs/rice_shaker_person_primitives.png
+	MPLBACKEND=Agg $(VENV)/bin/pour flowplot --out docs/flow_vs_tilt.png
+	$(VENV)/bin/pour render out/default --out docs/default_run.gif --size 480x360 --fps 10 --speed 2 --quiet

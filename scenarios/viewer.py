@@ -139,10 +139,18 @@ class LiveSession:
 
 
 def passive_viewer(model: mujoco.MjModel, data: mujoco.MjData):
-    """MuJoCo's own passive viewer window (needs a display)."""
+    """MuJoCo's own passive viewer window (needs a display), looking at the cup and bowl like
+    ``pour render``'s overview camera."""
     import mujoco.viewer
 
-    return mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
+    from scenarios.render import CAMERAS
+
+    handle = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
+    az, el, dist, off = CAMERAS["overview"]
+    with handle.lock():
+        handle.cam.azimuth, handle.cam.elevation, handle.cam.distance = az, el, dist
+        handle.cam.lookat[:] = data.site_xpos[model.site("bowl_rim").id] + np.array(off)
+    return handle
 
 
 def run_live(scenario, session: LiveSession, progress=None) -> EpisodeResult:
