@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim import flow_laws as fl
+from sim.agitation import Agitation
 from sim.materials import Material
 from sim.tilted_cylinder import head_table
 
@@ -63,8 +64,7 @@ class PourState:
     jammed: bool = False
     flight: deque = field(default_factory=deque)   # (land_tick, mass_kg, lands_in_bowl)
     tick: int = 0
-    agitation_mps2: float = 0.0                    # peak-hold envelope of |cup acceleration|
-    _above_tap: bool = False
+    agitation: Agitation | None = None             # shaking / knock detector (sim.agitation), per material
     jams: int = 0
     unjams: int = 0
 
@@ -80,6 +80,8 @@ class PourState:
         self.bowl_kg = 0.0
         self.spill_kg = 0.0
         self.jammed = False
+        if self.agitation is not None:
+            self.agitation.reset()
 
     def land_all(self) -> None:
         while self.flight:
@@ -109,28 +111,29 @@ def flow_rate(material: Material, cup: CupGeometry, cup_kg: float, tilt_rad: flo
 
 
 def step_pour(state: PourState, material: Material, cup: CupGeometry, tilt_rad: float, dt: float,
-              lip_pos: np.ndarray, lip_vel: np.ndarray, pour_dir_xy: np.ndarray, cup_accel: float,
+              lip_pos: np.ndarray, lip_vel: np.ndarray, pour_dir_xy: np.ndarray, cup_accel: np.ndarray,
               bowl_center_xy: np.ndarray, bowl_radius_m: float, bowl_rim_z: float,
               rng: np.random.Generator) -> FlowSample:
-    """Advance the material by one tick: outflow, jamming, flight and landing."""
+    """Advance the material by one tick: outflow, jamming, flight and landing. ``cup_accel`` is the cup's
+    acceleration vector (m/s^2, world): shaking and knocks are told apart from it (sim.agitation)."""
     state.tick += 1
     while state.flight and state.flight[0][0] <= state.tick:
         state._land(state.flight.popleft())
 
-    # Agitation envelope: peak hold with a 0.3 s decay, used for shaking.
-    state.agitation_mps2 = max(cup_accel, state.agitation_mps2 * math.exp(-dt / 0.3))
     rate, head, opening = flow_rate(material, cup, state.cup_kg, tilt_rad)
 
     if material.granular:
+        if state.agitation is None:
+            state.agitation = Agitation(material.shake_threshold_mps2, material.tap_threshold_mps2)
+        shake, knock = state.agitation.update(cup_accel, dt)
         if head <= 0.0:
             state.jammed = False            # the material settles when the cup is brought back
         elif state.jammed:
-            p = float(fl.unjam_probability_shake(state.agitation_mps2, dt, material.shake_threshold_mps2,
+            p = float(fl.unjam_probability_shake(shake, dt, material.shake_threshold_mps2,
                                                  material.shake_rate_per_s))
-            tap_edge = cup_accel > material.tap_threshold_mps2 and not state._above_tap
-            if tap_edge:
+            if knock > 0.0:
                 p = 1.0 - (1.0 - p) * (1.0 - float(fl.unjam_probability_taps(
-                    cup_accel, 1.0, material.tap_threshold_mps2, material.tap_probability)))
+                    knock, 1.0, material.tap_threshold_mps2, material.tap_probability)))
             if rng.random() < p:
                 state.jammed = False
                 state.unjams += 1
@@ -140,7 +143,6 @@ def step_pour(state: PourState, material: Material, cup: CupGeometry, tilt_rad: 
             if rng.random() < 1.0 - math.exp(-hazard * dt):
                 state.jammed = True
                 state.jams += 1
-        state._above_tap = cup_accel > material.tap_threshold_mps2
     if state.jammed:
         rate = 0.0
 

@@ -48,7 +48,12 @@ class Material:
 # flakes ~40 deg (typical published ranges). Beverloo C 0.55-0.65 and k 1.3-3 (Beverloo et al. 1961;
 # Nedderman 1992); flakes get the low C and high k of non-spherical particles. Grain sizes are the
 # typical smallest dimension. Jam hazards and shake/tap thresholds are this project's modelling choices
-# (no source): large or flat grains arch more (beans, flakes), fine sugar hardly ever jams.
+# (no source): large or flat grains arch more (beans, flakes), fine sugar hardly ever jams. What counts
+# as shaking and as a knock is physics, in sim/agitation.py (with its sources): shaking is a sustained
+# oscillation of the cup (its amplitude against ``shake_threshold_mps2``, 1.5-2 m/s^2, i.e. 0.15-0.2 g,
+# below the ~1 g at which vibrated silos unjam within a few cycles, because a cup's arch spans only a few
+# grains), a knock one short pulse (its peak against ``tap_threshold_mps2``, 2.5 x the shake threshold:
+# one pulse must do what many cycles do). A steady push or a slow sway is neither.
 BUILTIN: dict[str, Material] = {
     "water": Material(name="water", kind="liquid", density_kg_m3=1000.0, discharge_coeff=0.6, lip_width_m=0.02),
     "oil": Material(name="oil", kind="liquid", density_kg_m3=920.0, discharge_coeff=0.45, lip_width_m=0.02),

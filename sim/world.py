@@ -146,6 +146,7 @@ class World:
         mujoco.mj_forward(m, d)
         self._prev_center_vel = np.zeros(3)
         self._tilt = cup_tilt(self.cup_rotation())
+        self._last_flow = FlowSample(0.0, -1.0, 0.0, False, (0.0, 0.0))   # the person sees an idle cup
 
     # ------------------------------------------------------------------- step
     def step(self, q_ref: np.ndarray, dq_ref: np.ndarray, tau_ff: np.ndarray | None = None,
@@ -173,7 +174,7 @@ class World:
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._center, self._vel6, 0)
         center_vel = self._vel6[3:].copy()
         cup_twist = np.concatenate([center_vel, self._vel6[:3]])
-        accel = float(np.linalg.norm(center_vel - self._prev_center_vel) / self.dt)
+        accel = (center_vel - self._prev_center_vel) / self.dt
         self._prev_center_vel = center_vel
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._lip, self._vel6, 0)
         lip_vel = self._vel6[3:].copy()

@@ -1,0 +1,40 @@
+"""Skill learning over seeds, not on one: in the shipped shaker scenario (the robot's prior favours tapping,
+taps do not free this rice, the person shakes a stalled stream), on every seed with a second jam after the
+person's first shake the robot shakes first and never taps again.
+
+Ten seeds in two worker processes (~1 min). Seeds with a single jam cannot show a switch; the test asks
+that most seeds have a second one, so it cannot pass by having nothing to judge."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+from pathlib import Path
+
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "rice_shaker_person.toml"
+
+
+def _outcome(seed: int) -> tuple[int, str]:
+    from scenarios.runner import run_episode
+    from scenarios.schema import load
+
+    res = run_episode(load(SCENARIO).replace("", seed=seed))
+    stalls = [e for e in res.extra["stalls"] if e.robot_first_s is None or e.robot_first_s > 0.05]
+    shown = next((i for i, e in enumerate(stalls) if e.person_shake_s is not None), None)
+    if shown is None:
+        return seed, "never shown"
+    later = [e for e in stalls[shown + 1:] if e.robot_first is not None]
+    if not later:
+        return seed, "no second jam"
+    if any(e.robot_first == "tap" for e in later) or not any(e.robot_before_person for e in later):
+        return seed, "not learnt"
+    return seed, "learnt"
+
+
+def test_the_robot_switches_to_shaking_on_every_seed_that_gives_it_the_chance():
+    with cf.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        outcomes = dict(pool.map(_outcome, range(10)))
+    learnt = [s for s, o in outcomes.items() if o == "learnt"]
+    judged = [s for s, o in outcomes.items() if o in ("learnt", "not learnt")]
+    assert len(judged) >= 6, outcomes
+    assert learnt == judged, outcomes
