@@ -93,6 +93,35 @@ def _policy_table(rows: list[dict], title: str) -> list[str]:
     return out
 
 
+SPEED_LIMIT_MPS = 0.25
+
+
+def _safety_table(done: list[Row], policies: list[str], figures: dict[str, Any]) -> list[str]:
+    """Per policy: what the limits and fallbacks did on the MuJoCo states (summary.json's solver/safety)."""
+    lines = ["## Safety (MuJoCo states; fallbacks as counted by the robot)", "",
+             "| policy | runs | with a fallback | fallback ticks | with a joint-limit hit | hand speed max m/s | "
+             f"above {SPEED_LIMIT_MPS} m/s | with an overload reflex | speed-guard ticks |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    figures["safety"] = {}
+    for p in policies:
+        sums = [r.summary for r in done if r.policy == p]
+        if not sums:
+            continue
+        safety = [x.get("safety", {}) for x in sums]
+        fallbacks = [x.get("solver", {}).get("fallbacks", 0) for x in sums]
+        speeds = [sf.get("max_ee_speed_mps", 0.0) for sf in safety]
+        row = {"runs": len(sums), "with_fallback": sum(f > 0 for f in fallbacks), "fallback_ticks": sum(fallbacks),
+               "with_joint_limit_hit": sum(sf.get("joint_limit_hits", 0) > 0 for sf in safety),
+               "max_speed_mps": max(speeds), "above_speed_limit": sum(v > SPEED_LIMIT_MPS for v in speeds),
+               "with_reflex": sum(sf.get("overload_reflexes", 0) > 0 for sf in safety),
+               "guard_ticks": sum(sf.get("speed_guard_ticks", 0) for sf in safety)}
+        figures["safety"][p] = row
+        lines.append(f"| {p} | {row['runs']} | {row['with_fallback']} | {row['fallback_ticks']} | "
+                     f"{row['with_joint_limit_hit']} | {row['max_speed_mps']:.4f} | {row['above_speed_limit']} | "
+                     f"{row['with_reflex']} | {row['guard_ticks']} |")
+    return lines + [""]
+
+
 def build(rows: list[Row], meta: dict[str, str]) -> tuple[str, dict[str, Any]]:
     """report.md text and the figures it holds (for tests and the README)."""
     ours = meta.get("ours", "belief_mpc")
@@ -151,6 +180,7 @@ def build(rows: list[Row], meta: dict[str, str]) -> tuple[str, dict[str, Any]]:
                 lines.append(f"| {v} | {pr.pairs} | {_fmt(pr.median, 1, True)} | {_fmt(pr.p10, 1, True)} | "
                              f"{_fmt(pr.p90, 1, True)} | {100 * pr.worse_share:.0f} % |")
             lines.append("")
+    lines += _safety_table(done, policies, figures)
     lines += ["## Plots", "", f"![interaction time CDF]({CDF_PNG})", "", f"![effort vs target]({SCATTER_PNG})", ""]
     lines += ["## Failed runs", ""]
     lines += [f"- person {r.person}, {r.policy}: {r.error}" for r in failed] or ["none"]

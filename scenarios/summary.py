@@ -93,6 +93,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "ft_samples_rejected": robot.wrench_estimator.rejected,
             "scale_dropouts": robot.observer.dropouts,
         },
+        "skills": {k: round(v, 4) for k, v in robot.skills.posterior().items()},   # at the end of the run
         "belief": {"updates": len(robot.evidence), "actions": dict(Counter(a for _, a, _ in robot.evidence)),
                    "evidence": [{"t": round(t, 3), "action": a, "poured_g": round(x, 2)} for t, a, x in robot.evidence],
                    "disturbances_flagged_ticks": robot.counters.disturbances,

@@ -29,11 +29,17 @@ MUT = {
  "push_read_at_lip": ("scenarios/robot.py",
                       "uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))",
                       "uh_grip = self.admittance.step(wrench_at_lip)"),
+ "hand_speed_guard": ("control/speed_guard.py", "        if s >= 1.0 or not math.isfinite(s):", "        if True:"),
+ "shake_needs_oscillation": ("sim/agitation.py", "            if len(q) >= SHAKE_REVERSALS and self._duty[k] >= SHAKE_DUTY:",
+                             "            if True:"),
+ "knock_any_length": ("sim/agitation.py", "return self._above_peak if lasted <= KNOCK_MAX_S else 0.0",
+                      "return self._above_peak"),
  "yield_projection": ("control/shared_control.py", "    return np.where(oppose, u_plan * (1.0 - firm), u_plan)",
                       "    n2 = float(uh @ uh); along = float(u_plan @ uh)\n    f = min(1.0, max(float(np.linalg.norm(uh[:3])) / 0.05, float(np.linalg.norm(uh[3:])) / 0.1))\n    return u_plan - f * (along / n2) * uh if along < 0 else u_plan"),
 }
 TESTS = ["tests/test_safety.py", "tests/test_wbqp.py", "tests/test_unjam_law.py", "tests/test_mass_ledger.py",
-         "tests/test_flow.py", "tests/test_admittance.py", "tests/test_shared_control.py", "tests/test_push_reading.py"]
+         "tests/test_flow.py", "tests/test_admittance.py", "tests/test_shared_control.py", "tests/test_push_reading.py",
+         "tests/test_speed_guard.py"]
 
 
 def main(names: list[str]) -> int:

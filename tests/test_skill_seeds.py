@@ -24,8 +24,9 @@ def _outcome(seed: int) -> tuple[int, str]:
     if shown is None:
         return seed, "never shown"
     later = [e for e in stalls[shown + 1:] if e.robot_first is not None]
-    if not later:
-        return seed, "no second jam"
+    if not later:      # nothing to show it on; its belief says what it would do on the next jam
+        skills = res.robot.skills.posterior()
+        return seed, "no second jam, " + ("shake" if skills["shake"] > skills["tap"] else "tap") + " believed"
     if any(e.robot_first == "tap" for e in later) or not any(e.robot_before_person for e in later):
         return seed, "not learnt"
     return seed, "learnt"
@@ -38,3 +39,5 @@ def test_the_robot_switches_to_shaking_on_every_seed_that_gives_it_the_chance():
     judged = [s for s, o in outcomes.items() if o in ("learnt", "not learnt")]
     assert len(judged) >= 6, outcomes
     assert learnt == judged, outcomes
+    # Seeds that jam once: after the person's shake the robot's skill belief puts shake above tap.
+    assert all(o.endswith("shake believed") for o in outcomes.values() if o.startswith("no second jam")), outcomes
