@@ -15,7 +15,7 @@ robot or the person meant to do:
   before); without an oscillating axis it is zero, so a steady push or a knock is no shaking however hard.
 - **A knock** (a tap) is one short pulse: a stretch of |acceleration| above the tap threshold that ends
   within ``KNOCK_MAX_S``; it counts once, when it ends, with its peak. A longer stretch is a shove, not a
-  knock.
+  knock, and the peaks of a shake (while an axis oscillates) are the shake, not knocks on top of it.
 
 The numbers are this project's modelling choices within those observations: 0.6 s and 3 reversals make a
 robot's or a hand's 3-8 Hz shake count within its first cycles and a 1-2 Hz sway not; 60 ms is the
@@ -83,6 +83,9 @@ class Agitation:
                 q.popleft()
             if len(q) >= SHAKE_REVERSALS and self._duty[k] >= SHAKE_DUTY:
                 shake = max(shake, float(self._envelope[k]))
+        if shake > 0.0:                 # the peaks of a shake are the shake, not knocks on top of it
+            self._above_since = None
+            return shake, 0.0
         return shake, self._knock(float(np.linalg.norm(a)))
 
     def _knock(self, magnitude: float) -> float:

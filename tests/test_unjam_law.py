@@ -102,3 +102,32 @@ def test_one_knock_above_the_tap_threshold_unjams_with_the_tap_probability():
 def test_a_shove_above_the_tap_threshold_is_no_knock():
     """0.2 s at 1.5 x the tap threshold, once: longer than a knock, and no oscillation."""
     assert _share_unjammed(_pulses(1.5 * RICE.tap_threshold_mps2, 0.2, 10.0), 0.5, 60, seed=6) == 0.0
+
+
+def test_a_strong_shake_is_not_also_a_train_of_knocks():
+    """A 5 Hz sine at 1.2 x the tap threshold: its peaks pass the tap threshold for < 60 ms each; once the
+    shake is recognised they add no knocks (measured with the knocks counted too: 10 a second)."""
+    from sim.agitation import Agitation
+
+    ag = Agitation(RICE.shake_threshold_mps2, RICE.tap_threshold_mps2)
+    amp = 1.2 * RICE.tap_threshold_mps2
+    knocks = 0
+    for i in range(2000):
+        t = i * DT
+        shake, knock = ag.update(np.array([0.0, amp * math.sin(2 * math.pi * 5.0 * t), 0.0]), DT)
+        knocks += knock > 0.0 and t > 0.5
+    assert shake > RICE.shake_threshold_mps2 and knocks == 0
+
+
+def test_a_refill_forgets_the_shaking():
+    """A new pour starts with no shaking remembered: right after a refill, a shake needs its own three
+    reversals again (mutation caught: PourState.refill without the agitation reset)."""
+    state = PourState(initial_kg=0.35, cup_kg=0.35, jammed=True)
+    rng = np.random.default_rng(0)
+    shake = _square_shake(2.0 * RICE.shake_threshold_mps2)
+    for i in range(600):
+        step_pour(state, RICE, CUP, 0.1, DT, np.array([0, -0.045, 0.85]), np.zeros(3), np.array([0, -1.0]),
+                  shake(i * DT), np.array([0, -0.13]), 0.09, 0.55, rng)
+    assert state.agitation.update(shake(0.6), DT)[0] > 0.0          # shaking recognised by then
+    state.refill(0.35)
+    assert state.agitation.update(shake(0.0), DT)[0] == 0.0
