@@ -246,7 +246,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from scenarios.video import VideoError
 
     run_dir = Path(args.run_dir)
-    out = Path(args.out) if args.out else run_dir / "run.gif"
+    out = Path(args.out) if args.out is not None else run_dir / "run.gif"
     try:
         w, h = parse_size(args.size)
         opts = RenderOptions(fps=args.fps, width=w, height=h, camera=args.camera, start_s=args.start,

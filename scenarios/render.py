@@ -19,6 +19,8 @@ from scenarios.trace import PUSH_CLASSES, read_csv
 from planner.primitives import PRIMITIVE_CODES
 
 STRIP_PX = 52                     # caption strip under the 3-D view
+NEEDED_COLUMNS = ("t", "pour", *(f"q{j}" for j in range(7)), "bowl_g", "cup_g", "primitive", "belief_p05_g",
+                  "belief_p95_g", "person_pushing")      # push_class is optional (traces before 0.3.2)
 PRIMITIVE_NAMES = {v: k for k, v in PRIMITIVE_CODES.items()}
 # Free-camera presets: (azimuth deg, elevation deg, distance m, lookat offset from the bowl's rim centre, m).
 CAMERAS = {
@@ -51,6 +53,9 @@ class RenderOptions:
             raise RenderError(f"--size {self.width}x{self.height}: width and height must be even (video codecs)")
         if not (math.isfinite(self.speed) and 0.05 <= self.speed <= 50.0):
             raise RenderError(f"--speed {self.speed:g} is out of range (0.05-50)")
+        for flag, value in (("--start", self.start_s), ("--end", self.end_s)):
+            if value is not None and not math.isfinite(value):
+                raise RenderError(f"{flag} {value} is not a finite number of seconds")
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -74,6 +79,9 @@ class RunReplay:
         from scenarios.schema import ScenarioError, load
 
         run_dir = Path(run_dir)
+        if not run_dir.is_dir():
+            raise RenderError(f"{run_dir}: {'no such run folder' if not run_dir.exists() else 'not a folder'} "
+                              f"(give the folder pour run wrote)")
         for name in ("scenario.toml", "trace.csv"):
             if not (run_dir / name).is_file():
                 raise RenderError(f"{run_dir}: no {name} (pour run writes it; a run without a trace cannot be "
@@ -86,6 +94,10 @@ class RunReplay:
             trace = read_csv(run_dir / "trace.csv")
         except ValueError as e:
             raise RenderError(str(e)) from None
+        missing = [c for c in NEEDED_COLUMNS if c not in trace]
+        if missing:
+            raise RenderError(f"{run_dir / 'trace.csv'}: no column {missing[0]!r} (a trace of pour run >= 0.3.2 "
+                              f"has it)")
         if len(trace["t"]) < 2:
             raise RenderError(f"{run_dir / 'trace.csv'}: fewer than 2 rows")
         return cls(run_dir, scenario, trace)
@@ -148,12 +160,12 @@ class FrameRenderer:
         self.art = PourArt.for_scene(s["material"]["name"], self.layout, rim[:2], density)
         self.replay, self.opts = replay, opts
         self.view_h = opts.height - STRIP_PX
+        self.camera = self._camera(opts.camera, rim)
         try:
             self.renderer = mujoco.Renderer(self.model, height=self.view_h, width=opts.width)
         except Exception as e:           # no usable OpenGL context
             raise RenderError(f"offscreen OpenGL failed ({type(e).__name__}: {e}); set MUJOCO_GL=egl or "
                               f"osmesa (needs libEGL / libOSMesa)") from None
-        self.camera = self._camera(opts.camera, rim)
         self.outflow = replay.outflow_g_s()
         tr = replay.trace
         self._push_rows = np.nonzero(tr["push_class"] > 0)[0] if "push_class" in tr else np.zeros(0, int)
@@ -203,7 +215,7 @@ class FrameRenderer:
         k = np.searchsorted(self._push_rows, i, side="right") - 1
         push = PUSH_CLASSES[int(tr["push_class"][self._push_rows[k]])] if k >= 0 else "-"
         pushing = " (pushed)" if tr["person_pushing"][i] > 0 else ""
-        d.text((6, 3), f"t {tr['t'][i]:5.1f} s  pour {int(tr['pour'][i]) + 1}   poured {tr['bowl_g'][i]:6.1f} g / "
+        d.text((6, 3), f"t {tr['t'][i]:6.2f} s  pour {int(tr['pour'][i]) + 1}   poured {tr['bowl_g'][i]:6.1f} g / "
                        f"target {self.target_g:.0f} g   {prim}   push: {push}{pushing}", fill=(235, 235, 235))
         lo, hi = 0.0, self.scale_g
         x = lambda g: int(6 + (w - 12) * (min(max(g, lo), hi) - lo) / (hi - lo))
@@ -225,23 +237,24 @@ def render_run(run_dir: Path, out: Path, opts: RenderOptions,
                progress: Callable[[int, int], None] | None = None) -> int:
     """Render a finished run into ``out`` (.gif or .mp4); returns the number of frames written. The file
     appears complete or not at all."""
-    from scenarios.video import open_writer
+    from scenarios.video import check_output, open_writer
 
     opts.check()
+    check_output(Path(out), opts.fps)
     replay = RunReplay.load(run_dir)
     times = frame_times(replay, opts)
-    writer = open_writer(Path(out), opts.fps, (opts.width, opts.height))   # checks the format first
+    frames = FrameRenderer(replay, opts)            # checks the camera before any file or folder is made
     try:
-        frames = FrameRenderer(replay, opts)
+        writer = open_writer(Path(out), opts.fps, (opts.width, opts.height))
         try:
             for k, t in enumerate(times):
                 writer.append(frames.frame(float(t)))
                 if progress is not None:
                     progress(k + 1, len(times))
-        finally:
-            frames.close()
-        writer.close()
-    except BaseException:
-        writer.abort()
-        raise
+            writer.close()
+        except BaseException:
+            writer.abort()
+            raise
+    finally:
+        frames.close()
     return len(times)

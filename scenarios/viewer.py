@@ -39,10 +39,34 @@ class NoDisplayError(RuntimeError):
 
 
 def require_display() -> None:
-    """Raise NoDisplayError unless an X11 or Wayland display is there to draw on."""
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    """Raise NoDisplayError unless an X11 or Wayland display is there to draw on. An X display that is set
+    but does not answer is caught here too (GLFW would end the process with a C++ error instead)."""
+    if os.environ.get("WAYLAND_DISPLAY"):
+        return
+    display = os.environ.get("DISPLAY")
+    if not display:
         raise NoDisplayError("pour view needs a display (DISPLAY is not set): on a headless machine use "
                              "`pour render RUN_DIR` for a video, or run under xvfb-run")
+    if not _x_display_answers():
+        raise NoDisplayError(f"pour view cannot open the display DISPLAY={display} (no X server answers there)")
+
+
+def _x_display_answers() -> bool:
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("X11")
+    if name is None:
+        return True                    # cannot check without libX11: let the viewer try
+    xlib = ctypes.CDLL(name)
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    handle = xlib.XOpenDisplay(None)
+    if not handle:
+        return False
+    xlib.XCloseDisplay(handle)
+    return True
 
 
 class MousePush:
@@ -90,6 +114,7 @@ class LiveSession:
     last_push: str = "-"
     wall0: float = field(default_factory=time.perf_counter)
     t0: float = 0.0
+    interrupted: bool = False          # Ctrl-C: end the run like a closed window (it is still written)
 
     def on_build(self, world, robot, person) -> None:
         self.person = MousePush(world.person, self.person_mode)
@@ -107,7 +132,7 @@ class LiveSession:
             self.last_push = info.pushing_action
         if world.tick % SYNC_EVERY_TICKS:
             return True
-        if not self.display.is_running():
+        if self.interrupted or not self.display.is_running():
             return False
         if self.realtime:                                   # sim time never runs ahead of the wall clock
             ahead = (world.t - self.t0) - (time.perf_counter() - self.wall0)
@@ -154,11 +179,19 @@ def passive_viewer(model: mujoco.MjModel, data: mujoco.MjData):
 
 
 def run_live(scenario, session: LiveSession, progress=None) -> EpisodeResult:
-    """Run ``scenario`` with ``session``'s display and person; the display is closed however it ends."""
+    """Run ``scenario`` with ``session``'s display and person; the display is closed however it ends, and
+    Ctrl-C ends the run as closing the window does (what was run is kept)."""
+    import signal
+
+    def interrupt(signum, frame) -> None:
+        session.interrupted = True
+
+    previous = signal.signal(signal.SIGINT, interrupt)
     try:
         return run_episode(scenario, progress=progress,
                            hooks=EpisodeHooks(on_build=session.on_build, on_tick=session.on_tick))
     finally:
+        signal.signal(signal.SIGINT, previous)
         session.close()
 
 

@@ -86,8 +86,45 @@ def test_caption_follows_the_trace(run_dir):
     assert yellow(late) > yellow(early)
 
 
+def test_gif_delays_keep_the_clock_and_speed_shortens_the_clip(run_dir, tmp_path):
+    """GIF delays are hundredths: at 30 fps they alternate so their sum is the clip's length (1 s of run
+    at speed 1); --speed 2 plays 2 s of run in 1 s of video, 30 frames."""
+    from PIL import Image, ImageSequence
+
+    out = tmp_path / "fast.gif"
+    assert main(["render", str(run_dir), "--out", str(out), "--start", "3", "--end", "5", "--speed", "2",
+                 "--size", "160x120", "--quiet"]) == 0
+    with Image.open(out) as im:
+        delays = [f.info["duration"] for f in ImageSequence.Iterator(im)]
+    assert abs(len(delays) - 30) <= 1 and abs(sum(delays) - 1000) <= 10, (len(delays), sum(delays))
+    assert set(delays) <= {30, 40}
+
+
+def test_the_material_is_drawn_from_the_state():
+    """scene_art: the bowl's contents, the cup's and the stream are added as geoms; no stream when nothing
+    flows, no contents when the bowl is empty."""
+    import mujoco
+
+    from scenarios.scene_art import PourArt, add_pour_geoms
+    from sim.scene import SceneLayout
+
+    scn = mujoco.MjvScene(mujoco.MjModel.from_xml_string("<mujoco/>"), maxgeom=10)
+    art = PourArt.for_scene("rice", SceneLayout(), (0.5, 0.0))
+    lip, centre = np.array([0.5, 0.0, 0.8]), np.array([0.5, 0.05, 0.85])
+    assert add_pour_geoms(scn, art, lip, centre, np.eye(3), 100.0, 300.0, 20.0) == 3
+    stream = scn.geoms[2]
+    assert stream.type == mujoco.mjtGeom.mjGEOM_CAPSULE and stream.pos[2] < lip[2]
+    scn.ngeom = 0
+    assert add_pour_geoms(scn, art, lip, centre, np.eye(3), 0.0, 300.0, 0.0) == 1       # the cup's only
+    assert art.bowl_level_z(200.0) - art.bowl_level_z(100.0) == pytest.approx(
+        0.1 / art.density_kg_m3 / (np.pi * (0.95 * art.bowl_radius_m) ** 2))
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--size", "320x241"], "even"),
+    (["--start", "nan"], "finite"),
+    (["--fps", "60"], "at most 50 fps"),
+    (["--out", ""], "not a file name"),
     (["--size", "big"], "WIDTHxHEIGHT"),
     (["--fps", "0"], "--fps"),
     (["--out", "clip.avi"], "unknown video format"),
@@ -101,6 +138,33 @@ def test_bad_render_options_one_line_exit_2_nothing_written(run_dir, tmp_path, c
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_drawing(run_dir, tmp_path, capsys):
+    (tmp_path / "adir.gif").mkdir()
+    (tmp_path / "afile").write_text("")
+    for out, needle in ((tmp_path / "adir.gif", "is a directory"), (tmp_path / "afile" / "x.gif", "is a file")):
+        assert main(["render", str(run_dir), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir.gif", "afile"]
+
+
+def test_a_missing_run_folder_and_a_trace_missing_a_column(run_dir, tmp_path, capsys):
+    import shutil
+
+    assert main(["render", str(tmp_path / "nowhere"), "--quiet"]) == 2
+    assert "no such run folder" in capsys.readouterr().err
+    broken = tmp_path / "broken"
+    shutil.copytree(run_dir, broken)
+    lines = (broken / "trace.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    j = header.index("cup_g")
+    (broken / "trace.csv").write_text("\n".join(",".join(c for k, c in enumerate(line.split(",")) if k != j)
+                                                 for line in lines) + "\n")
+    assert main(["render", str(broken), "--out", str(tmp_path / "b.gif"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no column 'cup_g'" in err and len(err.splitlines()) == 1, err
 
 
 def test_a_run_without_a_trace_is_refused(tmp_path, capsys):

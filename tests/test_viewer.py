@@ -96,12 +96,45 @@ def test_a_mouse_drag_is_a_push_the_robot_yields_to_and_learns_from(scenario, tm
     band_before = tr["belief_p95_g"][before][-1] - tr["belief_p05_g"][before][-1]
     band_after = tr["belief_p95_g"][-1] - tr["belief_p05_g"][-1]
     assert band_after < 0.5 * band_before, (band_before, band_after)
+    # What the user is shown: the read push and the mouse's force while dragging, the material drawn.
+    last_left, last_right = d.texts[-1][2], d.texts[-1][3]
+    assert "last push" in last_left and last_right.splitlines()[3].startswith("stop")
+    forces = [float(t[3].splitlines()[4].split()[0]) for t in d.texts]
+    assert max(forces) > 5.0 and forces[-1] == 0.0
+    assert d.user_scn.ngeom >= 2                       # bowl contents, cup contents (the stream when it runs)
 
 
 def test_closing_the_window_ends_the_run_and_writes_it(scenario, tmp_path):
     assert _view(scenario, _args(tmp_path), lambda m, d: ScriptedDisplay(m, d, close_at_s=2.0)) == 0
     tr = read_csv(tmp_path / "view" / "trace.csv")
     assert 1.9 < tr["t"][-1] < 2.1
+
+
+def test_the_live_run_is_paced_to_the_wall_clock(scenario, tmp_path):
+    """Without --fast, 1.5 s of simulation take at least 1.5 s of wall time (the sim never runs ahead)."""
+    import time
+
+    args = argparse.Namespace(out=str(tmp_path / "paced"), person="sim", fast=False, quiet=True)
+    t0 = time.perf_counter()
+    assert _view(scenario, args, lambda m, d: ScriptedDisplay(m, d, close_at_s=1.5)) == 0
+    assert time.perf_counter() - t0 >= 1.5
+
+
+def test_ctrl_c_ends_the_run_and_keeps_it(scenario, tmp_path):
+    """SIGINT during a live run ends it like closing the window: the run so far is written."""
+    import os
+    import signal
+
+    class Interrupting(ScriptedDisplay):
+        def sync(self) -> None:
+            super().sync()
+            if self.syncs == 60:                   # ~1 s in
+                os.kill(os.getpid(), signal.SIGINT)
+
+    assert _view(scenario, _args(tmp_path), lambda m, d: Interrupting(m, d)) == 0
+    tr = read_csv(tmp_path / "view" / "trace.csv")
+    assert 0.9 < tr["t"][-1] < 1.1
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_the_mouse_reads_zero_unless_the_cup_is_dragged():
@@ -148,3 +181,11 @@ def test_view_without_a_display_is_one_line_exit_2(monkeypatch, capsys):
     assert main(["view"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "display" in err, err
+    import ctypes.util
+
+    if ctypes.util.find_library("X11") is None:    # pragma: no cover - the check needs libX11
+        pytest.skip("no libX11 here to check a display with")
+    monkeypatch.setenv("DISPLAY", ":93")           # set, but no X server there
+    assert main(["view"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "DISPLAY=:93" in err, err
