@@ -131,3 +131,21 @@ def test_a_refill_forgets_the_shaking():
     assert state.agitation.update(shake(0.6), DT)[0] > 0.0          # shaking recognised by then
     state.refill(0.35)
     assert state.agitation.update(shake(0.0), DT)[0] == 0.0
+
+
+def test_a_sine_shake_unjams_at_the_rate_of_its_peak_held_amplitude():
+    """A 5 Hz sine at 1.5 x the threshold for 1 s. The law's amplitude is the peak-held |a| (0.3 s decay),
+    integrated here from the sine itself from the third reversal on (at (3 pi + asin(1/3)) / omega: the
+    reversal level is half the threshold, a third of the amplitude): P = 0.50. Mutation caught: the
+    instantaneous |a| instead of the envelope gives 0.31."""
+    amp, omega, seconds = 1.5 * RICE.shake_threshold_mps2, 2 * math.pi * 5.0, 1.0
+    onset = (3 * math.pi + math.asin(1.0 / 3.0)) / omega
+    env, hazard = 0.0, 0.0
+    for i in range(int(round(seconds / DT))):
+        t = i * DT
+        env = max(abs(amp * math.sin(omega * t)), env * math.exp(-DT / 0.3))
+        if t >= onset:
+            hazard += RICE.shake_rate_per_s * max(env / RICE.shake_threshold_mps2 - 1.0, 0.0) * DT
+    expected = 1.0 - math.exp(-hazard)
+    measured = _share_unjammed(lambda t: np.array([0.0, amp * math.sin(omega * t), 0.0]), seconds, 400, seed=8)
+    assert abs(measured - expected) < 0.1, (measured, expected)     # 400 trials: 4 sigma = 0.1
