@@ -35,3 +35,4 @@ figures: $(STAMP)
 	cp out/shaker/primitives.png docs/rice_shaker_person_primitives.png
 	MPLBACKEND=Agg $(VENV)/bin/pour flowplot --out docs/flow_vs_tilt.png
 	$(VENV)/bin/pour render out/default --out docs/default_run.gif --size 480x360 --fps 10 --speed 2 --quiet
+	$(PY) -m scenarios.shipped_table > docs/shipped_runs.md
