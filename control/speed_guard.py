@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from control.vec3 import norm
+
 GRID = np.linspace(0.0, 1.0, 401)      # candidate scales: 0.25 % steps, only on ticks that need slowing
 
 
@@ -35,15 +37,6 @@ def scale_interval(c: np.ndarray, d: np.ndarray, limit: float) -> tuple[float, f
     root = math.sqrt(disc)
     lo, hi = max(0.0, (-cd - root) / cc), min(1.0, (-cd + root) / cc)
     return (lo, hi) if lo <= hi else None
-
-
-def largest_scale(c: np.ndarray, d: np.ndarray, limit: float) -> float:
-    """Largest s in [0, 1] with |s c + d| <= limit; where none exists, the s in [0, 1] that minimises it."""
-    iv = scale_interval(c, d, limit)
-    if iv is not None:
-        return iv[1]
-    cc = float(c @ c)
-    return 1.0 if cc <= 1e-18 else min(1.0, max(0.0, -float(c @ d) / cc))
 
 
 @dataclass
@@ -83,11 +76,12 @@ class SpeedGuard:
         """The command to send: ``dq`` itself, or ``s dq`` when the measured extra velocity would carry the
         hand past a speed limit."""
         extra = jacobian @ (dq_measured - dq_last)
-        if not np.all(np.isfinite(extra)):
-            return dq
         c = jacobian @ dq
-        if self.excess(np.ones(1), c, extra)[0] <= 0.0:
+        ahead = c + extra                            # the hand's twist next tick if nothing is slowed
+        if not math.isfinite(ahead.sum()):           # a non-finite measurement (or command): left alone
             return dq
+        if norm(ahead[:3]) <= self.v_max and norm(ahead[3:]) <= self.w_max:
+            return dq                                # the common case: three scalar norms, no arrays
         box_lo, box_hi = self.box_interval(dq, dq_last)
         both = [scale_interval(c[:3], extra[:3], self.v_max), scale_interval(c[3:], extra[3:], self.w_max)]
         if both[0] is not None and both[1] is not None:

@@ -206,13 +206,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         require_display()
     except NoDisplayError as e:
         return _fail(str(e))
-    return _view(scenario, args, _viewer_window)
-
-
-def _viewer_window(model, data):
     from scenarios.viewer import passive_viewer
 
-    return passive_viewer(model, data)
+    return _view(scenario, args, passive_viewer)
 
 
 def _view(scenario, args: argparse.Namespace, display_factory) -> int:

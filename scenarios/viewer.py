@@ -120,6 +120,7 @@ class LiveSession:
         self.person = MousePush(world.person, self.person_mode)
         world.person = self.person
         self.cup = world.model.body("cup").id
+        self.lip_site, self.center_site = world.model.site("cup_lip").id, world.model.site("cup_center").id
         world.model.vis.map.stiffness = MOUSE_STIFFNESS
         self.art = PourArt.for_scene(world.material.name, world.layout, world.bowl_center,
                                      world.material.density_kg_m3)
@@ -146,10 +147,9 @@ class LiveSession:
     def _draw(self, world, robot, rd) -> None:
         scn = self.display.user_scn
         scn.ngeom = 0
-        d, m = world.data, world.model
-        centre = d.site_xpos[m.site("cup_center").id].copy()
-        add_pour_geoms(scn, self.art, d.site_xpos[m.site("cup_lip").id].copy(), centre,
-                       d.site_xmat[m.site("cup_center").id].reshape(3, 3), rd.bowl_g, rd.cup_g,
+        d = world.data
+        add_pour_geoms(scn, self.art, d.site_xpos[self.lip_site].copy(), d.site_xpos[self.center_site].copy(),
+                       d.site_xmat[self.center_site].reshape(3, 3), rd.bowl_g, rd.cup_g,
                        1000.0 * max(rd.flow.rate_kg_s, 0.0))
         s = robot.belief.summary()
         left = "poured\nbelief (5-95 %)\nprimitive\nlast push\nmouse force"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from control.speed_guard import SpeedGuard, largest_scale, scale_interval
+from control.speed_guard import SpeedGuard, scale_interval
 
 V, W = 0.235, 0.94
 S = np.linspace(0.0, 1.0, 200001)
@@ -20,7 +20,7 @@ def _brute_interval(c, d, limit):
     return (float(S[ok].min()), float(S[ok].max())) if ok.any() else None
 
 
-def test_scale_interval_and_largest_scale_match_a_dense_search():
+def test_scale_interval_matches_a_dense_search():
     rng = np.random.default_rng(3)
     for _ in range(300):
         c = rng.normal(size=3) * rng.uniform(0.0, 0.4)
@@ -29,7 +29,6 @@ def test_scale_interval_and_largest_scale_match_a_dense_search():
         assert (iv is None) == (brute is None)
         if iv is not None:
             assert abs(iv[0] - brute[0]) <= 1e-5 and abs(iv[1] - brute[1]) <= 1e-5
-            assert abs(largest_scale(c, d, V) - brute[1]) <= 1e-5
 
 
 def _cases(rng, n, box_step):
