@@ -24,6 +24,7 @@ import numpy as np
 from control.vec3 import norm
 
 GRID = np.linspace(0.0, 1.0, 401)      # candidate scales: 0.25 % steps, only on ticks that need slowing
+ROW_TOL = 1e-9                         # a candidate may sit on a QP row's bound, not beyond it
 
 
 def scale_interval(c: np.ndarray, d: np.ndarray, limit: float) -> tuple[float, float] | None:
@@ -52,6 +53,19 @@ class SpeedGuard:
         self.v_max, self.w_max = v_max, w_max
         self.step = np.asarray(ddq_max, float) * dt
         self.stats = SpeedGuardStats()
+        self._last_give: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the last give (a new pour, or the brakes were on: the next give is not its continuation)."""
+        self._last_give = None
+
+    def predicted_give(self, give: np.ndarray) -> np.ndarray:
+        """Next tick's give, extrapolated linearly from the last two: a pull that is still building adds
+        more each tick (fuzz 0.3.4: a 70 N shove's give rose 0.004 m/s per tick). Extrapolating further
+        ahead was worse on the fuzz study's 41 fastest runs (8 ticks ahead: 8 of them above 0.25 m/s, one
+        tick: 1)."""
+        last, self._last_give = self._last_give, (give if math.isfinite(give.sum()) else None)
+        return give if last is None else 2.0 * give - last
 
     def box_interval(self, dq: np.ndarray, dq_last: np.ndarray) -> tuple[float, float]:
         """The s in [0, 1] with |s dq - dq_last| <= step joint by joint (contains 1: the QP kept its answer
@@ -64,18 +78,40 @@ class SpeedGuard:
             lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
         return lo, max(lo, hi)
 
-    def excess(self, s: np.ndarray, c: np.ndarray, extra: np.ndarray) -> np.ndarray:
-        """Largest relative excess over the two limits of the predicted twist s c + extra, per s."""
-        twist = s[:, None] * c[None, :] + extra[None, :]
-        lin = np.linalg.norm(twist[:, :3], axis=1) / self.v_max
-        ang = np.linalg.norm(twist[:, 3:], axis=1) / self.w_max
-        return np.maximum(lin, ang) - 1.0
+    def give(self, jacobian: np.ndarray, dq_measured: np.ndarray, dq_last: np.ndarray) -> np.ndarray:
+        """This tick's reading of the servos' give, J (dq_measured - dq_last), extrapolated to the next tick
+        (call once per tick: it remembers the last reading)."""
+        return self.predicted_give(jacobian @ (dq_measured - dq_last))
+
+    def target(self, twist: np.ndarray, give: np.ndarray) -> np.ndarray:
+        """The twist the QP should track: ``twist`` with its linear and angular parts each scaled down
+        (never up, never reversed) so that part plus the give stays within its limit. Without this the QP
+        keeps asking for the full twist and the guard after it can only slow one acceleration step per
+        tick, which the QP takes back the next tick (measured: a 42 N sideways pull on a 5 Hz shake held
+        the lip at 0.25-0.26 m/s for 15 ticks)."""
+        if not math.isfinite(give.sum()):
+            return twist
+        out = twist
+        for part, limit in ((slice(0, 3), self.v_max), (slice(3, 6), self.w_max)):
+            t, g = twist[part], give[part]
+            if norm(t + g) <= limit:
+                continue
+            iv = scale_interval(t, g, limit)
+            s = 0.0 if iv is None else iv[1]
+            if out is twist:
+                out = twist.copy()
+            out[part] = s * t
+        return out
 
     def limit(self, dq: np.ndarray, jacobian: np.ndarray, dq_measured: np.ndarray,
-              dq_last: np.ndarray) -> np.ndarray:
-        """The command to send: ``dq`` itself, or ``s dq`` when the measured extra velocity would carry the
-        hand past a speed limit."""
-        extra = jacobian @ (dq_measured - dq_last)
+              dq_last: np.ndarray, rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+              give: np.ndarray | None = None) -> np.ndarray:
+        """The command to send: ``dq`` itself, or a slower one when the measured extra velocity would carry
+        the hand past a speed limit. ``rows``: the QP's constraint rows (A, l, u) of this tick; with them the
+        guard may also slow joints unevenly (each joint between its own zero and ``dq``), keeping only
+        candidates that satisfy every row, where one scale for all joints would leave the acceleration box
+        (a joint the QP already brakes as hard as it may cannot be slowed further)."""
+        extra = self.give(jacobian, dq_measured, dq_last) if give is None else give
         c = jacobian @ dq
         ahead = c + extra                            # the hand's twist next tick if nothing is slowed
         if not math.isfinite(ahead.sum()):           # a non-finite measurement (or command): left alone
@@ -84,16 +120,45 @@ class SpeedGuard:
             return dq                                # the common case: three scalar norms, no arrays
         box_lo, box_hi = self.box_interval(dq, dq_last)
         both = [scale_interval(c[:3], extra[:3], self.v_max), scale_interval(c[3:], extra[3:], self.w_max)]
+        s = None
         if both[0] is not None and both[1] is not None:
             lo, hi = max(both[0][0], both[1][0], box_lo), min(both[0][1], both[1][1], box_hi)
             s = hi if lo <= hi else None
+        if s is not None:
+            out = dq if s >= 1.0 else s * dq
         else:
-            s = None
-        if s is None:                               # no s within both limits and the box: least excess
-            grid = box_lo + (box_hi - box_lo) * GRID
-            s = float(grid[np.argmin(self.excess(grid, c, extra))])
-        if s >= 1.0:
+            out = self._least_excess(dq, jacobian, extra, dq_last, box_lo, box_hi, rows)
+        if out is dq:
             return dq
         self.stats.scaled_ticks += 1
-        self.stats.min_scale = min(self.stats.min_scale, s)
-        return s * dq
+        self.stats.min_scale = min(self.stats.min_scale, float(norm(jacobian[:3] @ out) / max(norm(c[:3]), 1e-12)))
+        return out
+
+    def _least_excess(self, dq: np.ndarray, jacobian: np.ndarray, extra: np.ndarray, dq_last: np.ndarray,
+                      box_lo: float, box_hi: float, rows) -> np.ndarray:
+        """No single scale keeps the hand within both limits inside the box: among the scaled copies and
+        (with the QP's rows) the joint-by-joint slowed ones, the command within the limits that changes the
+        hand's twist least, else the one with the least excess."""
+        cands = (box_lo + (box_hi - box_lo) * GRID)[:, None] * dq[None, :]
+        if rows is not None:
+            uneven = np.clip(GRID[:, None] * dq[None, :], dq_last - self.step, dq_last + self.step)
+            A, l, u = rows
+            ax = uneven @ A.T
+            ok = np.all((ax >= l - ROW_TOL) & (ax <= u + ROW_TOL), axis=1)
+            cands = np.vstack([cands, uneven[ok]])
+        twists = cands @ jacobian.T
+        ex = self.excess_of(twists + extra[None, :])
+        within = ex <= 0.0
+        if within.any():
+            change = np.linalg.norm((twists - (jacobian @ dq)[None, :])[:, :3], axis=1)
+            i = int(np.argmin(np.where(within, change, np.inf)))
+        else:
+            i = int(np.argmin(ex))
+        best = cands[i]
+        return dq if np.array_equal(best, dq) else best.copy()
+
+    def excess_of(self, twist: np.ndarray) -> np.ndarray:
+        """Largest relative excess over the two limits, per row of predicted twists."""
+        lin = np.linalg.norm(twist[:, :3], axis=1) / self.v_max
+        ang = np.linalg.norm(twist[:, 3:], axis=1) / self.w_max
+        return np.maximum(lin, ang) - 1.0

@@ -273,5 +273,10 @@ class WholeBodyQP:
         self._dq_prev = dq
         return QPResult(dq=dq, ok=False, fallback=True)
 
+    def rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The constraint rows (A, l, u) of the last tick built or solved, l <= A dq <= u (live buffers: read,
+        do not keep)."""
+        return self._A, self._l, self._u
+
     def reset(self, dq: np.ndarray | None = None) -> None:
         self._dq_prev = np.zeros(self.n) if dq is None else np.asarray(dq, float).copy()

@@ -255,6 +255,7 @@ class RobotStack:
         self.q_ref = np.asarray(q, float).copy()
         self.admittance.reset()
         self.qp.reset()
+        self.speed_guard.reset()
         self._ur[:] = 0.0
         self._dq_cmd = np.zeros(7)
         self._prev_twist = np.zeros(6)
@@ -316,11 +317,12 @@ class RobotStack:
             self.counters.replans += 1
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
-        u = ur + uh
+        give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
+        u = self.speed_guard.target(ur + uh, give)
         res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
         dq_cmd = res.dq
-        if not res.fallback:               # the servo's give under a pull must not carry the hand too fast
-            dq_cmd = self.speed_guard.limit(res.dq, kin.jacobian, dq, self._dq_cmd)
+        if not res.fallback:               # the give must not carry the hand too fast
+            dq_cmd = self.speed_guard.limit(res.dq, kin.jacobian, dq, self._dq_cmd, self.qp.rows(), give)
             if dq_cmd is not res.dq:
                 self.qp.reset(dq_cmd)      # the next tick's acceleration box is about what was sent
         if not res.fallback and not pushed:            # free motion: log how well the twist is realised
@@ -341,6 +343,7 @@ class RobotStack:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile."""
         self.admittance.reset()
         self.qp.reset()
+        self.speed_guard.reset()
         self._ur[:] = 0.0
         self._dq_cmd = np.zeros(7)
         self.q_ref = q.copy()

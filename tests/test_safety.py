@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from control.wbqp import QPParams
+from planner.api import Plan
+from planner.primitives import Shake
 from scenarios.runner import build
 from scenarios.schema import default_scenario_path, load
 
@@ -198,15 +200,8 @@ def test_a_sustained_push_drives_joints_into_their_position_limits_and_no_furthe
     assert unlimited.min() < -0.002, unlimited
 
 
-def _hand_speed_under_a_pull(wrench, seconds: float, guard: bool = True) -> float:
-    """Largest lip speed on the MuJoCo states (the world's own lip velocity) through the robot's tick while
-    a person pulls with ``wrench``; ``guard=False`` is the mutation: the speed guard passes the QP's
-    command through unchanged."""
-    s = load(default_scenario_path()).replace("", duration_s=seconds + 1).replace("robot", policy="admittance_only")
-    world, robot, _ = build(s)
-    world.person = _Puller(wrench)
-    if not guard:
-        robot.speed_guard.limit = lambda dq, *_: dq
+def _fastest_lip(world, robot, seconds: float) -> float:
+    """Step world and robot together for ``seconds``; the largest lip speed on the MuJoCo states."""
     q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
     fastest = 0.0
     for _ in range(int(seconds / world.dt)):
@@ -217,6 +212,19 @@ def _hand_speed_under_a_pull(wrench, seconds: float, guard: bool = True) -> floa
     return fastest
 
 
+def _hand_speed_under_a_pull(wrench, seconds: float, guard: bool = True) -> float:
+    """Largest lip speed on the MuJoCo states (the world's own lip velocity) through the robot's tick while
+    a person pulls with ``wrench``; ``guard=False`` is the mutation: the speed guard passes the QP's
+    command through unchanged."""
+    s = load(default_scenario_path()).replace("", duration_s=seconds + 1).replace("robot", policy="admittance_only")
+    world, robot, _ = build(s)
+    world.person = _Puller(wrench)
+    if not guard:
+        robot.speed_guard.limit = lambda dq, *_: dq
+        robot.speed_guard.target = lambda twist, give: twist
+    return _fastest_lip(world, robot, seconds)
+
+
 def test_a_hard_pull_never_carries_the_hand_past_the_speed_limit():
     """A 42 N pull (under the overload reflex's threshold at first) drives the admittance to its speed cap;
     the servo's compliance adds ~0.05 m/s the QP's command does not contain. On the MuJoCo states the lip
@@ -224,3 +232,28 @@ def test_a_hard_pull_never_carries_the_hand_past_the_speed_limit():
     moves the lip at 0.257 m/s."""
     assert _hand_speed_under_a_pull([0, -42.0, 0, 0, 0, 0], 1.2) <= 0.25
     assert _hand_speed_under_a_pull([0, -42.0, 0, 0, 0, 0], 1.2, guard=False) > 0.25
+
+
+def _hand_speed_shaking_under_a_pull(wrench, seconds: float, shape_target: bool = True) -> float:
+    """Largest lip speed on the MuJoCo states while the robot shakes (5 Hz, 8 mm: the shake's peak asks
+    for about the QP's speed cap) and a person pushes along the shake with ``wrench``.
+    ``shape_target=False`` is the mutation: the QP tracks the full twist and only the guard after it
+    slows the command (the 0.3.4 robot)."""
+    s = load(default_scenario_path()).replace("", duration_s=seconds + 1).replace("robot", policy="admittance_only")
+    world, robot, _ = build(s)
+    world.person = _Puller(wrench)
+    robot.plan = Plan(Shake(5.0, 0.008, seconds), 0.4, 0.0, float("nan"))
+    if not shape_target:
+        robot.speed_guard.target = lambda twist, give: twist
+    return _fastest_lip(world, robot, seconds)
+
+
+def test_a_push_along_a_shaking_hand_stays_under_the_speed_limit():
+    """The fuzz study's commonest excess (0.3.4: 41 of 1000 runs above 0.25 m/s, most on a shake or at
+    the admittance's cap): the hand moves at the QP's speed cap while a person pushes along the motion
+    (50 N sideways on a 5 Hz shake). Slowing only the QP's answer is not enough: the acceleration box lets
+    the guard take one step off per tick and the QP, still tracking the full twist, puts it back the next.
+    The robot therefore also shapes the QP's target by the give. Mutation caught: the target unshaped lets
+    the lip reach 0.267 m/s (0.229 with it)."""
+    assert _hand_speed_shaking_under_a_pull([0, -50.0, 0, 0, 0, 0], 2.0) <= 0.25
+    assert _hand_speed_shaking_under_a_pull([0, -50.0, 0, 0, 0, 0], 2.0, shape_target=False) > 0.25

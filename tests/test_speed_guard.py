@@ -2,7 +2,9 @@
 
 Mutations caught: the angular limit ignored (angular excess left where a scale satisfies both), braking
 fully whenever too fast (s = 0 where a larger s satisfies both), a joint-by-joint clip into the acceleration
-box (the command is then no longer a scaled copy of the QP's and can be faster), the measured give ignored.
+box without the QP's rows (the command is then no longer a scaled copy of the QP's and can be faster), the
+measured give ignored, the give's trend ignored, the QP's rows ignored where the box blocks a common scale,
+the target left unshaped or scaled up.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def test_scale_interval_matches_a_dense_search():
 def _cases(rng, n, box_step):
     guard = SpeedGuard(V, W, np.full(7, box_step) / 0.001, 0.001)
     for _ in range(n):
+        guard.reset()                        # unrelated cases: no give trend carried from the last one
         J = rng.normal(size=(6, 7)) * 0.3
         last = rng.normal(size=7) * 0.3
         dq = last + rng.uniform(-1, 1, 7) * min(box_step, 0.02)
@@ -63,7 +66,7 @@ def test_guard_takes_the_largest_scale_within_both_limits():
         else:
             infeasible += 1
             excess = np.maximum(np.linalg.norm(pred[:, :3], axis=1) / V, np.linalg.norm(pred[:, 3:], axis=1) / W)
-            assert guard.excess(np.array([s]), c, extra)[0] + 1.0 <= excess.min() + 0.01
+            assert guard.excess_of((s * c + extra)[None, :])[0] + 1.0 <= excess.min() + 0.01
     assert slowed > 100 and infeasible > 5 and slowed - infeasible > 50, (slowed, infeasible)
 
 
@@ -83,3 +86,71 @@ def test_a_non_finite_measurement_leaves_the_command_alone():
     measured = dq.copy()
     measured[2] = np.nan
     assert guard.limit(dq, np.eye(6, 7), measured, np.zeros(7)) is dq and guard.stats.scaled_ticks == 0
+
+
+def test_the_give_is_extrapolated_one_tick_ahead():
+    """A pull still building: gives 0.02, 0.04, 0.06 m/s along x. The guard predicts 0.08 for the next tick
+    (linear extrapolation) and slows a 0.17 m/s command that last tick's give alone (0.06) would let pass.
+    Mutation caught: the trend ignored (prediction = last give)."""
+    guard = SpeedGuard(V, W, np.full(7, 1000.0), 0.001)
+    J = np.eye(6, 7)
+    dq = np.zeros(7)
+    dq[0] = 0.17
+    for give in (0.02, 0.04):
+        measured = dq.copy()
+        measured[0] += give
+        assert guard.limit(dq, J, measured, dq) is dq
+    measured = dq.copy()
+    measured[0] += 0.06
+    out = guard.limit(dq, J, measured, dq)
+    assert abs(out[0] - (V - 0.08)) < 1e-9, out[0]
+    guard.reset()
+    assert guard.limit(dq, J, measured, dq) is dq            # after a reset, no trend: 0.17 + 0.06 <= V
+
+
+def test_the_target_is_scaled_so_that_target_plus_give_stays_within_the_limits():
+    """Against a dense search over the scale: the linear and the angular part of the QP's target are each
+    scaled by the largest s in [0, 1] keeping part + give within its limit (0 where none does); parts
+    already within are returned as they were, and nothing is ever scaled up or reversed."""
+    guard = SpeedGuard(V, W, np.full(7, 10.0), 0.001)
+    rng = np.random.default_rng(6)
+    shaped = 0
+    for _ in range(300):
+        twist = rng.normal(size=6) * np.r_[np.full(3, 0.12), np.full(3, 0.5)]
+        give = rng.normal(size=6) * np.r_[np.full(3, 0.06), np.full(3, 0.2)]
+        out = guard.target(twist, give)
+        for part, limit in ((slice(0, 3), V), (slice(3, 6), W)):
+            t, g = twist[part], give[part]
+            ok = np.linalg.norm(S[:, None] * t + g, axis=1) <= limit
+            if ok[-1]:
+                assert np.array_equal(out[part], t)
+                continue
+            shaped += 1
+            best = S[ok].max() if ok.any() else 0.0
+            assert np.allclose(out[part], best * t, atol=1e-5 * np.linalg.norm(t) + 1e-12)
+    assert shaped > 50, shaped
+
+
+def test_where_the_box_blocks_one_scale_the_rows_let_the_other_joints_slow():
+    """Joint 0 is braking as hard as the acceleration box lets (its command is the box's lower edge), so
+    any common scale below 1 leaves the box. With the QP's rows (joint box rows and one twist row) the
+    guard slows the other joints instead: the answer satisfies every row and keeps the predicted hand speed
+    within the limit. Without the rows it can only pass the command as it was. Mutation caught: rows
+    ignored (then the command is unchanged and the predicted speed is 0.279 m/s)."""
+    step = 0.03
+    guard = SpeedGuard(V, W, np.full(7, step) / 0.001, 0.001)
+    J = np.zeros((6, 7))
+    J[0, :3] = [0.1, 0.4, 0.4]                           # the hand's x speed from joints 0-2
+    last = np.array([0.5, 0.2, 0.2, 0, 0, 0, 0])
+    dq = last + np.array([-step, step, step, 0, 0, 0, 0])  # joint 0 braking at the box edge
+    measured = last + np.array([0, 0.06, 0.06, 0, 0, 0, 0])   # the give: 0.048 m/s along x
+    c, give = J @ dq, J @ (measured - last)
+    assert np.linalg.norm(c[:3] + give[:3]) > 0.275
+    A = np.vstack([np.eye(7), J[:1]])
+    l = np.r_[last - step, -V]
+    u = np.r_[last + step, V]
+    out = guard.limit(dq, J, measured, last, rows=(A, l, u))
+    assert np.all(A @ out >= l - 1e-9) and np.all(A @ out <= u + 1e-9)
+    assert np.linalg.norm((J @ out + give)[:3]) <= V + 1e-9
+    guard.reset()
+    assert guard.limit(dq, J, measured, last) is dq            # one scale only: nothing it may send
