@@ -8,6 +8,7 @@ written to a temporary folder first and moved in when complete).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -26,6 +27,7 @@ def _fail(msg: str, code: int = EXIT_USAGE) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from scenarios.outputs import write_run
+    from scenarios.robot_io import Recording
     from scenarios.runner import run_episode
     from scenarios.summary import summarise
 
@@ -36,10 +38,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     for w in scenario.warnings:
         print(f"pour: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("out") / scenario.name
-    result = _run_with_progress(scenario, run_episode, quiet=args.quiet)
+    recording = Recording() if scenario["record"]["sensors"] or args.sensors else None
+    result = _run_with_progress(scenario, functools.partial(run_episode, recording=recording), quiet=args.quiet)
     summary = summarise(result)
     written = write_run(result, summary, out, trace=scenario["record"]["trace"] and not args.no_trace,
-                        plots=scenario["record"]["plots"] and not args.no_plots)
+                        plots=scenario["record"]["plots"] and not args.no_plots, recording=recording)
     if not args.quiet:
         _print_summary(summary, out, written)
     if summary["fallback_share"] > MAX_FALLBACK_SHARE:
@@ -231,6 +234,34 @@ def _view(scenario, args: argparse.Namespace, display_factory) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Feed a run's recorded sensor stream through a freshly built robot stack; exit 1 unless every
+    command it sends equals the recorded one bit for bit."""
+    from scenarios.robot_io import Recording, replay
+    from scenarios.runner import build
+
+    run_dir = Path(args.run_dir)
+    for name in ("scenario.toml", "sensors.npz"):
+        if not (run_dir / name).is_file():
+            hint = " (run it with `pour run --sensors` or [record] sensors = true)" if name == "sensors.npz" else ""
+            return _fail(f"{run_dir / name}: not found{hint}")
+    scenario = load(run_dir / "scenario.toml")
+    try:
+        recording = Recording.load(run_dir / "sensors.npz")
+    except (OSError, KeyError, ValueError) as e:
+        return _fail(f"{run_dir / 'sensors.npz'}: not a sensor recording ({e})")
+    _, robot, _ = build(scenario)
+    io = replay(robot, recording)
+    if io.mismatches:
+        k = io.first_mismatch
+        print(f"{run_dir}: {io.mismatches} of {recording.ticks} commands differ from the recorded ones, the first "
+              f"at tick {k} (t = {recording.t[k]:.3f} s)", file=sys.stderr)
+        return EXIT_FAILED
+    if not args.quiet:
+        print(f"{run_dir}: {recording.ticks} ticks replayed, every command identical to the recorded one bit for bit")
+    return 0
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from scenarios.gl import choose_offscreen_backend
 
@@ -276,8 +307,15 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--policy", choices=SCHEMA["robot"]["policy"].choices, help="override [robot] policy")
     r.add_argument("--no-trace", action="store_true", help="skip trace.csv")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--sensors", action="store_true", help="also write sensors.npz (the robot's sensor stream "
+                                                           "and commands) for `pour replay`")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary print")
     r.set_defaults(fn=cmd_run)
+    rp = sub.add_parser("replay", help="feed a run's recorded sensors (sensors.npz) through a fresh robot stack "
+                                       "and check its commands are the recorded ones, bit for bit")
+    rp.add_argument("run_dir", help="a `pour run --sensors` output folder")
+    rp.add_argument("--quiet", action="store_true", help="print nothing when the replay matches")
+    rp.set_defaults(fn=cmd_replay)
     st = sub.add_parser("study", help="run a population study (people x policies) into a resumable ledger")
     st.add_argument("file", help="study TOML (see studies/)")
     st.add_argument("--out", required=True, help="study folder: ledger.sqlite, report.md, plots")

@@ -12,12 +12,15 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from scenarios.robot_io import Recording
 from scenarios.runner import EpisodeResult
 from scenarios.toml_out import dumps
 
 
-def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = True, plots: bool = True) -> list[str]:
-    """Write the run into ``out``; returns the names written."""
+def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = True, plots: bool = True,
+              recording: Recording | None = None) -> list[str]:
+    """Write the run into ``out``; returns the names written. ``recording``: the robot's sensor stream and
+    commands, written as sensors.npz (for ``pour replay``)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -27,6 +30,9 @@ def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = Tru
         if trace:
             result.trace.write_csv(tmp / "trace.csv")
             written.append("trace.csv")
+        if recording is not None:
+            recording.save(tmp / "sensors.npz")
+            written.append("sensors.npz")
         if plots:
             from scenarios.plots import write_plots
 

@@ -73,6 +73,7 @@ class RobotConfig:
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
     mpc_hz: float = 10.0
+    plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
     skill_prior_shake: float = 0.5        # prior pseudo-counts of the un-jamming skills
@@ -152,6 +153,7 @@ class RobotStack:
         self.home_rot = home.cup_rot
         self.plan: Plan = hold_plan(0.0)
         self._next_plan_t = 0.0
+        self._pending: tuple[float, Plan] | None = None      # (takes over at, plan) while the planner works
         self._ur = np.zeros(6)
         self._slew_step = np.array([cfg.slew_lin] * 3 + [cfg.slew_rot] * 3) * dt
         self._prev_twist = np.zeros(6)
@@ -267,6 +269,7 @@ class RobotStack:
         self.wrench_estimator.rebias()
         self.pour_start_t = t
         self._next_plan_t = t
+        self._pending = None
         self._done_since = None
 
     # ------------------------------------------------------------------- tick
@@ -307,14 +310,19 @@ class RobotStack:
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
-        if self.planner is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t:
+        if (self.planner is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t
+                and self._pending is None):           # one planner: a new solve starts when the last is out
             self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
             obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
                               flow_gain=self.observer.flow_gain,
                               approach_s=None if self.pace is None else self.pace.median_s())
-            self.plan = self.planner.plan(self.belief, obs)
+            plan = self.planner.plan(self.belief, obs)
+            self._pending = (t + self.cfg.plan_latency_s, plan)
             self.counters.replans += 1
+        if self._pending is not None and t >= self._pending[0] - 0.5 * self.dt:   # to the nearest tick
+            self.plan = self._pending[1]       # time-stamped at the tick it was computed from (plan.t0)
+            self._pending = None
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull

@@ -17,6 +17,7 @@ import numpy as np
 from control.robot_model import ToolMount, panda_urdf_path
 from planner.pour_model import PourModelParams
 from scenarios.robot import RobotConfig, RobotStack
+from scenarios.robot_io import Recording, RecordingIO, SimIO, command_of
 from scenarios.schema import Scenario
 from scenarios.stalls import StallRecorder
 from scenarios.trace import Trace
@@ -137,8 +138,10 @@ class EpisodeHooks:
 
 def run_episode(s: Scenario, policy: str | None = None,
                 progress: Callable[[float, float], None] | None = None,
-                hooks: EpisodeHooks | None = None) -> EpisodeResult:
-    """Run every pour of a scenario; never raises on run-time faults (they are counted)."""
+                hooks: EpisodeHooks | None = None, recording: Recording | None = None) -> EpisodeResult:
+    """Run every pour of a scenario; never raises on run-time faults (they are counted). The robot sees the
+    world only through the hardware boundary (scenarios.robot_io); ``recording``: filled with the robot's
+    sensor stream and commands, for a replay."""
     world, robot, person = build(s, policy)
     on_tick = hooks.on_tick if hooks is not None else None
     if hooks is not None and hooks.on_build is not None:
@@ -155,7 +158,8 @@ def run_episode(s: Scenario, policy: str | None = None,
     b_times, b_hist = [], []
     results: list[PourResult] = []
     wall0 = time.perf_counter()
-    q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
+    sim_io = SimIO(world)
+    io = sim_io if recording is None else RecordingIO(sim_io, recording)
     t_global = 0.0
     stalls = StallRecorder()
     for k in range(pours_n):
@@ -163,17 +167,20 @@ def run_episode(s: Scenario, policy: str | None = None,
             world.refill(fill)                  # the arm is back at its start pose, at rest
             person.new_pour()
             robot.new_pour(t_global, fill, world.q)
-            q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
+            sim_io.reset(t_global)
+            if recording is not None:
+                recording.pour_starts.append((recording.ticks, t_global, fill, world.q.copy()))
         start = t_global
         interaction = work = 0.0
         mass_t, mass_v = [], []
         finished = False
         ticks = int(round(duration / dt))
         for i in range(ticks):
-            rd = world.step(q_ref, dq_ref, tau_ff, brake)
-            t_global = start + (i + 1) * dt
-            info = robot.tick(t_global, rd.q, rd.dq, rd.ft, rd.scale_g)
-            q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+            frame = io.read()
+            rd = sim_io.truth
+            t_global = frame.t
+            info = robot.tick(t_global, frame.q, frame.dq, frame.ft, frame.scale_g)
+            io.write(command_of(robot, info))
             w = rd.person_wrench
             touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM
             if touching:

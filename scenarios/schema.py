@@ -125,6 +125,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lapse": Key(str, "off", choices=("off", "joint"), doc="joint: a lapse rate eps (random pushes) inferred "
                                                             "with beta, so unexplained pushes widen the belief"),
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
+        "plan_latency_s": Key(_NUM, 0.0, 0.0, 0.5, doc="lockstep planner: a plan computed from the tick at t "
+                                                       "takes over at t + this (a planner beside the tick), "
+                                                       "evaluated at its own clock; 0: the same tick"),
         "resample_move": Key(bool, False, doc="particles: a Metropolis-Hastings move after resampling and on a push "
                                              "no particle explains (follows a late change of mind like the grid)"),
         "adapt_flow": Key(bool, True, doc="learn the real/nominal outflow ratio from the scale (planner/flow_gain.py) "
@@ -157,6 +160,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "record": {
         "trace": Key(bool, True),
         "plots": Key(bool, True),
+        "sensors": Key(bool, False, doc="write sensors.npz: the robot's sensor stream and commands, tick by "
+                                        "tick, for `pour replay`"),
     },
     "faults": {
         "ft_nan_at_s": Key(list, [], doc="times of a NaN F/T sample"),

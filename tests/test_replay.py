@@ -1,0 +1,91 @@
+"""The hardware boundary (scenarios.robot_io): the robot stack is a deterministic function of its sensor
+stream, so a recorded run replays bit for bit through a freshly built stack, and a run repeats exactly.
+
+Independent truth: the commands recorded while the world was in the loop. Mutations caught: a frame of the
+recording changed by 1e-9 rad in one joint (the replay then reports differing commands from that tick on, so the
+comparison can fail); the pour-start events dropped (the second pour's commands differ).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from scenarios.robot_io import Recording, replay
+from scenarios.runner import build, run_episode
+from scenarios.schema import default_scenario_path, load
+
+
+def _short():
+    # Two pours of 1.5 s: the wrench bias is learnt, the planner replans, the belief takes evidence of
+    # the person's first push, and the second pour starts through new_pour.
+    return load(default_scenario_path()).replace("", duration_s=1.5).replace("session", pours=2)
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    rec = Recording()
+    result = run_episode(_short(), recording=rec)
+    return rec, result
+
+
+def test_a_recorded_run_replays_bit_for_bit(recorded):
+    rec, result = recorded
+    assert rec.ticks == result.trace.n == 3000 and len(rec.pour_starts) == 1
+    assert np.abs(np.array(rec.dq_ref)).max() > 1e-3          # the robot moved: not a trivial stream
+    _, robot, _ = build(_short())
+    io = replay(robot, rec)
+    assert io.mismatches == 0, io.first_mismatch
+
+
+def test_a_changed_frame_is_caught(recorded):
+    rec, _ = recorded
+    bad = Recording(**{k: list(getattr(rec, k)) for k in Recording.FRAME + Recording.COMMAND})
+    bad.pour_starts = list(rec.pour_starts)
+    k = 1200
+    bad.q[k] = bad.q[k] + np.array([1e-9, 0, 0, 0, 0, 0, 0])
+    _, robot, _ = build(_short())
+    io = replay(robot, bad)
+    assert io.mismatches > 0 and io.first_mismatch >= k
+
+
+def test_the_pour_starts_matter(recorded):
+    rec, _ = recorded
+    bad = Recording(**{k: list(getattr(rec, k)) for k in Recording.FRAME + Recording.COMMAND})
+    _, robot, _ = build(_short())
+    io = replay(robot, bad)                                   # no new_pour at the second pour
+    assert io.mismatches > 0 and io.first_mismatch >= rec.pour_starts[0][0]
+
+
+def test_a_run_repeats_exactly_and_the_recording_survives_a_file(recorded, tmp_path):
+    rec, _ = recorded
+    again = Recording()
+    run_episode(_short(), recording=again)
+    for key in Recording.FRAME + Recording.COMMAND:
+        assert np.array_equal(np.asarray(getattr(rec, key), float), np.asarray(getattr(again, key), float),
+                              equal_nan=True), key
+    path = tmp_path / "sensors.npz"
+    rec.save(path)
+    loaded = Recording.load(path)
+    _, robot, _ = build(_short())
+    assert replay(robot, loaded).mismatches == 0
+
+
+def test_pour_replay_cli(tmp_path):
+    """`pour run --sensors` then `pour replay`: exit 0 and one line; a folder without sensors.npz: exit 2
+    with one line naming the file."""
+    scenario = tmp_path / "s.toml"
+    from scenarios.toml_out import dumps
+
+    scenario.write_text(dumps(load(default_scenario_path()).replace("", duration_s=1.0)))
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "scenarios.cli"]
+    subprocess.run(cmd + ["run", str(scenario), "--out", str(run), "--sensors", "--quiet", "--no-plots"], check=True)
+    ok = subprocess.run(cmd + ["replay", str(run)], capture_output=True, text=True)
+    assert ok.returncode == 0 and "1000 ticks replayed" in ok.stdout, ok.stderr
+    (run / "sensors.npz").unlink()
+    missing = subprocess.run(cmd + ["replay", str(run)], capture_output=True, text=True)
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "sensors.npz: not found" in missing.stderr
