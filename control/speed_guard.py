@@ -1,17 +1,23 @@
-"""Hand-speed guard: the QP's command, slowed so that the *measured* hand speed stays under the limit.
+"""Hand-speed guard: the QP's target and command, slowed so that the *measured* hand speed stays under the limit.
 
 The QP bounds the commanded twist ``J dq`` (0.235 m/s, 0.94 rad/s), but the joint servos are compliant: a
 person pulling the cup adds a velocity the command does not contain (measured: a 42 N pull at the
-admittance's speed cap moved the lip at 0.256 m/s on a 0.20 m/s command; 16 of 240 fuzz runs and 5-10 % of
-the population's runs passed 0.25 m/s on the MuJoCo states). The guard reads that extra velocity from the
-last tick, ``d = J (dq_measured - dq_commanded_last)``, predicts the next hand twist as ``s J dq + d`` and
-sends ``s dq`` with the largest ``s`` in [0, 1] that keeps both its linear and angular norms within the
-command limits and ``s dq`` inside the joint acceleration box about the last command. One scale for the
-whole command: ``s dq`` stays inside every limit set of the QP that contains zero (joint position and
-velocity, speed polytope, pour-plane band), which a joint-by-joint clip would not. Where no ``s`` keeps
-both norms within limits, the ``s`` with the smallest excess is sent. The guard only slows the robot: it
-never pushes back against the person, so extra velocity beyond the limit by itself is the overload
-reflex's. A non-finite measurement leaves the command as the QP made it.
+admittance's speed cap moved the lip at 0.256 m/s on a 0.20 m/s command; at 0.3.4, 41 of 1000 fuzz runs
+passed 0.25 m/s on the MuJoCo states). The guard reads that give each tick, ``d = J (dq_measured -
+dq_commanded_last)``, extrapolates it one tick ahead, and
+
+1. shapes the QP's target: its linear and angular parts each scaled down so that part + d stays within
+   its limit (else the QP keeps asking for the full twist, and slowing only its answer takes one
+   acceleration step off per tick that the QP puts back the next);
+2. slows the QP's answer: ``s dq`` with the largest ``s`` in [0, 1] that keeps the predicted twist
+   ``s J dq + d`` within both limits and ``s dq`` inside the acceleration box about the last command (one
+   scale stays inside every QP limit set containing zero). Where the box forbids every such scale (a
+   joint the QP already brakes at its limit), joints are slowed unevenly, each between zero and its QP
+   value, and only commands that satisfy every QP row and make neither part of the hand's twist faster
+   nor turn it against the QP's are kept; where nothing is within the limits, the least excess is sent.
+
+It only slows the robot and never pushes back against the person: give beyond the limit by itself is the
+overload reflex's. A non-finite measurement leaves target and command as they were.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from control.vec3 import norm
 
 GRID = np.linspace(0.0, 1.0, 401)      # candidate scales: 0.25 % steps, only on ticks that need slowing
 ROW_TOL = 1e-9                         # a candidate may sit on a QP row's bound, not beyond it
+SAME_WAY_TOL = 1e-3                    # share of a limit an uneven candidate's part may exceed the QP's by
 
 
 def scale_interval(c: np.ndarray, d: np.ndarray, limit: float) -> tuple[float, float] | None:
@@ -43,7 +50,8 @@ def scale_interval(c: np.ndarray, d: np.ndarray, limit: float) -> tuple[float, f
 @dataclass
 class SpeedGuardStats:
     scaled_ticks: int = 0          # ticks the QP's command was slowed
-    min_scale: float = 1.0
+    uneven_ticks: int = 0          # of them, slowed joint by joint (one scale would have left the box)
+    min_scale: float = 1.0         # smallest ratio of a sent to an asked part's speed (linear or angular)
 
 
 class SpeedGuard:
@@ -69,14 +77,16 @@ class SpeedGuard:
 
     def box_interval(self, dq: np.ndarray, dq_last: np.ndarray) -> tuple[float, float]:
         """The s in [0, 1] with |s dq - dq_last| <= step joint by joint (contains 1: the QP kept its answer
-        in the box)."""
+        in the box; where a post-check's rescale left it a rounding outside, (1, 1): never a scale above 1)."""
         lo, hi = 0.0, 1.0
         for x, last, step in zip(dq, dq_last, self.step):
             if abs(x) < 1e-15:
                 continue
             a, b = (last - step) / x, (last + step) / x
             lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
-        return lo, max(lo, hi)
+        if lo > hi:            # dq itself sits a rounding outside the box: no scale is better than none
+            return 1.0, 1.0
+        return lo, hi
 
     def give(self, jacobian: np.ndarray, dq_measured: np.ndarray, dq_last: np.ndarray) -> np.ndarray:
         """This tick's reading of the servos' give, J (dq_measured - dq_last), extrapolated to the next tick
@@ -97,7 +107,9 @@ class SpeedGuard:
             if norm(t + g) <= limit:
                 continue
             iv = scale_interval(t, g, limit)
-            s = 0.0 if iv is None else iv[1]
+            tt = float(t @ t)
+            # No s reaches the limit: the least excess, |s t + g| smallest (a part against the give is kept).
+            s = iv[1] if iv is not None else (min(1.0, max(0.0, -float(t @ g) / tt)) if tt > 1e-18 else 1.0)
             if out is twist:
                 out = twist.copy()
             out[part] = s * t
@@ -131,7 +143,13 @@ class SpeedGuard:
         if out is dq:
             return dq
         self.stats.scaled_ticks += 1
-        self.stats.min_scale = min(self.stats.min_scale, float(norm(jacobian[:3] @ out) / max(norm(c[:3]), 1e-12)))
+        sent = jacobian @ out
+        for part in (slice(0, 3), slice(3, 6)):
+            asked = norm(c[part])
+            if asked > 1e-9:
+                self.stats.min_scale = min(self.stats.min_scale, float(norm(sent[part]) / asked))
+        if s is None and not np.allclose(out, (float(out @ dq) / float(dq @ dq)) * dq, rtol=0.0, atol=1e-12):
+            self.stats.uneven_ticks += 1
         return out
 
     def _least_excess(self, dq: np.ndarray, jacobian: np.ndarray, extra: np.ndarray, dq_last: np.ndarray,
@@ -145,6 +163,7 @@ class SpeedGuard:
             A, l, u = rows
             ax = uneven @ A.T
             ok = np.all((ax >= l - ROW_TOL) & (ax <= u + ROW_TOL), axis=1)
+            ok &= self._slower_same_way(uneven @ jacobian.T, jacobian @ dq)
             cands = np.vstack([cands, uneven[ok]])
         twists = cands @ jacobian.T
         ex = self.excess_of(twists + extra[None, :])
@@ -156,6 +175,20 @@ class SpeedGuard:
             i = int(np.argmin(ex))
         best = cands[i]
         return dq if np.array_equal(best, dq) else best.copy()
+
+    def _slower_same_way(self, twists: np.ndarray, asked: np.ndarray) -> np.ndarray:
+        """Per candidate twist: neither part faster than the QP's, nor turned against it (a part the QP
+        barely moves may change within SAME_WAY_TOL of its limit): the guard slows the hand, it never
+        pushes back against the person."""
+        ok = np.ones(len(twists), bool)
+        for part, limit in ((slice(0, 3), self.v_max), (slice(3, 6), self.w_max)):
+            tol = SAME_WAY_TOL * limit
+            a = asked[part]
+            speed = np.linalg.norm(twists[:, part], axis=1)
+            ok &= speed <= norm(a) + tol
+            if norm(a) > tol:
+                ok &= twists[:, part] @ a >= 0.0
+        return ok
 
     def excess_of(self, twist: np.ndarray) -> np.ndarray:
         """Largest relative excess over the two limits, per row of predicted twists."""

@@ -11,6 +11,7 @@ import argparse
 import functools
 import json
 import sys
+import zipfile
 from pathlib import Path
 
 from scenarios.schema import SCHEMA, ScenarioError, default_scenario_path, load, shipped_scenarios
@@ -248,8 +249,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     scenario = load(run_dir / "scenario.toml")
     try:
         recording = Recording.load(run_dir / "sensors.npz")
-    except (OSError, KeyError, ValueError) as e:
-        return _fail(f"{run_dir / 'sensors.npz'}: not a sensor recording ({e})")
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        return _fail(f"{run_dir / 'sensors.npz'}: not a whole sensor recording ({e})")
     _, robot, _ = build(scenario)
     io = replay(robot, recording)
     if io.mismatches:

@@ -16,6 +16,8 @@ from scenarios.robot_io import Recording
 from scenarios.runner import EpisodeResult
 from scenarios.toml_out import dumps
 
+OPTIONAL_FILES = {"trace.csv", "sensors.npz"}
+
 
 def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = True, plots: bool = True,
               recording: Recording | None = None) -> list[str]:
@@ -40,6 +42,8 @@ def write_run(result: EpisodeResult, summary: dict, out: Path, trace: bool = Tru
         out.mkdir(parents=True, exist_ok=True)
         for name in written:
             os.replace(tmp / name, out / name)
+        for stale in OPTIONAL_FILES - set(written):    # an earlier run's, not this one's: never left beside it
+            (out / stale).unlink(missing_ok=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return written

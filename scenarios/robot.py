@@ -288,7 +288,7 @@ class RobotStack:
         wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
                                                 self._accel)
         if self.reflex.update(kin.jacobian, wrench):
-            return self._brake(q, tilt)
+            return self._brake(t, q, tilt)
         uh, uh_grip = self.read_push(kin, wrench)
         pushed = bool(np.any(uh_grip))
         self._track_onset(t, pushed)
@@ -326,7 +326,8 @@ class RobotStack:
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
-        u = self.speed_guard.target(ur + uh, give)
+        asked = ur + uh
+        u = self.speed_guard.target(asked, give)
         res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
         dq_cmd = res.dq
         if not res.fallback:               # the give must not carry the hand too fast
@@ -334,7 +335,7 @@ class RobotStack:
             if dq_cmd is not res.dq:
                 self.qp.reset(dq_cmd)      # the next tick's acceleration box is about what was sent
         if not res.fallback and not pushed:            # free motion: log how well the twist is realised
-            self.tracking.commanded(u, kin.jacobian @ dq_cmd)
+            self.tracking.commanded(asked, kin.jacobian @ dq_cmd)   # against the unshaped target
         band = self.cfg.tracking_band_rad
         # q_ref follows the measured q within a band (a push is yielded to, not fought) but never leaves the
         # position limit's inner line: otherwise a sustained push drags q_ref, and the joint with it, past
@@ -347,8 +348,11 @@ class RobotStack:
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=res.fallback, pushing_action=action,
                         disturbance=self.admittance.disturbance)
 
-    def _brake(self, q: np.ndarray, tilt: float) -> TickInfo:
-        """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile."""
+    def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
+        """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan
+        still in the planner is dropped: it was made for an arm that was moving; replan on release)."""
+        self._pending = None
+        self._next_plan_t = t
         self.admittance.reset()
         self.qp.reset()
         self.speed_guard.reset()

@@ -114,7 +114,14 @@ class Recording:
 
     @classmethod
     def load(cls, path: str | Path) -> "Recording":
+        """Read a saved recording; ValueError (naming the key) if it is not a whole one."""
         with np.load(path) as z:
+            missing = [k for k in cls.FRAME + cls.COMMAND + ("pour_starts",) if k not in z.files]
+            if missing:
+                raise ValueError(f"no {missing[0]!r} array")
+            lengths = {k: len(z[k]) for k in cls.FRAME + cls.COMMAND}
+            if len(set(lengths.values())) != 1:
+                raise ValueError("arrays of unequal length (" + ", ".join(f"{k} {n}" for k, n in lengths.items()) + ")")
             rec = cls(**{k: list(z[k]) for k in cls.FRAME + cls.COMMAND})
             rec.brake = [bool(b) for b in z["brake"]]
             rec.pour_starts = [(int(r[0]), float(r[1]), float(r[2]), r[3:].copy()) for r in z["pour_starts"]]

@@ -5,9 +5,10 @@ tick it took over at. Mutation caught: the latency ignored (every plan takes ove
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from scenarios.runner import EpisodeHooks, run_episode
+from scenarios.runner import EpisodeHooks, build, run_episode
 from scenarios.schema import default_scenario_path, load
 
 
@@ -35,3 +36,45 @@ def test_a_plan_takes_over_one_latency_after_the_tick_it_was_computed_from(laten
     assert all(lag >= latency - 1e-6 for lag in lags), lags
     exact = sum(abs(lag - latency) < 1e-6 for lag in lags)
     assert exact >= 0.9 * len(lags), lags
+
+
+def test_one_planner_no_solve_starts_while_a_plan_is_pending():
+    """With 0.2 s of latency and a person who pushes (evidence asks for a replan at once), no solve starts
+    while the last plan is still in the planner, and every plan computed takes over. Mutation caught: the
+    pending check dropped (evidence replans overwrite plans that never take over)."""
+    s = (load(default_scenario_path()).replace("", duration_s=8.0).replace("robot", plan_latency_s=0.2)
+         .replace("person", target_g=60.0))      # a low target: the person pushes "stop" early
+    started_while_pending, computed, installed = [], [], []
+
+    def on_build(world, robot, person):
+        plan = robot.planner.plan
+
+        def watched(belief, obs):
+            started_while_pending.append(robot._pending is not None)
+            p = plan(belief, obs)
+            computed.append(p)
+            return p
+        robot.planner.plan = watched
+
+    last = [None]
+
+    def on_tick(world, robot, rd, info):
+        if robot.plan is not last[0]:
+            last[0] = robot.plan
+            installed.append(robot.plan)
+
+    result = run_episode(s, hooks=EpisodeHooks(on_build=on_build, on_tick=on_tick))
+    assert result.pours[0].interaction_s > 0.5              # the person pushed: evidence replans happened
+    assert len(computed) > 10 and not any(started_while_pending)
+    distinct = {id(p) for p in computed}
+    assert distinct - {id(p) for p in installed} <= {id(computed[-1])}    # all but perhaps the last took over
+
+
+def test_the_brake_drops_a_pending_plan():
+    """A plan still in the planner when the overload reflex brakes is dropped, and the robot replans on
+    release (it was made for an arm that was moving)."""
+    s = load(default_scenario_path()).replace("", duration_s=1.0).replace("robot", plan_latency_s=0.2)
+    _, robot, _ = build(s)
+    robot._pending = (5.0, robot.plan)
+    robot._brake(1.0, np.zeros(7), 0.0)
+    assert robot._pending is None and robot._next_plan_t == 1.0

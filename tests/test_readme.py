@@ -13,6 +13,15 @@ def test_readme_python_example_runs(capsys):
     assert capsys.readouterr().out.split()[0] in ("tilt_pour", "stop")   # it printed a plan
 
 
+def test_readme_replay_example_runs():
+    """The hardware-boundary example: record a run, replay it through a fresh stack (it asserts itself)."""
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    start = text.index("```python", text.index("scenarios.robot_io.RobotIO")) + len("```python")
+    code = text[start:text.index("```", start)]
+    assert "replay(robot, rec).mismatches == 0" in code
+    exec(compile(code, "README.md", "exec"), {})
+
+
 def test_readme_default_run_figures_match_a_fresh_run():
     """The README's printed default run (poured, target, interaction, human work) is what `pour run` gives
     now: the runs are seeded and bit-reproducible, so a figure typed by hand or left from an older version

@@ -75,8 +75,9 @@ def test_a_run_repeats_exactly_and_the_recording_survives_a_file(recorded, tmp_p
 
 
 def test_pour_replay_cli(tmp_path):
-    """`pour run --sensors` then `pour replay`: exit 0 and one line; a folder without sensors.npz: exit 2
-    with one line naming the file."""
+    """`pour run --sensors` then `pour replay`: exit 0 and one line; re-run into the folder without
+    --sensors: the stale recording is removed; a folder without sensors.npz: exit 2 with one line naming
+    the file."""
     scenario = tmp_path / "s.toml"
     from scenarios.toml_out import dumps
 
@@ -86,6 +87,36 @@ def test_pour_replay_cli(tmp_path):
     subprocess.run(cmd + ["run", str(scenario), "--out", str(run), "--sensors", "--quiet", "--no-plots"], check=True)
     ok = subprocess.run(cmd + ["replay", str(run)], capture_output=True, text=True)
     assert ok.returncode == 0 and "1000 ticks replayed" in ok.stdout, ok.stderr
-    (run / "sensors.npz").unlink()
+    # The same folder again without --sensors: the old recording is not left beside the new run.
+    subprocess.run(cmd + ["run", str(scenario), "--out", str(run), "--quiet", "--no-plots"], check=True)
+    assert not (run / "sensors.npz").exists()
     missing = subprocess.run(cmd + ["replay", str(run)], capture_output=True, text=True)
     assert missing.returncode == 2 and missing.stderr.count("\n") == 1 and "sensors.npz: not found" in missing.stderr
+
+
+def test_each_pour_starts_from_rest_on_the_controllers_clock(recorded):
+    """The runner through the boundary: the second pour's first frame is one tick after its start, and the
+    arm, refilled at rest, is stepped with a zero command (not the first pour's last one). Mutation
+    caught: SimIO not reset at a pour start (the old command moves the arm)."""
+    rec, _ = recorded
+    k, t_start, _, q0 = rec.pour_starts[0]
+    assert abs(rec.t[k] - (t_start + 0.001)) < 1e-12
+    # Refilled, the arm sags a little under the new load (0.003 rad/s after one tick); stepped with the
+    # first pour's last command instead it moves at 0.22 rad/s.
+    assert np.abs(np.asarray(rec.dq[k])).max() < 0.02 and np.abs(np.asarray(rec.q[k]) - q0).max() < 2e-5
+
+
+def test_pour_replay_refuses_a_broken_recording(tmp_path):
+    """A truncated file and one with unequal arrays: exit 2, one line naming sensors.npz."""
+    from scenarios.toml_out import dumps
+
+    (tmp_path / "scenario.toml").write_text(dumps(load(default_scenario_path())))
+    cmd = [sys.executable, "-m", "scenarios.cli", "replay", str(tmp_path)]
+    (tmp_path / "sensors.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "sensors.npz: not a whole" in r.stderr, r.stderr
+    rec = Recording(t=[0.001, 0.002], q=[np.zeros(7)] * 2, dq=[np.zeros(7)] * 2, ft=[np.zeros(6)] * 2,
+                    scale_g=[0.0, 0.0], q_ref=[np.zeros(7)], dq_ref=[np.zeros(7)], tau_ff=[np.zeros(7)], brake=[False])
+    rec.save(tmp_path / "sensors.npz")
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "unequal length" in r.stderr, r.stderr

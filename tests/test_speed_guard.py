@@ -135,8 +135,9 @@ def test_where_the_box_blocks_one_scale_the_rows_let_the_other_joints_slow():
     """Joint 0 is braking as hard as the acceleration box lets (its command is the box's lower edge), so
     any common scale below 1 leaves the box. With the QP's rows (joint box rows and one twist row) the
     guard slows the other joints instead: the answer satisfies every row and keeps the predicted hand speed
-    within the limit. Without the rows it can only pass the command as it was. Mutation caught: rows
-    ignored (then the command is unchanged and the predicted speed is 0.279 m/s)."""
+    within the limit. Without the rows it can only pass the command as it was. Mutations caught: rows
+    ignored (then the command is unchanged and the predicted speed is 0.279 m/s); the row filter dropped
+    (the band-like row, which the joint-by-joint clip alone does not keep, is broken)."""
     step = 0.03
     guard = SpeedGuard(V, W, np.full(7, step) / 0.001, 0.001)
     J = np.zeros((6, 7))
@@ -154,3 +155,94 @@ def test_where_the_box_blocks_one_scale_the_rows_let_the_other_joints_slow():
     assert np.linalg.norm((J @ out + give)[:3]) <= V + 1e-9
     guard.reset()
     assert guard.limit(dq, J, measured, last) is dq            # one scale only: nothing it may send
+    # A row through 0 and dq that the joint-by-joint clip does not keep by itself (like the pour-plane
+    # band's): -0.27 <= dq1 - dq0 <= 0 allows joints 1 and 2 down to 0.20 only. Nothing within the speed
+    # limit is left; the guard sends the least excess the rows allow (0.20: 0.255 m/s predicted).
+    band = np.array([-1.0, 1.0, 0, 0, 0, 0, 0])
+    A, l, u = np.vstack([A, band]), np.r_[l, -0.27], np.r_[u, 0.0]
+    guard.reset()
+    out = guard.limit(dq, J, measured, last, rows=(A, l, u))
+    assert np.all(A @ out >= l - 1e-9) and np.all(A @ out <= u + 1e-9), band @ out
+    assert abs(np.linalg.norm((J @ out + give)[:3]) - 0.255) < 1e-3
+
+
+def test_slowing_joint_by_joint_never_reverses_or_speeds_up_the_hand():
+    """Two joints in opposition (x speed = dq0 - dq1), joint 0 braking at its box edge, a give of 0.25 m/s
+    along -x (beyond the limit by itself): the QP's answer moves the hand at -0.010 m/s. No command within
+    the rows gets the predicted speed under the limit; the guard must not pick one that turns the hand
+    against the give or moves it faster (review of 0.3.5: it sent +0.015 m/s, against the person).
+    Then a random search: whatever it sends, neither part of the hand's twist is faster than the QP's
+    answer nor turned against it. Mutation caught: the same-way filter dropped."""
+    step = 0.03
+    guard = SpeedGuard(V, W, np.full(7, step) / 0.001, 0.001)
+    J = np.zeros((6, 7))
+    J[0, :2] = [1.0, -1.0]
+    last = np.array([0.5, 0.45, 0, 0, 0, 0, 0])
+    dq = last + np.array([-step, step, 0, 0, 0, 0, 0])
+    give = np.zeros(6)
+    give[0] = -0.25
+    A, l, u = np.vstack([np.eye(7), J[:1]]), np.r_[last - step, -V], np.r_[last + step, V]
+    out = guard.limit(dq, J, last, last, rows=(A, l, u), give=give)
+    assert (J @ out)[0] * (J @ dq)[0] >= 0.0 and abs((J @ out)[0]) <= abs((J @ dq)[0]) + 1e-12, (J @ out)[0]
+
+    rng = np.random.default_rng(7)
+    uneven = 0
+    for _ in range(400):
+        guard.reset()
+        Jr = rng.normal(size=(6, 7)) * 0.3
+        last = rng.normal(size=7) * 0.3
+        dq = last + rng.uniform(-1, 1, 7) * step
+        dq[rng.integers(7)] = last[0] - step * np.sign(last[0])     # one joint braking at its edge
+        give = rng.normal(size=6) * np.r_[np.full(3, 0.15), np.full(3, 0.5)]
+        A, l, u = np.eye(7), last - step, last + step
+        out = guard.limit(dq, Jr, last, last, rows=(A, l, u), give=give)
+        sent, asked = Jr @ out, Jr @ dq
+        for part, limit in ((slice(0, 3), V), (slice(3, 6), W)):
+            tol = 1e-3 * limit
+            assert np.linalg.norm(sent[part]) <= np.linalg.norm(asked[part]) + tol + 1e-12
+            if np.linalg.norm(asked[part]) > tol:
+                assert sent[part] @ asked[part] >= -1e-12
+        uneven = guard.stats.uneven_ticks
+    assert uneven > 10, uneven                    # the uneven path was exercised, not only the scaled one
+
+
+def test_target_with_no_scale_within_the_limit_takes_the_least_excess():
+    """Target (-0.1, 0.2, 0) against a give of 0.3 along x: no scale reaches the limit. The least excess is
+    s = 0.6 (|s t + g| = 0.268), not s = 0 (0.300, the give alone: the part of the target against it lost).
+    Mutation caught: s = 0 where the interval is empty."""
+    guard = SpeedGuard(V, W, np.full(7, 10.0), 0.001)
+    t = np.array([-0.1, 0.2, 0, 0, 0, 0])
+    give = np.array([0.3, 0, 0, 0, 0, 0])
+    out = guard.target(t, give)
+    assert np.allclose(out[:3], 0.6 * t[:3]) and np.linalg.norm(out[:3] + give[:3]) < 0.27
+
+
+def test_a_command_a_rounding_outside_the_box_is_never_scaled_up():
+    """The QP's post-check may leave dq a rounding outside the acceleration box (0.4699 against an edge of
+    0.47): the guard must not answer with a scale above 1 (review of 0.3.5: 1.0002 dq)."""
+    guard = SpeedGuard(V, W, np.full(7, 0.03) / 0.001, 0.001)
+    J = np.eye(6, 7)
+    last = np.zeros(7)
+    last[0] = 0.5
+    dq = np.zeros(7)
+    dq[0] = 0.4699                                   # below last - step = 0.47
+    measured = dq.copy()
+    measured[0] += 0.2                               # give: 0.2 m/s, the hand predicted at 0.67
+    out = guard.limit(dq, J, measured, last)
+    assert abs(out[0]) <= abs(dq[0]) + 1e-15, out[0]
+
+
+def test_a_non_finite_give_is_not_remembered():
+    """A NaN measurement leaves the command alone and is not extrapolated from on the next tick (the
+    prediction then is the new give itself). Mutation caught: the NaN stored as the last give."""
+    guard = SpeedGuard(V, W, np.full(7, 1000.0), 0.001)
+    J = np.eye(6, 7)
+    dq = np.zeros(7)
+    dq[0] = 0.2
+    bad = dq.copy()
+    bad[1] = np.nan
+    assert guard.limit(dq, J, bad, dq) is dq
+    measured = dq.copy()
+    measured[0] += 0.05                              # 0.25 predicted: slowed to 0.185
+    out = guard.limit(dq, J, measured, dq)
+    assert abs(out[0] - (V - 0.05)) < 1e-9, out[0]
