@@ -48,3 +48,11 @@ def test_imports_stay_in_their_room(folder):
 def test_pure_world_math_imports_nothing_of_ours(module):
     names = _imports(ROOT / "sim" / module)
     assert all(n.split(".")[0] in STDLIB | {"__future__", "numpy"} for n in names), names
+
+
+@pytest.mark.parametrize("module", ["robot.py", "robot_io.py"])
+def test_the_robot_stack_imports_nothing_of_the_world(module):
+    """The robot's side of scenarios/ (its stack and the hardware boundary) owns its constants: nothing
+    from sim/ (the planner's pure flow laws come in through planner/ only)."""
+    names = _imports(ROOT / "scenarios" / module)
+    assert not any(n.split(".")[0] == "sim" for n in names), names

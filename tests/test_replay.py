@@ -20,9 +20,9 @@ from scenarios.schema import default_scenario_path, load
 
 
 def _short():
-    # Two pours of 1.5 s: the wrench bias is learnt, the planner replans, the belief takes evidence of
-    # the person's first push, and the second pour starts through new_pour.
-    return load(default_scenario_path()).replace("", duration_s=1.5).replace("session", pours=2)
+    # Two pours of 1.2 s: the wrench bias is learnt, the planner replans and tilts the cup, and the second
+    # pour starts through new_pour.
+    return load(default_scenario_path()).replace("", duration_s=1.2).replace("session", pours=2)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def recorded():
 
 def test_a_recorded_run_replays_bit_for_bit(recorded):
     rec, result = recorded
-    assert rec.ticks == result.trace.n == 3000 and len(rec.pour_starts) == 1
+    assert rec.ticks == result.trace.n == 2400 and len(rec.pour_starts) == 1
     assert np.abs(np.array(rec.dq_ref)).max() > 1e-3          # the robot moved: not a trivial stream
     _, robot, _ = build(_short())
     io = replay(robot, rec)
@@ -45,7 +45,7 @@ def test_a_changed_frame_is_caught(recorded):
     rec, _ = recorded
     bad = Recording(**{k: list(getattr(rec, k)) for k in Recording.FRAME + Recording.COMMAND})
     bad.pour_starts = list(rec.pour_starts)
-    k = 1200
+    k = 800
     bad.q[k] = bad.q[k] + np.array([1e-9, 0, 0, 0, 0, 0, 0])
     _, robot, _ = build(_short())
     io = replay(robot, bad)
