@@ -30,7 +30,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from scenarios.outputs import write_run
     from scenarios.robot_io import Recording
     from scenarios.runner import run_episode
-    from scenarios.summary import summarise
+    from scenarios.summary import summarise, version
 
     path = Path(args.file) if args.file else default_scenario_path()
     scenario = load(path)
@@ -39,7 +39,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for w in scenario.warnings:
         print(f"pour: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("out") / scenario.name
-    recording = Recording() if scenario["record"]["sensors"] or args.sensors else None
+    recording = Recording(version=version()) if scenario["record"]["sensors"] or args.sensors else None
     result = _run_with_progress(scenario, functools.partial(run_episode, recording=recording), quiet=args.quiet)
     summary = summarise(result)
     written = write_run(result, summary, out, trace=scenario["record"]["trace"] and not args.no_trace,
@@ -240,6 +240,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     command it sends equals the recorded one bit for bit."""
     from scenarios.robot_io import Recording, replay
     from scenarios.runner import build
+    from scenarios.summary import version
 
     run_dir = Path(args.run_dir)
     for name in ("scenario.toml", "sensors.npz"):
@@ -251,6 +252,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         recording = Recording.load(run_dir / "sensors.npz")
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
         return _fail(f"{run_dir / 'sensors.npz'}: not a whole sensor recording ({e})")
+    if recording.version and recording.version != version():
+        print(f"pour: warning: {run_dir / 'sensors.npz'} was recorded by phri-pour {recording.version}, replayed by "
+              f"{version()}: a difference may be the code's, not nondeterminism", file=sys.stderr)
     _, robot, _ = build(scenario)
     io = replay(robot, recording)
     if io.mismatches:

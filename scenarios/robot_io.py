@@ -96,6 +96,7 @@ class Recording:
     tau_ff: list = field(default_factory=list)
     brake: list = field(default_factory=list)
     pour_starts: list = field(default_factory=list)      # (tick, t, fill_g, q (7,))
+    version: str = ""                                     # the package version that recorded it
 
     FRAME = ("t", "q", "dq", "ft", "scale_g")
     COMMAND = ("q_ref", "dq_ref", "tau_ff", "brake")
@@ -108,6 +109,7 @@ class Recording:
         """Write as .npz (float64 arrays; pour starts as one row per pour: tick, t, fill_g, q0..q6)."""
         arrays = {k: np.asarray(getattr(self, k), float) for k in self.FRAME + self.COMMAND}
         arrays["pour_starts"] = np.array([[k, t, fill, *q] for k, t, fill, q in self.pour_starts], float).reshape(-1, 10)
+        arrays["version"] = np.array(self.version)
         tmp = Path(path).with_suffix(".tmp.npz")
         np.savez_compressed(tmp, **arrays)
         tmp.replace(path)                     # nothing half-written is left under the final name
@@ -125,6 +127,7 @@ class Recording:
             rec = cls(**{k: list(z[k]) for k in cls.FRAME + cls.COMMAND})
             rec.brake = [bool(b) for b in z["brake"]]
             rec.pour_starts = [(int(r[0]), float(r[1]), float(r[2]), r[3:].copy()) for r in z["pour_starts"]]
+            rec.version = str(z["version"]) if "version" in z.files else ""
         return rec
 
 
