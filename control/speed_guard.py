@@ -139,7 +139,7 @@ class SpeedGuard:
         if s is not None:
             out = dq if s >= 1.0 else s * dq
         else:
-            out = self._least_excess(dq, jacobian, extra, dq_last, box_lo, box_hi, rows)
+            out = self._least_excess(dq, c, jacobian, extra, dq_last, box_lo, box_hi, rows)
         if out is dq:
             return dq
         self.stats.scaled_ticks += 1
@@ -152,8 +152,8 @@ class SpeedGuard:
             self.stats.uneven_ticks += 1
         return out
 
-    def _least_excess(self, dq: np.ndarray, jacobian: np.ndarray, extra: np.ndarray, dq_last: np.ndarray,
-                      box_lo: float, box_hi: float, rows) -> np.ndarray:
+    def _least_excess(self, dq: np.ndarray, c: np.ndarray, jacobian: np.ndarray, extra: np.ndarray,
+                      dq_last: np.ndarray, box_lo: float, box_hi: float, rows) -> np.ndarray:
         """No single scale keeps the hand within both limits inside the box: among the scaled copies and
         (with the QP's rows) the joint-by-joint slowed ones, the command within the limits that changes the
         hand's twist least, else the one with the least excess."""
@@ -163,13 +163,13 @@ class SpeedGuard:
             A, l, u = rows
             ax = uneven @ A.T
             ok = np.all((ax >= l - ROW_TOL) & (ax <= u + ROW_TOL), axis=1)
-            ok &= self._slower_same_way(uneven @ jacobian.T, jacobian @ dq)
+            ok &= self._slower_same_way(uneven @ jacobian.T, c)
             cands = np.vstack([cands, uneven[ok]])
         twists = cands @ jacobian.T
         ex = self.excess_of(twists + extra[None, :])
         within = ex <= 0.0
         if within.any():
-            change = np.linalg.norm((twists - (jacobian @ dq)[None, :])[:, :3], axis=1)
+            change = np.linalg.norm((twists - c[None, :])[:, :3], axis=1)
             i = int(np.argmin(np.where(within, change, np.inf)))
         else:
             i = int(np.argmin(ex))

@@ -181,8 +181,9 @@ class ReplayIO:
 
 
 def command_of(robot, info) -> Command:
-    """The command a robot stack sends after a tick."""
-    return Command(robot.q_ref.copy(), info.dq_cmd, info.tau_ff, bool(info.brake))
+    """The command a robot stack sends after a tick (the stack replaces q_ref each tick, never edits it in
+    place: no copy needed; RecordingIO keeps its own)."""
+    return Command(robot.q_ref, info.dq_cmd, info.tau_ff, bool(info.brake))
 
 
 def replay(robot, recording: Recording) -> ReplayIO:

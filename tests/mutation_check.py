@@ -34,7 +34,7 @@ MUT = {
  "guard_give_trend": ("control/speed_guard.py", "return give if last is None else 2.0 * give - last", "return give"),
  "guard_rows": ("control/speed_guard.py", "            cands = np.vstack([cands, uneven[ok]])", "            pass"),
  "guard_target_shaping": ("scenarios/robot.py", "u = self.speed_guard.target(asked, give)", "u = asked"),
- "guard_same_way": ("control/speed_guard.py", "            ok &= self._slower_same_way(uneven @ jacobian.T, jacobian @ dq)\n", ""),
+ "guard_same_way": ("control/speed_guard.py", "            ok &= self._slower_same_way(uneven @ jacobian.T, c)\n", ""),
  "shake_needs_oscillation": ("sim/agitation.py", "            if len(q) >= SHAKE_REVERSALS and self._duty[k] >= SHAKE_DUTY:",
                              "            if True:"),
  "knock_any_length": ("sim/agitation.py", "return self._above_peak if lasted <= KNOCK_MAX_S else 0.0",
