@@ -41,16 +41,30 @@ class Observation:
 
 @dataclass(frozen=True)
 class Plan:
+    """An immutable, time-stamped plan: the primitive (with its parameters) from ``t0`` on, what it was
+    computed from and whether the solve failed (``fallback``: the last good plan or stop instead)."""
+
     primitive: Any            # one of planner.primitives
     t0: float
     cost: float
     predicted_final_g: float
     candidates: tuple[Candidate, ...] = ()
     fallback: bool = False
+    observation: Observation | None = None
 
     @property
     def name(self) -> str:
         return self.primitive.name
+
+    @property
+    def valid_until(self) -> float:
+        """When the primitive has done its work (s, absolute): a shake or tap holds after it, a tilt-pour has
+        begun its return upright; hold and stop are safe for ever. The tick keeps evaluating a plan past
+        this, which is safe by construction; a replan is due long before."""
+        duration = getattr(self.primitive, "duration_s", None)
+        if duration is None:
+            duration = getattr(self.primitive, "stop_s", math.inf)
+        return self.t0 + duration
 
     def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
         """Reference twist at absolute time ``t`` for the measured tilt and estimated contents."""
@@ -108,7 +122,8 @@ class Planner:
         self.stats.chosen[best.name] = self.stats.chosen.get(best.name, 0) + 1
         if self._still_running(best.name, obs.t):
             return self.last            # a shake or tap is finished before it may start anew
-        plan = Plan(self._primitive(best), obs.t, best.cost, best.predicted_final_g, tuple(candidates))
+        plan = Plan(self._primitive(best), obs.t, best.cost, best.predicted_final_g, tuple(candidates),
+                    observation=obs)
         self.last = plan
         return plan
 
@@ -147,9 +162,9 @@ class Planner:
         self.stats.fallbacks += 1
         if self.last is not None and self.last.name != "hold":
             return Plan(self.last.primitive, self.last.t0, self.last.cost, self.last.predicted_final_g,
-                        fallback=True)
+                        fallback=True, observation=self.last.observation)
         cost, final = (stop.cost, stop.predicted_final_g) if stop is not None else (float("nan"), obs.poured_g)
-        return Plan(Stop(self.model), obs.t, cost, final, fallback=True)
+        return Plan(Stop(self.model), obs.t, cost, final, fallback=True, observation=obs)
 
 
 def _pad(betas: np.ndarray, weights: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

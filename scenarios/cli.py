@@ -36,11 +36,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = load(path)
     if args.policy:
         scenario = scenario.replace("robot", policy=args.policy)
+    if args.realtime:
+        scenario = scenario.replace("robot", planner="async")
     for w in scenario.warnings:
         print(f"pour: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("out") / scenario.name
     recording = Recording(version=version()) if scenario["record"]["sensors"] or args.sensors else None
-    result = _run_with_progress(scenario, functools.partial(run_episode, recording=recording), quiet=args.quiet)
+    result = _run_with_progress(scenario, functools.partial(run_episode, recording=recording, realtime=args.realtime),
+                                quiet=args.quiet)
     summary = summarise(result)
     written = write_run(result, summary, out, trace=scenario["record"]["trace"] and not args.no_trace,
                         plots=scenario["record"]["plots"] and not args.no_plots, recording=recording)
@@ -314,6 +317,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--sensors", action="store_true", help="also write sensors.npz (the robot's sensor stream "
                                                            "and commands) for `pour replay`")
+    r.add_argument("--realtime", action="store_true", help="pace the loop to the wall clock at 1 kHz with the "
+                                                            "planner in its own process; deadline misses in "
+                                                            "summary.json realtime")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary print")
     r.set_defaults(fn=cmd_run)
     rp = sub.add_parser("replay", help="feed a run's recorded sensors (sensors.npz) through a fresh robot stack "

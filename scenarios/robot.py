@@ -34,6 +34,7 @@ from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
 from planner.primitives import PRIMITIVE_CODES
+from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
 
 
 ONSET_QUIET_S = 0.2     # a push that follows this long without one is a new push
@@ -73,6 +74,7 @@ class RobotConfig:
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
     mpc_hz: float = 10.0
+    planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
     solver: str = "sqpmethod"
     qp_backend: str = "osqp"
@@ -143,6 +145,10 @@ class RobotStack:
         mpc = MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
                         stop_share=cfg.expect_stop)
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
+        self.plans: PlanSource | None = None
+        if self.planner is not None:
+            self.plans = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
+                          if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
         self.pace = PaceBelief() if cfg.learn_pace else None
@@ -153,7 +159,6 @@ class RobotStack:
         self.home_rot = home.cup_rot
         self.plan: Plan = hold_plan(0.0)
         self._next_plan_t = 0.0
-        self._pending: tuple[float, Plan] | None = None      # (takes over at, plan) while the planner works
         self._ur = np.zeros(6)
         self._slew_step = np.array([cfg.slew_lin] * 3 + [cfg.slew_rot] * 3) * dt
         self._prev_twist = np.zeros(6)
@@ -263,13 +268,12 @@ class RobotStack:
         self._prev_twist = np.zeros(6)
         self._accel = np.zeros(3)
         self.plan = hold_plan(t)
-        if self.planner is not None:
-            self.planner.last = None
+        if self.plans is not None:
+            self.plans.new_pour()
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t
         self._next_plan_t = t
-        self._pending = None
         self._done_since = None
 
     # ------------------------------------------------------------------- tick
@@ -310,19 +314,19 @@ class RobotStack:
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
-        if (self.planner is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t
-                and self._pending is None):           # one planner: a new solve starts when the last is out
+        if (self.plans is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t
+                and not self.plans.busy):           # one planner: a new solve starts when the last is out
             self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
             obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
                               flow_gain=self.observer.flow_gain,
                               approach_s=None if self.pace is None else self.pace.median_s())
-            plan = self.planner.plan(self.belief, obs)
-            self._pending = (t + self.cfg.plan_latency_s, plan)
+            self.plans.submit(obs, self.belief)
             self.counters.replans += 1
-        if self._pending is not None and t >= self._pending[0] - 0.5 * self.dt:   # to the nearest tick
-            self.plan = self._pending[1]       # time-stamped at the tick it was computed from (plan.t0)
-            self._pending = None
+        if self.plans is not None:
+            plan = self.plans.take(t)       # never waits; time-stamped at the tick it was computed from
+            if plan is not None:
+                self.plan = plan
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
@@ -351,7 +355,8 @@ class RobotStack:
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan
         still in the planner is dropped: it was made for an arm that was moving; replan on release)."""
-        self._pending = None
+        if self.plans is not None:
+            self.plans.drop_pending()
         self._next_plan_t = t
         self.admittance.reset()
         self.qp.reset()
@@ -377,6 +382,11 @@ class RobotStack:
             self._last_evidence_t = t
             return action
         return None
+
+    def close(self) -> None:
+        """Stop the planner process, if there is one (idempotent)."""
+        if self.plans is not None:
+            self.plans.close()
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:
         """The robot's own view that the pour is over: it chose to stop, the cup has been upright with no

@@ -17,6 +17,7 @@ import numpy as np
 from control.robot_model import ToolMount, panda_urdf_path
 from planner.pour_model import PourModelParams
 from scenarios.robot import RobotConfig, RobotStack
+from scenarios.pacing import Pacer
 from scenarios.robot_io import Recording, RecordingIO, SimIO, command_of
 from scenarios.schema import Scenario
 from scenarios.stalls import StallRecorder
@@ -138,11 +139,21 @@ class EpisodeHooks:
 
 def run_episode(s: Scenario, policy: str | None = None,
                 progress: Callable[[float, float], None] | None = None,
-                hooks: EpisodeHooks | None = None, recording: Recording | None = None) -> EpisodeResult:
+                hooks: EpisodeHooks | None = None, recording: Recording | None = None,
+                realtime: bool = False) -> EpisodeResult:
     """Run every pour of a scenario; never raises on run-time faults (they are counted). The robot sees the
     world only through the hardware boundary (scenarios.robot_io); ``recording``: filled with the robot's
-    sensor stream and commands, for a replay."""
+    sensor stream and commands, for a replay; ``realtime``: pace every tick to the wall clock (with the
+    planner in its own process: set ``[robot] planner = "async"``) and count deadline misses."""
     world, robot, person = build(s, policy)
+    try:
+        return _run(s, world, robot, person, progress, hooks, recording, Pacer(world.dt) if realtime else None)
+    finally:
+        robot.close()
+
+
+def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress, hooks: EpisodeHooks | None,
+         recording: Recording | None, pacer: Pacer | None) -> EpisodeResult:
     on_tick = hooks.on_tick if hooks is not None else None
     if hooks is not None and hooks.on_build is not None:
         hooks.on_build(world, robot, person)
@@ -176,6 +187,8 @@ def run_episode(s: Scenario, policy: str | None = None,
         finished = False
         ticks = int(round(duration / dt))
         for i in range(ticks):
+            if pacer is not None:
+                pacer.begin()
             frame = io.read()
             rd = sim_io.truth
             t_global = frame.t
@@ -199,9 +212,11 @@ def run_episode(s: Scenario, policy: str | None = None,
                 b_hist.append(_histogram(robot.belief, edges))
                 if progress is not None:
                     progress(k * duration + (i + 1) * dt, pours_n * duration)
-                if robot.pour_finished(t_global, quiet):
-                    finished = True
-                    break
+                finished = robot.pour_finished(t_global, quiet)
+            if pacer is not None:
+                pacer.end()
+            if finished:
+                break
         world.pour.land_all()
         target = person.target_g(t_global - start)
         conv = _convergence(np.array(mass_t), np.array(mass_v))
@@ -213,7 +228,8 @@ def run_episode(s: Scenario, policy: str | None = None,
             break
     return EpisodeResult(scenario=s, pours=results, trace=trace, belief_times=np.array(b_times),
                          belief_hist=np.array(b_hist), belief_edges=edges, robot=robot, world=world,
-                         wall_s=time.perf_counter() - wall0, extra={"stalls": stalls.episodes})
+                         wall_s=time.perf_counter() - wall0,
+                         extra={"stalls": stalls.episodes, "realtime": None if pacer is None else pacer.summary()})
 
 
 def _histogram(belief, edges: np.ndarray) -> np.ndarray:

@@ -125,6 +125,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lapse": Key(str, "off", choices=("off", "joint"), doc="joint: a lapse rate eps (random pushes) inferred "
                                                             "with beta, so unexplained pushes widen the belief"),
         "mpc_hz": Key(_NUM, 10.0, 1.0, 50.0),
+        "planner": Key(str, "lockstep", choices=("lockstep", "async"),
+                       doc="lockstep: the plan is solved in the tick and released plan_latency_s later (bit-"
+                           "reproducible); async: the planner runs in its own process (paced real-time runs)"),
         "plan_latency_s": Key(_NUM, 0.0, 0.0, 0.5, doc="lockstep planner: a plan computed from the tick at t "
                                                        "takes over at t + this (a planner beside the tick), "
                                                        "evaluated at its own clock; 0: the same tick"),
@@ -267,6 +270,9 @@ def _warnings(path: str, v: dict[str, dict[str, Any]]) -> tuple[str, ...]:
         if t is not None and r["policy"] != "admittance_only" and not r["prior_min_g"] <= t <= r["prior_max_g"]:
             out.append(f"{path}: [person] {key}: {t:g} g is outside the robot's prior [{r['prior_min_g']:g}, "
                        f"{r['prior_max_g']:g}] g: the belief can never reach it")
+    if r["planner"] == "async" and r["plan_latency_s"] > 0.0:
+        out.append(f"{path}: [robot] plan_latency_s: ignored with planner = \"async\" (the planner process's "
+                   f"own solve time is the latency)")
     return tuple(out)
 
 

@@ -15,8 +15,9 @@ def _pct(values: list[float], q: float) -> float | None:
     return round(float(np.percentile(values, q)), 3) if values else None
 
 
-TIMING_KEYS = ("realtime_factor", "wall_s")
-SOLVER_TIMING_KEYS = ("qp_median_us", "qp_p99_us", "mpc_median_ms", "mpc_p99_ms")
+TIMING_KEYS = ("realtime_factor", "wall_s", "realtime")
+SOLVER_TIMING_KEYS = ("qp_median_us", "qp_p99_us", "mpc_median_ms", "mpc_p99_ms", "plan_wait_median_ms",
+                      "plan_wait_p99_ms")
 
 
 def without_timing(summary: dict[str, Any]) -> dict[str, Any]:
@@ -60,6 +61,8 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
     robot, trace = res.robot, res.trace
     qp = robot.qp.stats
     mpc = robot.planner.mpc.stats if robot.planner is not None else None
+    times = robot.plans.times if robot.plans is not None else None
+    waits = [1e3 * w for w in times.waits_s] if times is not None else []
     q = trace.rows[:, 2:9]
     qmin, qmax = robot.model.q_min, robot.model.q_max
     sim_s = float(trace.rows[-1, 0]) if trace.n else 0.0
@@ -81,6 +84,11 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "fallbacks": qp.fallbacks + (robot.planner.stats.fallbacks if robot.planner else 0),
             "qp_fallbacks": qp.fallbacks, "planner_fallbacks": robot.planner.stats.fallbacks if robot.planner else 0,
             "planner_errors": robot.planner.stats.errors if robot.planner else 0,
+            "planner_mode": robot.cfg.planner if robot.planner else None,
+            # tick time from a plan's observation to its swap into the tick (lockstep: the modelled latency)
+            "plan_wait_median_ms": _pct(waits, 50), "plan_wait_p99_ms": _pct(waits, 99),
+            "plans_dropped": times.dropped if times is not None else 0,
+            "planner_lost": times.lost if times is not None else 0,
         },
         "safety": {
             "max_ee_speed_mps": round(float(trace.column("ee_speed_mps").max()), 4) if trace.n else 0.0,
@@ -111,6 +119,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "tracking_free_motion": robot.tracking.summary(),
         "realtime_factor": round(sim_s / res.wall_s, 3) if res.wall_s > 0 else None,
         "wall_s": round(res.wall_s, 3),
+        "realtime": res.extra.get("realtime"),     # paced runs: deadline misses of the 1 kHz loop
         "warnings": list(s.warnings),
         # the larger of: QP fallback ticks / ticks, planner fallbacks / replans
         "fallback_share": round(max(qp.fallbacks / max(trace.n, 1),

@@ -50,7 +50,7 @@ def test_one_planner_no_solve_starts_while_a_plan_is_pending():
         plan = robot.planner.plan
 
         def watched(belief, obs):
-            started_while_pending.append(robot._pending is not None)
+            started_while_pending.append(robot.plans.busy)
             p = plan(belief, obs)
             computed.append(p)
             return p
@@ -75,6 +75,6 @@ def test_the_brake_drops_a_pending_plan():
     release (it was made for an arm that was moving)."""
     s = load(default_scenario_path()).replace("", duration_s=1.0).replace("robot", plan_latency_s=0.2)
     _, robot, _ = build(s)
-    robot._pending = (5.0, robot.plan)
+    robot.plans._pending = (5.0, robot.plan)
     robot._brake(1.0, np.zeros(7), 0.0)
-    assert robot._pending is None and robot._next_plan_t == 1.0
+    assert not robot.plans.busy and robot.plans.times.dropped == 1 and robot._next_plan_t == 1.0

@@ -1,0 +1,208 @@
+"""Where the tick's plans come from: a one-slot buffer between the planner and the 1 kHz tick.
+
+OCS2's MPC/MRT split: the tick hands the planner an observation and a snapshot of the belief when it
+wants a new plan (``submit``), and swaps in the newest finished plan without waiting (``take``); the
+plan is time-stamped with the observation it was computed from and evaluated at the tick's own clock.
+One planner: no new solve starts while one is out.
+
+- ``LockstepPlanner`` solves inside ``submit`` and releases the plan at sim time t + a modelled latency
+  (runs stay bit-reproducible whatever the machine load; the default in simulation and tests).
+- ``ProcessPlanner`` solves in a separate process fed through a pipe (paced real-time runs, hardware):
+  the tick never blocks on it. A process, not a thread: CasADi re-takes the GIL on every qrqp iteration
+  when called from the main thread, and a robot's ``readOnce`` holds it while it waits.
+
+Every primitive decays to a safe state by itself (a tilt-pour returns upright at its stop time, a shake
+or tap ends in a hold), so a late plan leaves the arm safe; a planner process that dies is replaced by
+stop, once, and counted.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from planner.api import Belief, Observation, Plan, Planner
+from planner.mpc import MPCParams
+from planner.pour_model import PourModelParams
+from planner.primitives import Stop
+
+READY_TIMEOUT_S = 120.0      # the planner process imports CasADi and builds its NLPs once (2-10 s here)
+
+
+@dataclass(frozen=True)
+class BeliefSnapshot:
+    """The belief as the planner sees it: its K-point compression, taken at the tick that asked."""
+
+    betas: np.ndarray
+    weights: np.ndarray
+
+    def compressed(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.betas, self.weights
+
+
+class PlanSource(Protocol):
+    busy: bool
+
+    def submit(self, obs: Observation, belief: Belief) -> None: ...
+    def take(self, t: float) -> Plan | None: ...
+    def drop_pending(self) -> None: ...
+    def new_pour(self) -> None: ...
+    def close(self) -> None: ...
+
+
+@dataclass
+class PlanTimes:
+    """When plans arrived: tick time from the observation to the swap (s), one entry per plan taken."""
+
+    waits_s: list[float] = field(default_factory=list)
+    dropped: int = 0           # plans that arrived for a pour or an arm state that no longer holds
+    lost: int = 0              # the planner process died (the tick then stops the pour)
+
+
+class LockstepPlanner:
+    """Solve in the calling tick; the plan takes over ``latency_s`` later, to the nearest tick."""
+
+    def __init__(self, planner: Planner, latency_s: float, dt: float) -> None:
+        self.planner = planner
+        self.latency_s = latency_s
+        self.dt = dt
+        self.times = PlanTimes()
+        self._pending: tuple[float, Plan] | None = None
+
+    @property
+    def busy(self) -> bool:
+        return self._pending is not None
+
+    def submit(self, obs: Observation, belief: Belief) -> None:
+        self._pending = (obs.t + self.latency_s, self.planner.plan(belief, obs))
+
+    def take(self, t: float) -> Plan | None:
+        if self._pending is None or t < self._pending[0] - 0.5 * self.dt:
+            return None
+        plan = self._pending[1]
+        self._pending = None
+        self.times.waits_s.append(t - plan.t0)
+        return plan
+
+    def drop_pending(self) -> None:
+        if self._pending is not None:
+            self.times.dropped += 1
+        self._pending = None
+
+    def new_pour(self) -> None:
+        self.drop_pending()
+        self.planner.last = None
+
+    def close(self) -> None:
+        pass
+
+
+def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: float) -> None:
+    """The planner process: answer ("plan", epoch, obs, belief) with (epoch, plan, stats) until "quit"."""
+    planner = Planner(model, params, skill_weight)
+    conn.send("ready")
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:                 # the robot side is gone
+            return
+        if msg[0] == "quit":
+            return
+        if msg[0] == "forget":
+            planner.last = None
+            continue
+        _, epoch, obs, belief = msg
+        plan = planner.plan(belief, obs)
+        conn.send((epoch, plan, planner.stats, planner.mpc.stats))
+
+
+class ProcessPlanner:
+    """The planner in its own process. ``stats_into``: the robot's Planner, whose stats are kept current
+    with the process's (the summary reads them there); it never solves."""
+
+    def __init__(self, model: PourModelParams, params: MPCParams, skill_weight: float, k: int,
+                 stats_into: Planner) -> None:
+        ctx = mp.get_context("spawn")            # a fresh interpreter: no forked MuJoCo/OSQP state
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve, args=(child, model, params, skill_weight), daemon=True,
+                                 name="pour-planner")
+        self._proc.start()
+        child.close()
+        if not self._conn.poll(READY_TIMEOUT_S) or self._conn.recv() != "ready":
+            self.close()
+            raise RuntimeError(f"the planner process did not start within {READY_TIMEOUT_S:.0f} s")
+        self.k = k
+        self.model = model
+        self.stats_into = stats_into
+        self.times = PlanTimes()
+        self.busy = False
+        self._epoch = 0
+        self._lost = False
+        self._broken = False
+
+    def submit(self, obs: Observation, belief: Belief) -> None:
+        if self.busy or self._lost:
+            return
+        betas, weights = belief.compressed(self.k)
+        snapshot = BeliefSnapshot(np.array(betas, float), np.array(weights, float))
+        self.busy = True
+        try:
+            self._conn.send(("plan", self._epoch, obs, snapshot))
+        except (OSError, ValueError):          # the process is gone: the next take() stops the pour
+            self._broken = True
+
+    def take(self, t: float) -> Plan | None:
+        """The newest plan if one has arrived (never waits); stop, once, if the process has died. A process
+        that hangs sends nothing: the plan in force decays to a safe state by itself."""
+        if not self.busy:
+            return None
+        if self._broken:
+            return self._give_up(t)
+        if not self._conn.poll():          # a dead process's end reads as EOF: poll() is True, recv() raises
+            return None
+        try:
+            epoch, plan, stats, mpc_stats = self._conn.recv()
+        except (EOFError, OSError):
+            return self._give_up(t)
+        self.busy = False
+        self.stats_into.stats, self.stats_into.mpc.stats = stats, mpc_stats
+        if epoch != self._epoch:               # made for a pour or an arm state that is gone
+            self.times.dropped += 1
+            return None
+        self.times.waits_s.append(t - plan.t0)
+        return plan
+
+    def _give_up(self, t: float) -> Plan:
+        self.busy = False
+        self._lost = True
+        self.times.lost += 1
+        self.stats_into.stats.fallbacks += 1
+        return Plan(Stop(self.model), t, math.nan, math.nan, fallback=True)
+
+    def drop_pending(self) -> None:
+        """The plan in work no longer fits (reflex): it is discarded when it arrives."""
+        if self.busy:
+            self._epoch += 1
+
+    def new_pour(self) -> None:
+        self.drop_pending()
+        if not self._lost:
+            try:
+                self._conn.send(("forget",))
+            except (OSError, ValueError):
+                self._broken = self.busy = True
+
+    def close(self) -> None:
+        try:
+            self._conn.send(("quit",))
+        except (OSError, ValueError):
+            pass
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(timeout=2.0)
+        self._conn.close()
