@@ -211,27 +211,50 @@ def bench_granular(steps: int) -> list[dict]:
 
 def bench_tick(steps: int) -> list[dict]:
     """The robot's whole 1 kHz tick (``RobotStack.tick``: F/T compensation, admittance, classifier,
-    belief update on a push, MPC replan at 10 Hz, QP, feed-forward torque) in the default scenario's
-    closed loop, with the world stepped between ticks but not timed. Ticks that replanned and ticks
-    that did not are reported apart: a replan runs inside its tick here (see benchmarks/README.md)."""
+    belief update on a push, plan swap, QP, feed-forward torque) in the default scenario's closed loop,
+    with the world stepped between ticks but not timed, for both planners. Lockstep: a replan runs inside
+    its tick (reported apart). Async: the planner is in its own process; every tick is reported, and the
+    ticks that sent an observation or swapped a plan in apart (see benchmarks/README.md)."""
+    rows = _tick_rows("lockstep", steps)
+    rows += _tick_rows("async", steps)
+    return rows
+
+
+def _tick_rows(planner: str, steps: int) -> list[dict]:
     from scenarios.runner import build
     from scenarios.schema import default_scenario_path, load
 
-    world, robot, _ = build(load(default_scenario_path()))
-    q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
-    plain, replan = [], []
-    for i in range(steps):
-        rd = world.step(q_ref, dq_ref, tau_ff, brake)
-        before = robot.counters.replans
-        t0 = time.perf_counter()
-        info = robot.tick((i + 1) * world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
-        dt = time.perf_counter() - t0
-        (replan if robot.counters.replans > before else plain).append(dt)
-        q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+    world, robot, _ = build(load(default_scenario_path()).replace("robot", planner=planner))
+    try:
+        q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
+        plain, replan, arrived, every = [], [], [], []
+        for i in range(steps):
+            rd = world.step(q_ref, dq_ref, tau_ff, brake)
+            before, plan = robot.counters.replans, robot.plan
+            t0 = time.perf_counter()
+            info = robot.tick((i + 1) * world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
+            dt = time.perf_counter() - t0
+            every.append(dt)
+            if robot.counters.replans > before:
+                replan.append(dt)
+            elif robot.plan is not plan:
+                arrived.append(dt)
+            else:
+                plain.append(dt)
+            q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+    finally:
+        robot.close()
     skip = min(200, len(plain) // 4)             # the first ticks load numba's cache and set up OSQP
-    rows = [_stats("robot_tick_no_replan", plain[skip:])]
-    if len(replan) > 1:                          # the first replan builds and warms the NLPs
-        rows.append(_stats("robot_tick_with_replan", replan[1:]))
+    if planner == "lockstep":
+        rows = [_stats("robot_tick_no_replan", plain[skip:])]
+        if len(replan) > 1:                      # the first replan builds and warms the NLPs
+            rows.append(_stats("robot_tick_with_replan", replan[1:]))
+        return rows
+    rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:])]
+    if replan:
+        rows.append(_stats("robot_tick_async_sends", replan))
+    if arrived:
+        rows.append(_stats("robot_tick_async_swaps", arrived))
     return rows
 
 

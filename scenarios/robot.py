@@ -33,7 +33,7 @@ from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
 from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
-from planner.primitives import PRIMITIVE_CODES
+from planner.primitives import PRIMITIVE_CODES, Stop
 from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
 
 
@@ -73,6 +73,7 @@ class RobotConfig:
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
+    stop_latch: bool = False              # a person's stop ends the pour until they push resume/more (RobotStack)
     mpc_hz: float = 10.0
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
@@ -113,6 +114,7 @@ class TickInfo:
 class RobotCounters:
     disturbances: int = 0
     replans: int = 0
+    stop_latches: int = 0        # pours ended by the person's stop (stop_latch)
 
 
 class RobotStack:
@@ -174,6 +176,7 @@ class RobotStack:
         self._onset_g = 0.0
         self._push_evidence = 0
         self.pour_start_t = 0.0
+        self._stopped_by_person = False
 
     # ---------------------------------------------------------------- helpers
     def payload(self) -> Payload:
@@ -275,6 +278,7 @@ class RobotStack:
         self.pour_start_t = t
         self._next_plan_t = t
         self._done_since = None
+        self._stopped_by_person = False
 
     # ------------------------------------------------------------------- tick
     def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
@@ -311,11 +315,13 @@ class RobotStack:
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
                 self._next_plan_t = t              # new evidence: replan now
+                if self.cfg.stop_latch:
+                    self._latch(t, action)
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
         if (self.plans is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t
-                and not self.plans.busy):           # one planner: a new solve starts when the last is out
+                and not self.plans.busy and not self._stopped_by_person):   # one planner: one solve at a time
             self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
             obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                               stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
@@ -325,7 +331,7 @@ class RobotStack:
             self.counters.replans += 1
         if self.plans is not None:
             plan = self.plans.take(t)       # never waits; time-stamped at the tick it was computed from
-            if plan is not None:
+            if plan is not None and not self._stopped_by_person:
                 self.plan = plan
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
@@ -367,6 +373,20 @@ class RobotStack:
         zero = np.zeros(7)
         return TickInfo(uh=np.zeros(6), ur=np.zeros(6), dq_cmd=zero, tau_ff=zero, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=False, brake=True)
+
+    def _latch(self, t: float, action: str) -> None:
+        """A person's stop is a command as well as evidence: the pour ends there (no re-pour of the last
+        grams the belief may still allow) until the person pushes "resume" or "more". People push to
+        correct a robot that errs and let go when it does what they want (Bajcsy et al. 2017): a stop says
+        "done", and pouring on after it draws another stop. A plan still in the planner is dropped."""
+        if action == "stop" and not self._stopped_by_person:
+            self._stopped_by_person = True
+            self.counters.stop_latches += 1
+            if self.plans is not None:
+                self.plans.drop_pending()
+                self.plan = Plan(Stop(self.pour_model), t, math.nan, self.observer.poured_g)
+        elif action in ("resume", "more"):
+            self._stopped_by_person = False
 
     def _evidence(self, t: float, action: str) -> str | None:
         """Turn the classifier's 10 Hz actions into belief evidence: one observation when a push starts

@@ -147,6 +147,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                                                  "the lip (the pour point stays put)"),
         "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
+        "stop_latch": Key(bool, False, doc="a person's stop ends the pour (the planner is not asked again) until "
+                                           "they push resume or more; the stop is still evidence"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                   "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced"),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),

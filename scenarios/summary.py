@@ -105,6 +105,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "belief": {"updates": len(robot.evidence), "actions": dict(Counter(a for _, a, _ in robot.evidence)),
                    "evidence": [{"t": round(t, 3), "action": a, "poured_g": round(x, 2)} for t, a, x in robot.evidence],
                    "disturbances_flagged_ticks": robot.counters.disturbances,
+                   "stop_latches": robot.counters.stop_latches,
                    "final_mean_g": round(robot.belief.mean(), 3), "final_p05_g": round(robot.belief.quantile(0.05), 3),
                    "final_p95_g": round(robot.belief.quantile(0.95), 3),
                    "lapse_mean": _lapse(robot.belief)},
