@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -31,6 +32,7 @@ from planner.pour_model import PourModelParams
 from planner.primitives import Stop
 
 READY_TIMEOUT_S = 120.0      # the planner process imports CasADi and builds its NLPs once (2-10 s here)
+HUNG_AFTER_S = 2.0           # wall time without an answer after which the planner process counts as lost
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,8 @@ class BeliefSnapshot:
 
 class PlanSource(Protocol):
     busy: bool
+    lost: bool
+    times: "PlanTimes"
 
     def submit(self, obs: Observation, belief: Belief) -> None: ...
     def take(self, t: float) -> Plan | None: ...
@@ -56,7 +60,7 @@ class PlanSource(Protocol):
 
 @dataclass
 class PlanTimes:
-    """When plans arrived: tick time from the observation to the swap (s), one entry per plan taken."""
+    """When plans arrived: tick time from the request to the swap (s), one entry per plan taken."""
 
     waits_s: list[float] = field(default_factory=list)
     dropped: int = 0           # plans that arrived for a pour or an arm state that no longer holds
@@ -71,13 +75,16 @@ class LockstepPlanner:
         self.latency_s = latency_s
         self.dt = dt
         self.times = PlanTimes()
+        self.lost = False
         self._pending: tuple[float, Plan] | None = None
+        self._asked_t = 0.0
 
     @property
     def busy(self) -> bool:
         return self._pending is not None
 
     def submit(self, obs: Observation, belief: Belief) -> None:
+        self._asked_t = obs.t
         self._pending = (obs.t + self.latency_s, self.planner.plan(belief, obs))
 
     def take(self, t: float) -> Plan | None:
@@ -85,7 +92,7 @@ class LockstepPlanner:
             return None
         plan = self._pending[1]
         self._pending = None
-        self.times.waits_s.append(t - plan.t0)
+        self.times.waits_s.append(t - self._asked_t)
         return plan
 
     def drop_pending(self) -> None:
@@ -102,8 +109,11 @@ class LockstepPlanner:
 
 
 def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: float) -> None:
-    """The planner process: answer ("plan", epoch, obs, belief) with (epoch, plan, stats) until "quit"."""
+    """The planner process: answer ("plan", epoch, obs, belief) with (epoch, plan, planner stats, MPC counts,
+    the solve times added since the last answer) until "quit". Answers stay small (a few hundred bytes):
+    a pipe message above 16 kB is written in two parts, and the tick's poll() could see the first alone."""
     planner = Planner(model, params, skill_weight)
+    sent = 0
     conn.send("ready")
     while True:
         try:
@@ -117,7 +127,10 @@ def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: f
             continue
         _, epoch, obs, belief = msg
         plan = planner.plan(belief, obs)
-        conn.send((epoch, plan, planner.stats, planner.mpc.stats))
+        m = planner.mpc.stats
+        counts = (m.solves, m.failures, m.not_converged)
+        conn.send((epoch, plan, planner.stats, counts, m.solve_ms[sent:]))
+        sent = len(m.solve_ms)
 
 
 class ProcessPlanner:
@@ -132,53 +145,67 @@ class ProcessPlanner:
                                  name="pour-planner")
         self._proc.start()
         child.close()
-        if not self._conn.poll(READY_TIMEOUT_S) or self._conn.recv() != "ready":
+        try:
+            ready = self._conn.poll(READY_TIMEOUT_S) and self._conn.recv() == "ready"
+        except (EOFError, OSError):
+            ready = False
+        if not ready:
             self.close()
-            raise RuntimeError(f"the planner process did not start within {READY_TIMEOUT_S:.0f} s")
+            raise RuntimeError(f"the planner process did not start (no answer within {READY_TIMEOUT_S:.0f} s, "
+                               f"exit code {self._proc.exitcode})")
         self.k = k
         self.model = model
         self.stats_into = stats_into
         self.times = PlanTimes()
         self.busy = False
+        self.lost = False
         self._epoch = 0
-        self._lost = False
         self._broken = False
+        self._asked_t = 0.0
+        self._asked_wall = 0.0
 
     def submit(self, obs: Observation, belief: Belief) -> None:
-        if self.busy or self._lost:
+        if self.busy or self.lost:
             return
         betas, weights = belief.compressed(self.k)
         snapshot = BeliefSnapshot(np.array(betas, float), np.array(weights, float))
         self.busy = True
+        self._asked_t, self._asked_wall = obs.t, time.perf_counter()
         try:
             self._conn.send(("plan", self._epoch, obs, snapshot))
         except (OSError, ValueError):          # the process is gone: the next take() stops the pour
             self._broken = True
 
     def take(self, t: float) -> Plan | None:
-        """The newest plan if one has arrived (never waits); stop, once, if the process has died. A process
-        that hangs sends nothing: the plan in force decays to a safe state by itself."""
+        """The newest plan if one has arrived (never waits); stop, once, if the process has died (its end of
+        the pipe reads as EOF) or has not answered for ``HUNG_AFTER_S`` (it is then terminated)."""
         if not self.busy:
             return None
         if self._broken:
             return self._give_up(t)
-        if not self._conn.poll():          # a dead process's end reads as EOF: poll() is True, recv() raises
+        if not self._conn.poll():
+            if time.perf_counter() - self._asked_wall > HUNG_AFTER_S:
+                self._proc.kill()              # hung (or stopped): SIGTERM would wait for it
+                return self._give_up(t)
             return None
         try:
-            epoch, plan, stats, mpc_stats = self._conn.recv()
+            epoch, plan, stats, counts, solve_ms = self._conn.recv()
         except (EOFError, OSError):
             return self._give_up(t)
         self.busy = False
-        self.stats_into.stats, self.stats_into.mpc.stats = stats, mpc_stats
+        self.stats_into.stats = stats
+        mpc = self.stats_into.mpc.stats
+        mpc.solves, mpc.failures, mpc.not_converged = counts
+        mpc.solve_ms.extend(solve_ms)
         if epoch != self._epoch:               # made for a pour or an arm state that is gone
             self.times.dropped += 1
             return None
-        self.times.waits_s.append(t - plan.t0)
+        self.times.waits_s.append(t - self._asked_t)
         return plan
 
     def _give_up(self, t: float) -> Plan:
         self.busy = False
-        self._lost = True
+        self.lost = True
         self.times.lost += 1
         self.stats_into.stats.fallbacks += 1
         return Plan(Stop(self.model), t, math.nan, math.nan, fallback=True)
@@ -190,13 +217,14 @@ class ProcessPlanner:
 
     def new_pour(self) -> None:
         self.drop_pending()
-        if not self._lost:
+        if not self.lost:
             try:
                 self._conn.send(("forget",))
             except (OSError, ValueError):
                 self._broken = self.busy = True
 
     def close(self) -> None:
+        """Ask the process to quit; terminate it, then kill it (a stopped process ignores SIGTERM)."""
         try:
             self._conn.send(("quit",))
         except (OSError, ValueError):
@@ -204,5 +232,8 @@ class ProcessPlanner:
         self._proc.join(timeout=2.0)
         if self._proc.is_alive():
             self._proc.terminate()
-            self._proc.join(timeout=2.0)
+            self._proc.join(timeout=1.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(timeout=1.0)
         self._conn.close()

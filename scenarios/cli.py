@@ -38,6 +38,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = scenario.replace("robot", policy=args.policy)
     if args.realtime:
         scenario = scenario.replace("robot", planner="async")
+    elif scenario["robot"]["planner"] == "async":
+        print(f"pour: warning: {path}: [robot] planner = \"async\" without --realtime: plans arrive when the planner "
+              f"process answers, so the run depends on this machine's load (pour run --realtime paces it)",
+              file=sys.stderr)
     for w in scenario.warnings:
         print(f"pour: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("out") / scenario.name
@@ -251,6 +255,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
             hint = " (run it with `pour run --sensors` or [record] sensors = true)" if name == "sensors.npz" else ""
             return _fail(f"{run_dir / name}: not found{hint}")
     scenario = load(run_dir / "scenario.toml")
+    if scenario["robot"]["planner"] == "async":
+        return _fail(f"{run_dir / 'scenario.toml'}: [robot] planner: \"async\" (a --realtime run): its plans arrived "
+                     f"when the planner process answered, which no replay reproduces; record a lockstep run")
     try:
         recording = Recording.load(run_dir / "sensors.npz")
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:
@@ -259,7 +266,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"pour: warning: {run_dir / 'sensors.npz'} was recorded by phri-pour {recording.version}, replayed by "
               f"{version()}: a difference may be the code's, not nondeterminism", file=sys.stderr)
     _, robot, _ = build(scenario)
-    io = replay(robot, recording)
+    try:
+        io = replay(robot, recording)
+    finally:
+        robot.close()
     if io.mismatches:
         k = io.first_mismatch
         print(f"{run_dir}: {io.mismatches} of {recording.ticks} commands differ from the recorded ones, the first "

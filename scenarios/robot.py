@@ -147,10 +147,6 @@ class RobotStack:
         mpc = MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
                         stop_share=cfg.expect_stop)
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
-        self.plans: PlanSource | None = None
-        if self.planner is not None:
-            self.plans = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
-                          if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
         self.pace = PaceBelief() if cfg.learn_pace else None
@@ -177,6 +173,10 @@ class RobotStack:
         self._push_evidence = 0
         self.pour_start_t = 0.0
         self._stopped_by_person = False
+        self.plans: PlanSource | None = None          # last: a planner process starts only for a whole stack
+        if self.planner is not None:
+            self.plans = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
+                          if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
 
     # ---------------------------------------------------------------- helpers
     def payload(self) -> Payload:
@@ -273,6 +273,8 @@ class RobotStack:
         self.plan = hold_plan(t)
         if self.plans is not None:
             self.plans.new_pour()
+            if self.plans.lost:            # no planner left: this pour is a stop, not a hold for ever
+                self.plan = Plan(Stop(self.pour_model), t, math.nan, math.nan, fallback=True)
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t
@@ -315,7 +317,7 @@ class RobotStack:
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
                 self._next_plan_t = t              # new evidence: replan now
-                if self.cfg.stop_latch:
+                if self.cfg.stop_latch and self.plans is not None:
                     self._latch(t, action)
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
@@ -382,9 +384,8 @@ class RobotStack:
         if action == "stop" and not self._stopped_by_person:
             self._stopped_by_person = True
             self.counters.stop_latches += 1
-            if self.plans is not None:
-                self.plans.drop_pending()
-                self.plan = Plan(Stop(self.pour_model), t, math.nan, self.observer.poured_g)
+            self.plans.drop_pending()
+            self.plan = Plan(Stop(self.pour_model), t, math.nan, self.observer.poured_g)
         elif action in ("resume", "more"):
             self._stopped_by_person = False
 

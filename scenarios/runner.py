@@ -186,13 +186,20 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
         mass_t, mass_v = [], []
         finished = False
         ticks = int(round(duration / dt))
+        if pacer is not None:
+            pacer.new_pour()
         for i in range(ticks):
             if pacer is not None:
                 pacer.begin()
             frame = io.read()
             rd = sim_io.truth
             t_global = frame.t
-            info = robot.tick(t_global, frame.q, frame.dq, frame.ft, frame.scale_g)
+            if pacer is None:
+                info = robot.tick(t_global, frame.q, frame.dq, frame.ft, frame.scale_g)
+            else:
+                began = time.perf_counter()
+                info = robot.tick(t_global, frame.q, frame.dq, frame.ft, frame.scale_g)
+                pacer.robot_took(time.perf_counter() - began)
             io.write(command_of(robot, info))
             w = rd.person_wrench
             touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM

@@ -64,6 +64,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
     times = robot.plans.times if robot.plans is not None else None
     waits = [1e3 * w for w in times.waits_s] if times is not None else []
     q = trace.rows[:, 2:9]
+    speed_share = np.abs(trace.rows[:, 9:16]) / robot.model.dq_max       # measured joint speed / URDF limit
     qmin, qmax = robot.model.q_min, robot.model.q_max
     sim_s = float(trace.rows[-1, 0]) if trace.n else 0.0
     return {
@@ -98,6 +99,8 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "braked_s": round(robot.reflex.braked_ticks * robot.dt, 3),
             "peak_torque_share": round(robot.reflex.peak_share, 3),
             "joint_limit_hits": int(np.sum(np.any((q < qmin) | (q > qmax), axis=1))),
+            "joint_speed_hits": int(np.sum(np.any(speed_share > 1.0, axis=1))),
+            "max_joint_speed_share": round(float(speed_share.max()), 4) if trace.n else 0.0,
             "ft_samples_rejected": robot.wrench_estimator.rejected,
             "scale_dropouts": robot.observer.dropouts,
         },
