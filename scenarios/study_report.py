@@ -99,9 +99,9 @@ SPEED_LIMIT_MPS = 0.25
 def _safety_table(done: list[Row], policies: list[str], figures: dict[str, Any]) -> list[str]:
     """Per policy: what the limits and fallbacks did on the MuJoCo states (summary.json's solver/safety)."""
     lines = ["## Safety (MuJoCo states; fallbacks as counted by the robot)", "",
-             "| policy | runs | with a fallback | fallback ticks | with a joint-limit hit | hand speed max m/s | "
-             f"above {SPEED_LIMIT_MPS} m/s | with an overload reflex | speed-guard ticks |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| policy | runs | with a fallback | fallback ticks | with a joint-limit hit | joint speed max / limit | "
+             f"hand speed max m/s | above {SPEED_LIMIT_MPS} m/s | with an overload reflex | speed-guard ticks |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     figures["safety"] = {}
     for p in policies:
         sums = [r.summary for r in done if r.policy == p]
@@ -110,14 +110,18 @@ def _safety_table(done: list[Row], policies: list[str], figures: dict[str, Any])
         safety = [x.get("safety", {}) for x in sums]
         fallbacks = [x.get("solver", {}).get("fallbacks", 0) for x in sums]
         speeds = [sf.get("max_ee_speed_mps", 0.0) for sf in safety]
+        joint = [sf["max_joint_speed_share"] for sf in safety if "max_joint_speed_share" in sf]   # since 0.3.6
         row = {"runs": len(sums), "with_fallback": sum(f > 0 for f in fallbacks), "fallback_ticks": sum(fallbacks),
                "with_joint_limit_hit": sum(sf.get("joint_limit_hits", 0) > 0 for sf in safety),
+               "max_joint_speed_share": max(joint) if joint else None,
                "max_speed_mps": max(speeds), "above_speed_limit": sum(v > SPEED_LIMIT_MPS for v in speeds),
                "with_reflex": sum(sf.get("overload_reflexes", 0) > 0 for sf in safety),
                "guard_ticks": sum(sf.get("speed_guard_ticks", 0) for sf in safety)}
         figures["safety"][p] = row
         lines.append(f"| {p} | {row['runs']} | {row['with_fallback']} | {row['fallback_ticks']} | "
-                     f"{row['with_joint_limit_hit']} | {row['max_speed_mps']:.4f} | {row['above_speed_limit']} | "
+                     f"{row['with_joint_limit_hit']} | "
+                     f"{'-' if row['max_joint_speed_share'] is None else format(row['max_joint_speed_share'], '.3f')} | "
+                     f"{row['max_speed_mps']:.4f} | {row['above_speed_limit']} | "
                      f"{row['with_reflex']} | {row['guard_ticks']} |")
     return lines + [""]
 

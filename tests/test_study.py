@@ -377,16 +377,20 @@ def test_report_lists_every_baseline_and_the_failures():
 
 
 def test_report_safety_table_counts_what_the_runs_say():
-    def safe(speed, fallbacks, hits, reflexes, guard):
-        return {"solver": {"fallbacks": fallbacks}, "safety": {"max_ee_speed_mps": speed, "joint_limit_hits": hits,
-                                                               "overload_reflexes": reflexes, "speed_guard_ticks": guard}}
-    rows = [_row(0, "belief_mpc", 1.0, **safe(0.2, 0, 0, 0, 0)), _row(1, "belief_mpc", 1.0, **safe(0.26, 3, 0, 2, 5)),
-            _row(2, "belief_mpc", 1.0, **safe(0.25, 0, 4, 0, 7))]
+    def safe(speed, fallbacks, hits, reflexes, guard, joint=None):
+        sf = {"max_ee_speed_mps": speed, "joint_limit_hits": hits, "overload_reflexes": reflexes,
+              "speed_guard_ticks": guard}
+        if joint is not None:          # summaries before 0.3.6 have no measured joint speed
+            sf["max_joint_speed_share"] = joint
+        return {"solver": {"fallbacks": fallbacks}, "safety": sf}
+    rows = [_row(0, "belief_mpc", 1.0, **safe(0.2, 0, 0, 0, 0, 0.41)), _row(1, "belief_mpc", 1.0, **safe(0.26, 3, 0, 2, 5)),
+            _row(2, "belief_mpc", 1.0, **safe(0.25, 0, 4, 0, 7, 0.87))]
     text, figures = build(rows, {"name": "t", "ours": "belief_mpc", "policies": "belief_mpc"})
     assert figures["safety"]["belief_mpc"] == {"runs": 3, "with_fallback": 1, "fallback_ticks": 3,
-                                               "with_joint_limit_hit": 1, "max_speed_mps": 0.26,
-                                               "above_speed_limit": 1, "with_reflex": 1, "guard_ticks": 12}
-    assert "| belief_mpc | 3 | 1 | 3 | 1 | 0.2600 | 1 | 1 | 12 |" in text
+                                               "with_joint_limit_hit": 1, "max_joint_speed_share": 0.87,
+                                               "max_speed_mps": 0.26, "above_speed_limit": 1, "with_reflex": 1,
+                                               "guard_ticks": 12}
+    assert "| belief_mpc | 3 | 1 | 3 | 1 | 0.870 | 0.2600 | 1 | 1 | 12 |" in text
 
 
 def test_a_resumed_study_with_a_new_policy_runs_only_the_new_runs(uninterrupted, tmp_path):
