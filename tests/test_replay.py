@@ -120,3 +120,31 @@ def test_pour_replay_refuses_a_broken_recording(tmp_path):
     rec.save(tmp_path / "sensors.npz")
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "unequal length" in r.stderr, r.stderr
+
+
+def test_a_lockstep_run_with_a_latency_repeats_exactly_while_the_machine_is_loaded():
+    """Lockstep plans are released at sim time t + latency, never by the wall clock: the same run with a
+    busy process hogging a core gives the same commands bit for bit. Mutation caught (tried): the lockstep
+    planner releasing a plan when the wall clock says the latency has passed (the commands differ)."""
+    s = _short().replace("robot", plan_latency_s=0.05)
+    quiet = Recording()
+    run_episode(s, recording=quiet)
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        loaded = Recording()
+        run_episode(s, recording=loaded)
+    finally:
+        hog.kill()
+        hog.wait()
+    for key in Recording.COMMAND:
+        assert np.array_equal(np.asarray(getattr(quiet, key), float), np.asarray(getattr(loaded, key), float)), key
+
+
+def test_pour_replay_refuses_a_recording_made_with_the_planner_process(tmp_path):
+    from scenarios.toml_out import dumps
+
+    (tmp_path / "scenario.toml").write_text(dumps(load(default_scenario_path()).replace("robot", planner="async")))
+    Recording(t=[0.001], q=[np.zeros(7)], dq=[np.zeros(7)], ft=[np.zeros(6)], scale_g=[0.0], q_ref=[np.zeros(7)],
+              dq_ref=[np.zeros(7)], tau_ff=[np.zeros(7)], brake=[False]).save(tmp_path / "sensors.npz")
+    r = subprocess.run([sys.executable, "-m", "scenarios.cli", "replay", str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "[robot] planner" in r.stderr, r.stderr
