@@ -29,12 +29,13 @@ from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
 from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
-from planner.api import Observation, Plan, Planner, PourObserver, hold_plan
+from planner.api import Observation, Plan, Planner, PourObserver
 from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
-from planner.primitives import PRIMITIVE_CODES, Stop
+from planner.primitives import PRIMITIVE_CODES
 from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
+from scenarios.plan_client import PlanClient
 
 
 ONSET_QUIET_S = 0.2     # a push that follows this long without one is a new push
@@ -73,7 +74,7 @@ class RobotConfig:
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
-    stop_latch: bool = False              # a person's stop ends the pour until they push resume/more (RobotStack)
+    stop_latch: bool = False              # a person's stop ends the pour until resume/more (scenarios.plan_client)
     mpc_hz: float = 10.0
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
@@ -155,8 +156,6 @@ class RobotStack:
         home = self.model.kinematics(self.q_ref)
         self.home_lip = home.lip_pos
         self.home_rot = home.cup_rot
-        self.plan: Plan = hold_plan(0.0)
-        self._next_plan_t = 0.0
         self._ur = np.zeros(6)
         self._slew_step = np.array([cfg.slew_lin] * 3 + [cfg.slew_rot] * 3) * dt
         self._prev_twist = np.zeros(6)
@@ -172,11 +171,30 @@ class RobotStack:
         self._onset_g = 0.0
         self._push_evidence = 0
         self.pour_start_t = 0.0
-        self._stopped_by_person = False
-        self.plans: PlanSource | None = None          # last: a planner process starts only for a whole stack
+        source: PlanSource | None = None              # last: a planner process starts only for a whole stack
         if self.planner is not None:
-            self.plans = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
-                          if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
+            source = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
+                      if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
+        self.plan_client = PlanClient(source, cfg.mpc_hz, pour_model, cfg.stop_latch)
+
+    # ------------------------------------------------------------ plan stage
+    @property
+    def plans(self) -> PlanSource | None:
+        """Where plans come from (planner.service); None for admittance-only."""
+        return self.plan_client.source
+
+    @property
+    def plan(self) -> Plan:
+        """The plan the tick follows now (set: what a test or a tool makes it follow until the next swap)."""
+        return self.plan_client.plan
+
+    @plan.setter
+    def plan(self, plan: Plan) -> None:
+        self.plan_client.plan = plan
+
+    @property
+    def _next_plan_t(self) -> float:
+        return self.plan_client.next_t
 
     # ---------------------------------------------------------------- helpers
     def payload(self) -> Payload:
@@ -270,17 +288,11 @@ class RobotStack:
         self._dq_cmd = np.zeros(7)
         self._prev_twist = np.zeros(6)
         self._accel = np.zeros(3)
-        self.plan = hold_plan(t)
-        if self.plans is not None:
-            self.plans.new_pour()
-            if self.plans.lost:            # no planner left: this pour is a stop, not a hold for ever
-                self.plan = Plan(Stop(self.pour_model), t, math.nan, math.nan, fallback=True)
+        self.plan_client.new_pour(t)
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t
-        self._next_plan_t = t
         self._done_since = None
-        self._stopped_by_person = False
 
     # ------------------------------------------------------------------- tick
     def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
@@ -316,25 +328,19 @@ class RobotStack:
                 self.evidence.append((t, action, x_e))
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
-                self._next_plan_t = t              # new evidence: replan now
-                if self.cfg.stop_latch and self.plans is not None:
-                    self._latch(t, action)
+                if self.plan_client.evidence(t, action, self.observer.poured_g):     # replan now
+                    self.counters.stop_latches += 1
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
-        if (self.plans is not None and self.wrench_estimator.calibrated and t >= self._next_plan_t
-                and not self.plans.busy and not self._stopped_by_person):   # one planner: one solve at a time
-            self._next_plan_t = t + 1.0 / self.cfg.mpc_hz
-            obs = Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
-                              stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
-                              flow_gain=self.observer.flow_gain,
-                              approach_s=None if self.pace is None else self.pace.median_s())
-            self.plans.submit(obs, self.belief)
+        def observe() -> Observation:
+            return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
+                               stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
+                               flow_gain=self.observer.flow_gain,
+                               approach_s=None if self.pace is None else self.pace.median_s())
+
+        if self.plan_client.step(t, self.wrench_estimator.calibrated, observe, self.belief):
             self.counters.replans += 1
-        if self.plans is not None:
-            plan = self.plans.take(t)       # never waits; time-stamped at the tick it was computed from
-            if plan is not None and not self._stopped_by_person:
-                self.plan = plan
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
@@ -363,9 +369,7 @@ class RobotStack:
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan
         still in the planner is dropped: it was made for an arm that was moving; replan on release)."""
-        if self.plans is not None:
-            self.plans.drop_pending()
-        self._next_plan_t = t
+        self.plan_client.brake(t)
         self.admittance.reset()
         self.qp.reset()
         self.speed_guard.reset()
@@ -375,19 +379,6 @@ class RobotStack:
         zero = np.zeros(7)
         return TickInfo(uh=np.zeros(6), ur=np.zeros(6), dq_cmd=zero, tau_ff=zero, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=False, brake=True)
-
-    def _latch(self, t: float, action: str) -> None:
-        """A person's stop is a command as well as evidence: the pour ends there (no re-pour of the last
-        grams the belief may still allow) until the person pushes "resume" or "more". People push to
-        correct a robot that errs and let go when it does what they want (Bajcsy et al. 2017): a stop says
-        "done", and pouring on after it draws another stop. A plan still in the planner is dropped."""
-        if action == "stop" and not self._stopped_by_person:
-            self._stopped_by_person = True
-            self.counters.stop_latches += 1
-            self.plans.drop_pending()
-            self.plan = Plan(Stop(self.pour_model), t, math.nan, self.observer.poured_g)
-        elif action in ("resume", "more"):
-            self._stopped_by_person = False
 
     def _evidence(self, t: float, action: str) -> str | None:
         """Turn the classifier's 10 Hz actions into belief evidence: one observation when a push starts
@@ -406,8 +397,7 @@ class RobotStack:
 
     def close(self) -> None:
         """Stop the planner process, if there is one (idempotent)."""
-        if self.plans is not None:
-            self.plans.close()
+        self.plan_client.close()
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:
         """The robot's own view that the pour is over: it chose to stop, the cup has been upright with no

@@ -1,0 +1,84 @@
+"""The tick's plan stage: when to ask the planner, and which plan the tick follows.
+
+Asks at ``mpc_hz`` and at once on new evidence, once the wrench bias is learnt, never while a solve is
+out (one planner) or while the person's stop holds (``latch_stops``); swaps in the newest plan without
+waiting (planner.service). A person's stop is a command as well as evidence: with ``latch_stops`` the
+pour ends there (no re-pour of the last grams the belief may still allow) until the person pushes
+"resume" or "more". People push to correct a robot that errs and let go when it does what they want
+(Bajcsy et al. 2017, "Learning robot objectives from physical human interaction"): a stop says "done",
+and pouring on after it draws another stop.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from planner.api import Belief, Observation, Plan, hold_plan
+from planner.pour_model import PourModelParams
+from planner.primitives import Stop
+from planner.service import PlanSource
+
+
+class PlanClient:
+    def __init__(self, source: PlanSource | None, mpc_hz: float, pour_model: PourModelParams,
+                 latch_stops: bool) -> None:
+        self.source = source
+        self.period_s = 1.0 / mpc_hz
+        self.pour_model = pour_model
+        self.latch_stops = latch_stops and source is not None
+        self.plan: Plan = hold_plan(0.0)
+        self.next_t = 0.0
+        self.stopped_by_person = False
+
+    def _stop(self, t: float, poured_g: float, fallback: bool = False) -> Plan:
+        return Plan(Stop(self.pour_model), t, math.nan, poured_g, fallback=fallback)
+
+    def evidence(self, t: float, action: str, poured_g: float) -> bool:
+        """New evidence was read: replan now. True if it latched the person's stop (a plan in work is then
+        dropped and the tick stops at once)."""
+        self.next_t = t
+        if not self.latch_stops:
+            return False
+        if action == "stop" and not self.stopped_by_person:
+            self.stopped_by_person = True
+            self.source.drop_pending()
+            self.plan = self._stop(t, poured_g)
+            return True
+        if action in ("resume", "more"):
+            self.stopped_by_person = False
+        return False
+
+    def step(self, t: float, ready: bool, observe: Callable[[], Observation], belief: Belief) -> bool:
+        """Ask for a plan if one is due (True if asked) and swap in the newest finished one."""
+        if self.source is None:
+            return False
+        asked = False
+        if ready and t >= self.next_t and not self.source.busy and not self.stopped_by_person:
+            self.next_t = t + self.period_s
+            self.source.submit(observe(), belief)
+            asked = True
+        plan = self.source.take(t)          # never waits; time-stamped at the tick it was computed from
+        if plan is not None and not self.stopped_by_person:
+            self.plan = plan
+        return asked
+
+    def new_pour(self, t: float) -> None:
+        self.plan = hold_plan(t)
+        self.next_t = t
+        self.stopped_by_person = False
+        if self.source is not None:
+            self.source.new_pour()
+            if self.source.lost:           # no planner left: this pour is a stop, not a hold for ever
+                self.plan = self._stop(t, math.nan, fallback=True)
+
+    def brake(self, t: float) -> None:
+        """The overload reflex holds the arm: a plan still in the planner was made for an arm that was
+        moving (dropped); replan on release."""
+        if self.source is not None:
+            self.source.drop_pending()
+        self.next_t = t
+
+    def close(self) -> None:
+        if self.source is not None:
+            self.source.close()
