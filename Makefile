@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/pour run --out $(OUT)
 
+# -n auto: one pytest worker per core (pytest-xdist); the suite's runs are independent of each other.
 test: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest
+	MPLBACKEND=Agg $(PY) -m pytest -n auto
 
 bench: $(STAMP)
 	$(VENV)/bin/pour bench all --json out/bench.json
