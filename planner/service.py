@@ -48,8 +48,10 @@ class BeliefSnapshot:
 
 class PlanSource(Protocol):
     busy: bool
-    lost: bool
     times: "PlanTimes"
+
+    @property
+    def lost(self) -> bool: ...
 
     def submit(self, obs: Observation, belief: Belief) -> None: ...
     def take(self, t: float) -> Plan | None: ...
@@ -75,7 +77,7 @@ class LockstepPlanner:
         self.latency_s = latency_s
         self.dt = dt
         self.times = PlanTimes()
-        self.lost = False
+        self.lost = False                  # solved in the tick: never lost
         self._pending: tuple[float, Plan] | None = None
         self._asked_t = 0.0
 
@@ -158,7 +160,6 @@ class ProcessPlanner:
         self.stats_into = stats_into
         self.times = PlanTimes()
         self.busy = False
-        self.lost = False
         self._epoch = 0
         self._broken = False
         self._asked_t = 0.0
@@ -203,9 +204,13 @@ class ProcessPlanner:
         self.times.waits_s.append(t - self._asked_t)
         return plan
 
+    @property
+    def lost(self) -> bool:
+        """The process died or hung: no more solves are asked of it."""
+        return self.times.lost > 0
+
     def _give_up(self, t: float) -> Plan:
         self.busy = False
-        self.lost = True
         self.times.lost += 1
         self.stats_into.stats.fallbacks += 1
         return Plan(Stop(self.model), t, math.nan, math.nan, fallback=True)
