@@ -12,8 +12,6 @@ and pouring on after it draws another stop.
 from __future__ import annotations
 
 import math
-from typing import Callable
-
 from planner.api import Belief, Observation, Plan, hold_plan
 from planner.pour_model import PourModelParams
 from planner.primitives import Stop
@@ -49,19 +47,23 @@ class PlanClient:
             self.stopped_by_person = False
         return False
 
-    def step(self, t: float, ready: bool, observe: Callable[[], Observation], belief: Belief) -> bool:
-        """Ask for a plan if one is due (True if asked) and swap in the newest finished one."""
+    def due(self, t: float, ready: bool) -> bool:
+        """A plan should be asked for now (the caller then builds the observation and calls ``submit``)."""
+        return (self.source is not None and ready and t >= self.next_t and not self.source.busy
+                and not self.stopped_by_person)
+
+    def submit(self, t: float, obs: Observation, belief: Belief) -> None:
+        self.next_t = t + self.period_s
+        self.source.submit(obs, belief)
+
+    def swap(self, t: float) -> None:
+        """Follow the newest finished plan, if one has arrived (never waits; time-stamped at the tick it was
+        computed from)."""
         if self.source is None:
-            return False
-        asked = False
-        if ready and t >= self.next_t and not self.source.busy and not self.stopped_by_person:
-            self.next_t = t + self.period_s
-            self.source.submit(observe(), belief)
-            asked = True
-        plan = self.source.take(t)          # never waits; time-stamped at the tick it was computed from
+            return
+        plan = self.source.take(t)
         if plan is not None and not self.stopped_by_person:
             self.plan = plan
-        return asked
 
     def new_pour(self, t: float) -> None:
         self.plan = hold_plan(t)

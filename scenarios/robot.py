@@ -333,14 +333,10 @@ class RobotStack:
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
-        def observe() -> Observation:
-            return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
-                               stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
-                               flow_gain=self.observer.flow_gain,
-                               approach_s=None if self.pace is None else self.pace.median_s())
-
-        if self.plan_client.step(t, self.wrench_estimator.calibrated, observe, self.belief):
+        if self.plan_client.due(t, self.wrench_estimator.calibrated):
+            self.plan_client.submit(t, self._observation(t, tilt), self.belief)
             self.counters.replans += 1
+        self.plan_client.swap(t)
         u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
@@ -365,6 +361,13 @@ class RobotStack:
         return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=dq_cmd, tau_ff=tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=res.fallback, pushing_action=action,
                         disturbance=self.admittance.disturbance)
+
+    def _observation(self, t: float, tilt: float) -> Observation:
+        """What the planner is told when it is asked for a plan."""
+        return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
+                           stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
+                           flow_gain=self.observer.flow_gain,
+                           approach_s=None if self.pace is None else self.pace.median_s())
 
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan
