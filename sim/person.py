@@ -12,7 +12,11 @@ and pushes when the robot's pour differs from it:
 
 They give the robot a moment before correcting a too-slow pour (patience)
 and stop pushing as soon as the robot does what they want, so not pushing
-is itself a sign of agreement. The wrench is applied to the cup in world
+is itself a sign of agreement. A noisy person's random action is a slip
+(Norman 1981, "Categorization of action slips", Psychological Review 88(1):
+the intention is right, its execution goes astray): it replaces what the hand
+does at one decision, not what the person means to do, so a slip during a
+held stop does not restart the hold. The wrench is applied to the cup in world
 axes; the robot only ever sees it through the wrist F/T sensor.
 """
 
@@ -74,8 +78,10 @@ class Person:
         self.p = params
         self.dt = dt
         self.rng = rng
-        self.mode = "none"
+        self.mode = "none"               # what the hand does now (the intention, or a noisy person's slip)
         self._mode_since = 0.0
+        self._intent = "none"             # what the person means to do (decide's state machine)
+        self._intent_since = 0.0
         self._slow_since: float | None = None
         self._stall_since: float | None = None
         self._next_decision = 0.0
@@ -95,6 +101,7 @@ class Person:
 
     def new_pour(self) -> None:
         self.mode = "none"
+        self._intent = "none"
         self.satisfied = False
         self._slow_since = None
         self._stall_since = None
@@ -118,8 +125,8 @@ class Person:
         p = self.p
         target = self.target_g(t)
         gap = target - (seen.bowl_g + p.scale_bias_g)
-        if self.mode == "stop":
-            held = t - self._mode_since >= p.stop_hold_s
+        if self._intent == "stop":
+            held = t - self._intent_since >= p.stop_hold_s
             if held and seen.rate_g_s <= 0.0 and seen.head_m < -0.002:
                 self.satisfied = gap <= 0.05 * target
                 return "none"
@@ -136,9 +143,9 @@ class Person:
         self._stall_since = None
         want = self.wanted_rate(gap, target)
         rate = seen.rate_g_s
-        if self.mode == "more":
+        if self._intent == "more":
             return "more" if rate < 0.9 * want else "none"
-        if self.mode == "less":
+        if self._intent == "less":
             return "less" if rate > 1.2 * want else "none"
         if rate > 1.6 * want:
             return "less"
@@ -163,7 +170,11 @@ class Person:
         self._prev_tilt = seen.tilt
         if t >= self._next_decision:
             self._next_decision = t + p.decision_s
-            mode = self.decide(seen, t, granular)
+            intent = self.decide(seen, t, granular)
+            if intent != self._intent:
+                self._intent, self._intent_since = intent, t
+                self._slow_since = None if intent != "none" else self._slow_since
+            mode = intent
             # Noise is error in a person's corrections while they are still correcting: once the pour is
             # done to their satisfaction they let go of the cup. People correct a robot when it errs and
             # stop touching it when it does what they want (Bajcsy et al. 2017, "Learning robot objectives
@@ -171,10 +182,9 @@ class Person:
             # physical human-robot interaction"); random pokes after the task is over kept every noisy
             # person's pour running to the time limit under every policy.
             if p.noise > 0 and not self.satisfied and self.rng.random() < p.noise:
-                mode = MODES[self.rng.integers(0, 3)]      # none / more / less at random
+                mode = MODES[self.rng.integers(0, 3)]      # a slip: none / more / less at random, this decision
             if mode != self.mode:
                 self.mode, self._mode_since = mode, t
-                self._slow_since = None if mode != "none" else self._slow_since
             self._noise_wrench = p.noise * self.rng.standard_normal(6) * np.array([5, 5, 5, 0.5, 0.5, 0.5])
         w = np.zeros(6)
         if self.mode == "more":

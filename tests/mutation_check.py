@@ -39,12 +39,14 @@ MUT = {
                              "            if True:"),
  "knock_any_length": ("sim/agitation.py", "return self._above_peak if lasted <= KNOCK_MAX_S else 0.0",
                       "return self._above_peak"),
+ "person_slip_resets_hold": ("sim/person.py", "                self.mode, self._mode_since = mode, t\n",
+                             "                self.mode, self._mode_since = mode, t\n                self._intent, self._intent_since = mode, t\n"),
  "yield_projection": ("control/shared_control.py", "    return np.where(oppose, u_plan * (1.0 - firm), u_plan)",
                       "    n2 = float(uh @ uh); along = float(u_plan @ uh)\n    f = min(1.0, max(float(np.linalg.norm(uh[:3])) / 0.05, float(np.linalg.norm(uh[3:])) / 0.1))\n    return u_plan - f * (along / n2) * uh if along < 0 else u_plan"),
 }
 TESTS = ["tests/test_safety.py", "tests/test_wbqp.py", "tests/test_unjam_law.py", "tests/test_mass_ledger.py",
          "tests/test_flow.py", "tests/test_admittance.py", "tests/test_shared_control.py", "tests/test_push_reading.py",
-         "tests/test_speed_guard.py"]
+         "tests/test_speed_guard.py", "tests/test_person.py"]
 
 
 def main(names: list[str]) -> int:
