@@ -86,3 +86,72 @@ class PaceBelief:
 
     def median_s(self) -> float:
         return self.quantile(0.5)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The pace learnt jointly with beta: each particle of the goal belief carries its own (tau, slowest).
+#
+# Read through the gap model alone, a "less" says "within 30 % of the target", whatever the stream: a
+# slow person's "less" at 11 g of an 83 g target (their stream was too fast, not their bowl nearly full)
+# pulled the belief down to ~16 g, and the robot then stopped short again and again (population 0.3.6,
+# person 17). Here a "more"/"less" pushed while a stream flows says how the stream compares with what
+# this person wants for the gap *under each hypothesis*: the joint posterior over (beta, tau, slowest)
+# learns the target and the pace from the same pushes, as issue 12 item 2 asks.
+
+
+@dataclass(frozen=True)
+class JointPaceParams:
+    """Prior and push law of the person's pace, learnt jointly with beta.
+
+    A person wants the stream ``wanted = max(G / tau, slowest)`` for a remaining gap G = beta - x_e: it
+    shrinks as the bowl fills, down to the slowest stream they still accept (a trickle is tedious). The
+    push law is that of ``PaceParams`` (tolerance ``a`` either way, slope ``k`` in units of ln, lapse
+    ``eps``), and a hypothesis whose target the bowl has already passed (beta < x_e) explains a
+    "more"/"less" only by the goal model's noise floor (that person would push "stop").
+
+    Priors (chosen a priori, not fitted to any population): tau as in ``PaceParams`` (log-normal, median
+    3 s, sigma of ln 0.7, within 0.75-12 s); the slowest stream log-normal with median 4 g/s (session 8's
+    candidate floor, itself half the planner's former 8 g/s) and sigma of ln 0.5 (x1.65), within 1-20 g/s.
+    Resampled particles are roughened by 2 % in ln tau and ln slowest, as beta is by its jitter."""
+
+    tau_median_s: float = 3.0
+    tau_sigma: float = 0.7
+    tau_lo_s: float = 0.75
+    tau_hi_s: float = 12.0
+    slowest_median_g_s: float = 4.0
+    slowest_sigma: float = 0.5
+    slowest_lo_g_s: float = 1.0
+    slowest_hi_g_s: float = 20.0
+    tolerance: float = 1.5
+    slope: float = 4.0
+    lapse: float = 0.2
+    noise: float = 0.1              # the goal model's floor (belief.observation.SigmoidGapModel.noise)
+    passed_slope: float = 120.0     # sharpness of "the bowl has passed beta" (the gap model's stop slope)
+    min_rate_g_s: float = 1.0       # below this no stream flows: the push is a resume (the goal model's)
+    roughen: float = 0.02           # of ln tau and ln slowest, per resample
+
+    def draw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """n prior draws of (tau, slowest)."""
+        tau = np.exp(math.log(self.tau_median_s) + self.tau_sigma * rng.standard_normal(n))
+        slowest = np.exp(math.log(self.slowest_median_g_s) + self.slowest_sigma * rng.standard_normal(n))
+        return self.clip(tau, slowest)
+
+    def clip(self, tau: np.ndarray, slowest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (np.clip(tau, self.tau_lo_s, self.tau_hi_s, out=tau),
+                np.clip(slowest, self.slowest_lo_g_s, self.slowest_hi_g_s, out=slowest))
+
+    def speaks_to(self, action: str, rate_g_s: float | None) -> bool:
+        """Whether this push is read through the pace (a more/less while a stream flows)."""
+        return action in ("more", "less") and rate_g_s is not None and rate_g_s >= self.min_rate_g_s
+
+    def likelihood(self, action: str, rate_g_s: float, beta: np.ndarray, x_e: float, tau: np.ndarray,
+                   slowest: np.ndarray) -> np.ndarray:
+        """P(action | beta_i, tau_i, slowest_i, r, x_e) for a "more"/"less" pushed at stream r (g/s)."""
+        beta = np.asarray(beta, float)
+        gap = np.maximum(beta - x_e, 0.0)
+        wanted = np.maximum(gap / tau, slowest)
+        excess = math.log(rate_g_s) - np.log(wanted)                  # ln(actual / wanted)
+        sign = 1.0 if action == "less" else -1.0
+        pace = self.lapse + (1.0 - self.lapse) * _sigmoid(self.slope * (sign * excess - math.log(self.tolerance)))
+        not_passed = _sigmoid(self.passed_slope * (beta - x_e) / np.maximum(beta, 1e-9))
+        return self.noise / 3.0 + (1.0 - self.noise) * not_passed * pace

@@ -21,6 +21,7 @@ import numpy as np
 from belief.kernels import ExactKernel, SigmoidKernel, kernel_for
 from belief.lapse import LapsePrior, uniform_share
 from belief.observation import GOAL_EQUIVALENT, ObservationModel
+from belief.pace import JointPaceParams
 
 
 def _normalise_log(logw: np.ndarray) -> np.ndarray:
@@ -105,9 +106,12 @@ class ParticleBelief(_WeightedSet):
     """
 
     def __init__(self, lo: float, hi: float, n: int, rng: np.random.Generator, jitter_rel: float = 0.01,
-                 lapse: LapsePrior | None = None, move: bool = False) -> None:
+                 lapse: LapsePrior | None = None, move: bool = False, pace: JointPaceParams | None = None) -> None:
         if not (0 < lo < hi) or n < 1:
             raise ValueError(f"belief needs 0 < lo < hi and n >= 1, got lo={lo}, hi={hi}, n={n}")
+        if move and pace is not None:
+            raise ValueError("resample-move does not support a joint pace (its history holds no stream rates)")
+        self.pace = pace
         self.lo, self.hi, self.n = float(lo), float(hi), int(n)
         self.rng = rng
         self.jitter_rel = jitter_rel
@@ -119,23 +123,27 @@ class ParticleBelief(_WeightedSet):
         self.move_steps = 3           # MH steps per resample (one left the lapse marginal 0.1 off the grid's)
         beta = rng.uniform(lo, hi, n)
         eps = None if lapse is None else rng.choice(np.asarray(lapse.levels), n, p=lapse.probabilities)
-        self._set_particles(beta, eps)
+        self._set_particles(beta, eps, None if pace is None else pace.draw(n, rng))
         self.resamples = 0
         self.rejected_updates = 0
         self._kernels: dict[int, tuple[ObservationModel, ExactKernel | SigmoidKernel]] = {}
         self._spare = np.empty(n)
 
-    def _set_particles(self, beta: np.ndarray, eps: np.ndarray | None = None) -> None:
+    def _set_particles(self, beta: np.ndarray, eps: np.ndarray | None = None,
+                       pace: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """New particles with equal weights, sorted (resampled particles are nearly sorted already: the
         sort costs ~20 us for 5000 of them, once per resample instead of once per summary). With a lapse
-        dimension each particle's eps moves with its beta."""
-        if eps is None:
+        dimension each particle's eps moves with its beta, with a joint pace its (tau, slowest)."""
+        if eps is None and pace is None:
             beta.sort()
         else:
             order = np.argsort(beta, kind="stable")
-            beta, eps = beta[order], eps[order]
+            beta = beta[order]
+            eps = None if eps is None else eps[order]
+            pace = None if pace is None else (pace[0][order], pace[1][order])
         self.beta = beta
         self.eps = eps
+        self.tau, self.slowest = (None, None) if pace is None else pace
         self.inv_beta = (1.0 / beta).astype(np.float32)
         self._w = np.full(self.n, 1.0)   # unnormalised; the normalised weights are _w / _total
         self._total = float(self.n)
@@ -167,15 +175,20 @@ class ParticleBelief(_WeightedSet):
             self._kernels[id(model)] = hit
         return hit[1]
 
-    def update(self, model: ObservationModel, action: str, x_e: float) -> None:
+    def update(self, model: ObservationModel, action: str, x_e: float, rate_g_s: float | None = None) -> None:
         """Bayes: w_i <- w_i P(action | beta_i, x_e); 'none' leaves the weights bit-identical.
 
+        With a joint pace, a more/less pushed while the stream ``rate_g_s`` flows is read through each
+        particle's pace instead (``JointPaceParams.likelihood``); every other push through ``model``.
         The weights are kept unnormalised with their sum (ESS = (sum w)^2 / sum w^2), and rescaled
         only when the sum leaves [1e-100, 1e100], which saves a pass over the particles per update.
         """
         if action == "none":
             return
-        lik = self._kernel(model)(action, self.inv_beta, self.beta, x_e)
+        if self.pace is not None and self.pace.speaks_to(action, rate_g_s):
+            lik = self.pace.likelihood(action, float(rate_g_s), self.beta, x_e, self.tau, self.slowest)
+        else:
+            lik = self._kernel(model)(action, self.inv_beta, self.beta, x_e)
         new = self._spare
         new[:] = lik  # float32 kernels: one cast, then a float64 product (cheaper than a mixed product)
         if self.eps is not None:                       # (1 - eps_i) g + eps_i u  (belief.lapse)
@@ -208,6 +221,19 @@ class ParticleBelief(_WeightedSet):
         """Posterior mean of the lapse rate eps (None without a lapse dimension)."""
         return None if self.eps is None else float(np.dot(self.weights, self.eps))
 
+    def pace_quantiles(self, q: float) -> tuple[float, float] | None:
+        """Posterior ``q``-quantiles of the person's approach time tau (s) and slowest stream (g/s); None
+        without a joint pace."""
+        if self.tau is None:
+            return None
+        w = self.weights
+        out = []
+        for values in (self.tau, self.slowest):
+            order = np.argsort(values)
+            cdf = np.cumsum(w[order])
+            out.append(float(values[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]))
+        return out[0], out[1]
+
     def resample(self) -> None:
         """Systematic resampling and jitter (roughening).
 
@@ -222,7 +248,12 @@ class ParticleBelief(_WeightedSet):
         beta = np.repeat(self.beta, counts)
         eps = None if self.eps is None else np.repeat(self.eps, counts)
         beta += self.jitter_rel * (self.hi - self.lo) * 0.1 * self.rng.standard_normal(self.n)
-        self._set_particles(np.clip(beta, self.lo, self.hi, out=beta), eps)
+        pace = None
+        if self.pace is not None:       # roughened in ln, after beta's draws (a run without pace is unchanged)
+            tau = np.repeat(self.tau, counts) * np.exp(self.pace.roughen * self.rng.standard_normal(self.n))
+            slowest = np.repeat(self.slowest, counts) * np.exp(self.pace.roughen * self.rng.standard_normal(self.n))
+            pace = self.pace.clip(tau, slowest)
+        self._set_particles(np.clip(beta, self.lo, self.hi, out=beta), eps, pace)
         self.resamples += 1
         if self.move and self.history:
             for _ in range(self.move_steps):

@@ -37,6 +37,7 @@ class Observation:
     skill_prior: dict[str, float] | None = None
     flow_gain: float = 1.0    # measured / nominal outflow (planner.flow_gain); 1 = trust the nominal model
     approach_s: float | None = None   # how long the person likes the rest of the pour to take (belief.pace)
+    slowest_g_s: float | None = None  # the slowest stream this person accepts (belief.pace, joint); None: the floor
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ class Planner:
         betas, weights = belief.compressed(self.mpc.K)
         betas, weights = _pad(betas, weights, self.mpc.K)
         p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights, obs.flow_gain,
-                                     obs.approach_s)
+                                     obs.approach_s, obs.slowest_g_s)
         stop = self.mpc.stop_candidate(p)
         candidates: list[Candidate] = [stop]
         tilt = None if self.force_failure else self.mpc.plan_tilt_pour(p)

@@ -227,17 +227,22 @@ class PourMPC:
         return np.clip(z, lbx, ubx)
 
     def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
-                        weights: np.ndarray, flow_gain: float = 1.0, approach_s: float | None = None) -> np.ndarray:
+                        weights: np.ndarray, flow_gain: float = 1.0, approach_s: float | None = None,
+                        slowest_g_s: float | None = None) -> np.ndarray:
         """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
         slows as it nears the believed target (a person can still correct it, the scale lag matters less):
-        remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s)."""
+        remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s), down to
+        the slowest stream the person accepts (``slowest_g_s``, learnt with the joint pace) but never below
+        MPCParams.min_rate_g_s nor above max_rate_g_s."""
         onset = onset_tilt(self.model, cup_g / 1000.0)
         remaining = expected_left(betas, weights, x0_g)
         approach = self.p.approach_s if approach_s is None else approach_s
-        cap = float(np.clip(remaining / approach, self.p.min_rate_g_s, self.p.max_rate_g_s))
+        floor = self.p.min_rate_g_s if slowest_g_s is None else float(np.clip(slowest_g_s, self.p.min_rate_g_s,
+                                                                             self.p.max_rate_g_s))
+        cap = float(np.clip(remaining / approach, floor, self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
-        arrive = np.clip(expected_left(betas, weights, betas) / approach, self.p.min_rate_g_s, self.p.max_rate_g_s)
+        arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:

@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from belief.actions import ClassifierParams, PushClassifier
 from belief.observation import MODELS as OBSERVATION_MODELS
-from belief.pace import PaceBelief
+from belief.pace import JointPaceParams, PaceBelief
 from belief.particles import GridBelief, ParticleBelief
 from belief.lapse import LapsePrior
 from belief.point import FixedGuess, PointEstimate
@@ -52,9 +52,13 @@ def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
     if cfg.policy == "point_estimate":
         return PointEstimate(cfg.prior_min_g, cfg.prior_max_g)
     lapse = LapsePrior() if cfg.lapse == "joint" else None
+    pace = JointPaceParams() if cfg.pace_model == "joint" else None
     if cfg.belief == "grid":
+        if pace is not None:
+            raise ValueError("pace_model = 'joint' needs belief = 'particles' (the grid has no pace dimension)")
         return GridBelief(cfg.prior_min_g, cfg.prior_max_g, max(cfg.particles, 200), lapse=lapse)
-    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng, lapse=lapse, move=cfg.resample_move)
+    return ParticleBelief(cfg.prior_min_g, cfg.prior_max_g, cfg.particles, rng, lapse=lapse, move=cfg.resample_move,
+                          pace=pace)
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,7 @@ class RobotConfig:
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
+    pace_model: str = "gap"               # gap | joint: more/less read through the person's pace, learnt with beta
     stop_latch: bool = False              # a person's stop ends the pour until resume/more (scenarios.plan_client)
     mpc_hz: float = 10.0
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
@@ -169,6 +174,9 @@ class RobotStack:
         self._done_since: float | None = None
         self.last_push_t = -math.inf
         self._onset_g = 0.0
+        self._onset_t = -math.inf
+        self._onset_peak_g_s = 0.0
+        self._pending_less: tuple[float, float] | None = None     # (x_e, due time) of a joint-pace "less"
         self._push_evidence = 0
         self.pour_start_t = 0.0
         source: PlanSource | None = None              # last: a planner process starts only for a whole stack
@@ -221,11 +229,16 @@ class RobotStack:
         return np.concatenate([v, c.hold_gain_rot * err])
 
     def _track_onset(self, t: float, pushed: bool) -> None:
-        """A push that follows ``ONSET_QUIET_S`` without one is a new push: note what the bowl held then."""
+        """A push that follows ``ONSET_QUIET_S`` without one is a new push: note what the bowl held then, and
+        the fastest stream the scale shows in the ``measure_delay_s`` after it (what the person reacted to)."""
         if pushed:
             if t - self.last_push_t > ONSET_QUIET_S:
                 self._new_onset()
+                self._onset_t = t
+                self._onset_peak_g_s = -math.inf
             self.last_push_t = t
+        if self.cfg.pace_model == "joint" and t - self._onset_t <= self.observer.measure_delay_s:
+            self._onset_peak_g_s = max(self._onset_peak_g_s, self.observer.rate_g_s)
 
     def _read_evidence(self, t: float, classified: str) -> str | None:
         """``_evidence``, and a change of action within one push starts a new onset (a stop straight after
@@ -251,6 +264,26 @@ class RobotStack:
         if self.cfg.onset_evidence and (action == "stop" or n == 0):
             return self._onset_g
         return self.observer.poured_g
+
+    def _joint_evidence(self, t: float, action: str, x_e: float, first: bool) -> None:
+        """A push read through the joint pace (belief.pace.JointPaceParams). The first reading of a "less"
+        waits until the stream the person reacted to has reached the scale (``measure_delay_s`` after the
+        push began: flight, scale lag and the rate filter) and is read at the fastest stream the scale showed
+        meanwhile: read at once, the lagging rate is that of the stream before the one they saw (measured:
+        2.2 g/s on the scale while 9.4 g/s left the cup), and their push slows it afterwards. Every other
+        push is read at once, at the rate now."""
+        if self._pending_less is not None:
+            self._apply_pending_less()
+        if action == "less" and first and t < self._onset_t + self.observer.measure_delay_s:
+            self._pending_less = (x_e, self._onset_t + self.observer.measure_delay_s)
+            return
+        rate = self._onset_peak_g_s if action == "less" and first else self.observer.rate_g_s
+        self.belief.update(self.obs_model, action, x_e, rate_g_s=rate)
+
+    def _apply_pending_less(self) -> None:
+        x_e, _ = self._pending_less
+        self._pending_less = None
+        self.belief.update(self.obs_model, "less", x_e, rate_g_s=self._onset_peak_g_s)
 
     def _expected_gap_g(self) -> float:
         """E_belief[max(beta - poured, 0)] (g): what is left to pour, as the robot believes it."""
@@ -289,6 +322,8 @@ class RobotStack:
         self._prev_twist = np.zeros(6)
         self._accel = np.zeros(3)
         self.plan_client.new_pour(t)
+        if self._pending_less is not None:
+            self._apply_pending_less()
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t
@@ -323,8 +358,12 @@ class RobotStack:
             if action is not None:
                 if self.pace is not None:       # before the goal update: the gap the person saw the push in
                     self.pace.update(action, self.observer.rate_g_s, self._expected_gap_g())
+                first = self._push_evidence == 0
                 x_e = self._evidence_amount(action)
-                self.belief.update(self.obs_model, action, x_e)
+                if self.cfg.pace_model == "joint":
+                    self._joint_evidence(t, action, x_e, first)
+                else:
+                    self.belief.update(self.obs_model, action, x_e)
                 self.evidence.append((t, action, x_e))
                 self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
@@ -333,6 +372,8 @@ class RobotStack:
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
+        if self._pending_less is not None and t >= self._pending_less[1]:
+            self._apply_pending_less()
         if self.plan_client.due(t, self.wrench_estimator.calibrated):
             self.plan_client.submit(t, self._observation(t, tilt), self.belief)
             self.counters.replans += 1
@@ -363,11 +404,15 @@ class RobotStack:
                         disturbance=self.admittance.disturbance)
 
     def _observation(self, t: float, tilt: float) -> Observation:
-        """What the planner is told when it is asked for a plan."""
+        """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of
+        the person's approach time and slowest stream; with the grid pace, its approach time."""
+        approach, slowest = None if self.pace is None else self.pace.median_s(), None
+        joint = getattr(self.belief, "pace_quantiles", None)
+        if joint is not None and self.belief.pace is not None:
+            approach, slowest = self.belief.pace_quantiles(0.5)
         return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                            stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
-                           flow_gain=self.observer.flow_gain,
-                           approach_s=None if self.pace is None else self.pace.median_s())
+                           flow_gain=self.observer.flow_gain, approach_s=approach, slowest_g_s=slowest)
 
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan

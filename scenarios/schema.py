@@ -147,6 +147,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                                                  "the lip (the pour point stays put)"),
         "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
+        "pace_model": Key(str, "gap", choices=("gap", "joint"), doc="joint: a more/less pushed while the stream "
+                                                                 "flows is read through the person's pace (approach "
+                                                                 "time, slowest stream) learnt with beta "
+                                                                 "(belief/pace.py; needs belief = 'particles')"),
         "stop_latch": Key(bool, False, doc="a person's stop ends the pour (the planner is not asked again) until "
                                            "they push resume or more; the stop is still evidence"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
@@ -283,6 +287,9 @@ def _cross_checks(path: str, v: dict[str, dict[str, Any]]) -> None:
     if r["prior_min_g"] >= r["prior_max_g"]:
         raise ScenarioError(f"{path}: [robot] prior_min_g: must be below prior_max_g "
                             f"({r['prior_min_g']:g} >= {r['prior_max_g']:g})")
+    if r["pace_model"] == "joint" and (r["belief"] != "particles" or r["resample_move"]):
+        raise ScenarioError(f"{path}: [robot] pace_model: 'joint' needs belief = 'particles' and resample_move = "
+                            f"false (got belief = {r['belief']!r}, resample_move = {str(r['resample_move']).lower()})")
     if p["target_g"] >= c["fill_g"]:
         raise ScenarioError(f"{path}: [person] target_g: must be below [cup] fill_g ({p['target_g']:g} >= "
                             f"{c['fill_g']:g})")

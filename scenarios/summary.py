@@ -29,6 +29,20 @@ def without_timing(summary: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _pace(robot) -> dict | None:
+    """The person's pace as the robot learnt it: the grid posterior over tau (learn_pace), or the joint
+    posterior's tau and slowest stream (pace_model = "joint"); None if neither is learnt."""
+    if robot.pace is not None:
+        return {"median_s": round(robot.pace.median_s(), 3), "p10_s": round(robot.pace.quantile(0.1), 3),
+                "p90_s": round(robot.pace.quantile(0.9), 3), "updates": robot.pace.updates}
+    joint = getattr(robot.belief, "pace_quantiles", None)
+    if joint is None or robot.belief.pace is None:
+        return None
+    (t10, s10), (t50, s50), (t90, s90) = (joint(q) for q in (0.1, 0.5, 0.9))
+    return {"median_s": round(t50, 3), "p10_s": round(t10, 3), "p90_s": round(t90, 3),
+            "slowest_median_g_s": round(s50, 3), "slowest_p10_g_s": round(s10, 3), "slowest_p90_g_s": round(s90, 3)}
+
+
 def _lapse(belief) -> float | None:
     fn = getattr(belief, "lapse_mean", None)
     value = fn() if fn is not None else None
@@ -115,9 +129,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
         "flow_gain": {"gain": round(robot.flow_gain.gain, 4), "samples": robot.flow_gain.samples,
                       "adapted": robot.cfg.adapt_flow},
-        "pace": (None if robot.pace is None else
-                 {"median_s": round(robot.pace.median_s(), 3), "p10_s": round(robot.pace.quantile(0.1), 3),
-                  "p90_s": round(robot.pace.quantile(0.9), 3), "updates": robot.pace.updates}),
+        "pace": _pace(robot),
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
         "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],
         "tracking_free_motion": robot.tracking.summary(),

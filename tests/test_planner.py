@@ -186,3 +186,17 @@ def test_priced_pushes_stop_later_on_a_belief_that_straddles_the_amount(model):
         resume = float(np.sum(weights * 0.5 * (1 + np.tanh(0.5 * 46.0 * ((betas - x0) / betas - 0.005)))))
         assert stop.cost == pytest.approx(unpriced + w * resume, rel=1e-6)       # the documented formula
     assert finals[4e-3] > finals[0.0] + 0.8
+
+
+def test_the_persons_slowest_stream_raises_the_cap_near_the_target_and_only_there(model):
+    """tilt_parameters: the stream cap is remaining / approach, floored by the slowest stream the person
+    accepts (joint pace) but never below MPCParams.min_rate_g_s (mutation caught: the learnt slowest stream
+    ignored, or allowed under the physical floor)."""
+    planner = Planner(model, MPCParams(min_rate_g_s=2.0))
+    betas, weights = np.array([100.0, 104.0]), np.array([0.5, 0.5])
+    near = lambda slowest: planner.mpc.tilt_parameters(98.0, 300.0, 1.0, betas, weights, 1.0, 3.0, slowest)  # noqa: E731
+    assert near(None)[4] == pytest.approx(2.0)            # (2 + 6) / 2 / 3 = 1.33 g/s: the floor
+    assert near(5.0)[4] == pytest.approx(5.0)             # the person's trickle is faster than that
+    assert near(1.0)[4] == pytest.approx(2.0)             # never below the physical floor
+    far = planner.mpc.tilt_parameters(60.0, 300.0, 1.0, betas, weights, 1.0, 3.0, 5.0)
+    assert far[4] == pytest.approx((40.0 + 44.0) / 2 / 3.0)   # far from the target the gap rules
