@@ -38,6 +38,7 @@ class Observation:
     flow_gain: float = 1.0    # measured / nominal outflow (planner.flow_gain); 1 = trust the nominal model
     approach_s: float | None = None   # how long the person likes the rest of the pour to take (belief.pace)
     slowest_g_s: float | None = None  # the slowest stream this person accepts (belief.pace, joint); None: the floor
+    volume_scale: float = 1.0         # volume per gram against the nominal model (planner.volume_scale)
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,7 @@ class Planner:
         betas, weights = belief.compressed(self.mpc.K)
         betas, weights = _pad(betas, weights, self.mpc.K)
         p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights, obs.flow_gain,
-                                     obs.approach_s, obs.slowest_g_s)
+                                     obs.approach_s, obs.slowest_g_s, obs.volume_scale)
         stop = self.mpc.stop_candidate(p)
         candidates: list[Candidate] = [stop]
         tilt = None if self.force_failure else self.mpc.plan_tilt_pour(p)
@@ -207,6 +208,7 @@ class PourObserver:
     scale_g: float = 0.0
     dropouts: int = 0
     flow_gain: float = 1.0              # the robot's estimate of real / nominal outflow (planner.flow_gain)
+    volume_scale: float = 1.0           # real / nominal volume per gram (planner.volume_scale)
     expected_g_s: float = 0.0           # nominal outflow of the material now reaching the scale
     _fast: float = 0.0
     _slow: float = 0.0
@@ -221,7 +223,8 @@ class PourObserver:
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)
         # Compare with what the model expected when the material now reaching the scale left the cup.
-        self._expected.append(1000.0 * float(mass_rate(self.model, self.cup_g / 1000.0, tilt, 0.0))
+        v = self.volume_scale
+        self._expected.append(1000.0 * float(mass_rate(self.model, v * self.cup_g / 1000.0, tilt, 0.0)) / v
                               if self.cup_g > 10.0 else 0.0)
         if len(self._expected) * dt > self.measure_delay_s:
             expected = self._expected.popleft()
@@ -244,6 +247,11 @@ class PourObserver:
     @property
     def cup_g(self) -> float:
         return max(self.fill_g - self.poured_g, 0.0)
+
+    @property
+    def effective_cup_kg(self) -> float:
+        """The contents as the model's functions take them: grams x volume scale, in kg (planner.volume_scale)."""
+        return self.volume_scale * self.cup_g / 1000.0
 
     @property
     def stalled(self) -> bool:

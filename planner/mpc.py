@@ -147,12 +147,14 @@ class PourMPC:
         betas, weights = ca.SX.sym("b", self.K), ca.SX.sym("w", self.K)
         gain = ca.SX.sym("gain")                   # flow gain: the robot's online estimate (planner.flow_gain)
         arrive = ca.SX.sym("arrive", self.K)      # the stream cap the robot will have when the bowl reaches beta_i
-        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain, arrive)
+        vscale = ca.SX.sym("vscale")               # volume per gram against nominal (planner.volume_scale)
+        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain, arrive, vscale)
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
-        poured = simulate_tilt_pour(self.model, cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain)
+        # The model runs on effective contents vscale x grams (the real volume); its masses are then / vscale.
+        poured = simulate_tilt_pour(self.model, vscale * cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain) / vscale
         final = x0 + 1000.0 * poured
-        rate_g_s = 1000.0 * mass_rate(self.model, cup_g / 1000.0, onset + z[0], gain=gain)
+        rate_g_s = 1000.0 * mass_rate(self.model, vscale * cup_g / 1000.0, onset + z[0], gain=gain) / vscale
         # When the bowl reaches beta_i the robot streams at most its cap there (it replans at 10 Hz and the cap
         # shrinks with what it believes is left): the person's lag overshoots by that stream, not this plan's.
         arrive_rate = 0.5 * (rate_g_s + arrive - ca.sqrt((rate_g_s - arrive) ** 2 + 1e-4))   # smooth min
@@ -228,13 +230,14 @@ class PourMPC:
 
     def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
                         weights: np.ndarray, flow_gain: float = 1.0, approach_s: float | None = None,
-                        slowest_g_s: float | None = None) -> np.ndarray:
+                        slowest_g_s: float | None = None, volume_scale: float = 1.0) -> np.ndarray:
         """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
         slows as it nears the believed target (a person can still correct it, the scale lag matters less):
         remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s), down to
         the slowest stream the person accepts (``slowest_g_s``, learnt with the joint pace) but never below
-        MPCParams.min_rate_g_s nor above max_rate_g_s."""
-        onset = onset_tilt(self.model, cup_g / 1000.0)
+        MPCParams.min_rate_g_s nor above max_rate_g_s. ``volume_scale``: the material's volume per gram against
+        the nominal model's (planner.volume_scale; 1 = nominal)."""
+        onset = onset_tilt(self.model, volume_scale * cup_g / 1000.0)
         remaining = expected_left(betas, weights, x0_g)
         approach = self.p.approach_s if approach_s is None else approach_s
         floor = self.p.min_rate_g_s if slowest_g_s is None else float(np.clip(slowest_g_s, self.p.min_rate_g_s,
@@ -243,7 +246,8 @@ class PourMPC:
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
         arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
-        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive])
+        return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive,
+                               [volume_scale]])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
         """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables)."""

@@ -33,6 +33,7 @@ from planner.api import Observation, Plan, Planner, PourObserver
 from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
+from planner.volume_scale import VolumeScaleEstimator
 from planner.primitives import PRIMITIVE_CODES
 from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
 from scenarios.plan_client import PlanClient
@@ -72,6 +73,7 @@ class RobotConfig:
     lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
     push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
     adapt_flow: bool = True               # learn a flow gain from the scale (planner.flow_gain)
+    adapt_volume: bool = False            # learn the material's volume per gram with the gain (planner.volume_scale)
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float = 8.0           # the planner's slowest stream cap (planner.mpc.MPCParams.min_rate_g_s)
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
@@ -155,6 +157,7 @@ class RobotStack:
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
+        self.volume = VolumeScaleEstimator(pour_model) if cfg.adapt_volume else None
         self.pace = PaceBelief() if cfg.learn_pace else None
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()
@@ -209,7 +212,7 @@ class RobotStack:
         """Cup + estimated contents, with their joint centre of mass in the cup frame."""
         contents = self.observer.cup_g / 1000.0
         geom_r = self.pour_model.cup_radius_m
-        h = contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
+        h = self.observer.volume_scale * contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
         com_contents = np.array([0.0, 0.0, -0.5 * self.pour_model.cup_height_m + 0.5 * h])
         total = self.cfg.cup_empty_kg + contents
         com = (self.cfg.cup_empty_kg * self.cup_com + contents * com_contents) / total
@@ -334,7 +337,10 @@ class RobotStack:
         kin = self.model.kinematics(q)
         tilt = tilt_angle(kin.cup_rot)
         self.observer.update(scale_g, tilt, self.dt)
-        if self.cfg.adapt_flow:
+        if self.volume is not None:
+            self.observer.volume_scale, self.observer.flow_gain = self.volume.update(
+                t, self.observer.rate_g_s, tilt, self.observer.cup_g)
+        elif self.cfg.adapt_flow:
             self.observer.flow_gain = self.flow_gain.update(self.observer.rate_g_s, self.observer.expected_g_s,
                                                             self.observer.stalled, self.dt)
         twist_meas = kin.jacobian @ dq
@@ -378,7 +384,7 @@ class RobotStack:
             self.plan_client.submit(t, self._observation(t, tilt), self.belief)
             self.counters.replans += 1
         self.plan_client.swap(t)
-        u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.cup_g / 1000.0), uh)
+        u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.effective_cup_kg), uh)
         ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
         give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
         asked = ur + uh
@@ -412,7 +418,8 @@ class RobotStack:
             approach, slowest = self.belief.pace_quantiles(0.5)
         return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                            stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
-                           flow_gain=self.observer.flow_gain, approach_s=approach, slowest_g_s=slowest)
+                           flow_gain=self.observer.flow_gain, approach_s=approach, slowest_g_s=slowest,
+                           volume_scale=self.observer.volume_scale)
 
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan
@@ -454,7 +461,7 @@ class RobotStack:
         if self.planner is not None:       # our policy brings the cup upright itself
             resting = self.plan.name == "stop" and tilt < self.cfg.upright_rad
         else:                              # the baseline holds where the person left it: below the onset will do
-            resting = tilt < onset_tilt(self.pour_model, self.observer.cup_g / 1000.0) - 0.03
+            resting = tilt < onset_tilt(self.pour_model, self.observer.effective_cup_kg) - 0.03
         done = self.observer.scale_g >= 1.0 and abs(self.observer.rate_g_s) < 0.5 and resting
         if not done:
             self._done_since = None

@@ -130,6 +130,9 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "flow_gain": {"gain": round(robot.flow_gain.gain, 4), "samples": robot.flow_gain.samples,
                       "adapted": robot.cfg.adapt_flow},
         "pace": _pace(robot),
+        "volume_scale": (None if robot.volume is None else
+                         {"scale": round(robot.volume.scale, 4), "gain": round(robot.volume.gain, 4),
+                          "samples": robot.volume.samples}),
         "world": {"jams": res.world.pour.jams, "unjams": res.world.pour.unjams},
         "stalls": [e.as_dict() for e in res.extra.get("stalls", [])],
         "tracking_free_motion": robot.tracking.summary(),
