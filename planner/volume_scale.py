@@ -13,14 +13,14 @@ with its own least-squares flow gain g_v (the fit of ``planner.flow_gain``):
 with y_k the measured stream (the observer's rate), phi_v,k the nominal law's stream for contents scaled
 by v at the tilt the material left the cup at (``delay_s`` earlier), c = sample_s / corr_s (the rate
 filter makes neighbouring samples alike) and forgetting over ``memory_s``. Samples count while a stream
-is measured (y >= ``min_measured_g_s``: an idle or jammed cup says nothing about v) and the tilt is
-steady. The robot plans with the posterior mean of v, snapped to the grid, and that value's gain.
+is measured (y >= ``min_measured_g_s``: an idle or jammed cup says nothing about v), the observer flags
+no stall and the tilt is steady. No v makes the contents fill more than 98 % of the cup. The robot plans with the posterior mean of v, snapped to the grid, and that value's gain.
 
 Every model function is used with "effective contents" v x grams: the head and the onset are then those
 of the real volume, and a mass or a rate the model returns is divided by v (``effective`` / ``true``).
 
-Constants, chosen a priori (not fitted to any population): v on 21 log-spaced points in [0.85, 1.18] (a
-bulk density known to about +-15 %), flat prior; s0 = 1 g/s (the rate filter's noise on a 0.05 g scale),
+Constants, chosen a priori (not fitted to any population): v on 21 log-spaced points in [0.85, 1/0.85]
+(a bulk density known to about +-15 %; 1 is the middle point), flat prior; s0 = 1 g/s (the rate filter's noise on a 0.05 g scale),
 s_r = 0.15 (the law's own error), corr_s = 0.2 s (the rate filter's window), a sample every 20 ms, tilt
 steady within 0.1 rad/s; the memory, gain prior and gain bounds of ``planner.flow_gain``.
 """
@@ -40,7 +40,7 @@ from planner.pour_model import PourModelParams, mass_rate
 class VolumeScaleEstimator:
     model: PourModelParams
     lo: float = 0.85
-    hi: float = 1.18
+    hi: float = 1.0 / 0.85
     points: int = 21
     s0_g_s: float = 1.0
     s_rel: float = 0.15
@@ -63,7 +63,10 @@ class VolumeScaleEstimator:
 
     def __post_init__(self) -> None:
         self.grid = np.geomspace(self.lo, self.hi, self.points)
-        self.scale = float(self.grid[np.argmin(np.abs(np.log(self.grid)))])
+        self.grid[np.argmin(np.abs(np.log(self.grid)))] = 1.0
+        self.scale = 1.0
+        self._full_g = 0.98 * self.model.density_kg_m3 * math.pi * self.model.cup_radius_m ** 2 \
+            * self.model.cup_height_m * 1000.0
         self.loglik = np.zeros(self.points)
         self._sxy = np.zeros(self.points)
         self._sxx = np.zeros(self.points)
@@ -77,14 +80,19 @@ class VolumeScaleEstimator:
         w = np.exp(self.loglik - self.loglik.max())
         return w / w.sum()
 
+    def capped(self, cup_g: float) -> np.ndarray:
+        """The grid, each value capped where it would fill more than 98 % of the cup with ``cup_g``."""
+        return np.minimum(self.grid, self._full_g / max(cup_g, 1e-9))
+
     def nominal_g_s(self, cup_g: float, tilt: float) -> np.ndarray:
         """The nominal law's stream (g/s, true grams) for every v of the grid."""
         if cup_g <= 10.0:
             return np.zeros(self.points)
         return np.array([1000.0 * float(mass_rate(self.model, v * cup_g / 1000.0, tilt, 0.0)) / v
-                         for v in self.grid])
+                         for v in self.capped(cup_g)])
 
-    def update(self, t: float, measured_g_s: float, tilt: float, cup_g: float) -> tuple[float, float]:
+    def update(self, t: float, measured_g_s: float, tilt: float, cup_g: float,
+               stalled: bool = False) -> tuple[float, float]:
         """One tick (a sample every ``sample_s``); returns (volume scale, flow gain) to plan with."""
         if t < self._next_t:
             return self.scale, self.gain
@@ -101,7 +109,7 @@ class VolumeScaleEstimator:
         self._sxy *= lam
         self._sxx *= lam
         self.loglik *= lam
-        if steady and math.isfinite(measured_g_s) and measured_g_s >= self.min_measured_g_s:
+        if steady and not stalled and math.isfinite(measured_g_s) and measured_g_s >= self.min_measured_g_s:
             phi = self.nominal_g_s(cup_then, tilt_then)
             g = self.gains()
             s = self.s0_g_s + self.s_rel * measured_g_s
@@ -113,5 +121,5 @@ class VolumeScaleEstimator:
             post = self.posterior()
             mean_log = float(post @ np.log(self.grid))
             k = int(np.argmin(np.abs(np.log(self.grid) - mean_log)))
-            self.scale, self.gain = float(self.grid[k]), float(self.gains()[k])
+            self.scale, self.gain = float(self.capped(cup_g)[k]), float(self.gains()[k])
         return self.scale, self.gain

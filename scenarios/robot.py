@@ -34,6 +34,7 @@ from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
 from planner.volume_scale import VolumeScaleEstimator
+from scenarios.less_readings import LessReadings
 from planner.primitives import PRIMITIVE_CODES
 from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
 from scenarios.plan_client import PlanClient
@@ -157,7 +158,7 @@ class RobotStack:
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
-        self.volume = VolumeScaleEstimator(pour_model) if cfg.adapt_volume else None
+        self.volume = None
         self.pace = PaceBelief() if cfg.learn_pace else None
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()
@@ -177,9 +178,10 @@ class RobotStack:
         self._done_since: float | None = None
         self.last_push_t = -math.inf
         self._onset_g = 0.0
-        self._onset_t = -math.inf
-        self._onset_peak_g_s = 0.0
-        self._pending_less: tuple[float, float] | None = None     # (x_e, due time) of a joint-pace "less"
+        self._joint_pace = getattr(self.belief, "pace", None) is not None     # more/less read through the pace
+        self.less_readings = LessReadings(self.observer.measure_delay_s)
+        if cfg.adapt_volume:       # its gain replaces the flow gain's (planner.volume_scale)
+            self.volume = VolumeScaleEstimator(pour_model, delay_s=self.observer.measure_delay_s)
         self._push_evidence = 0
         self.pour_start_t = 0.0
         source: PlanSource | None = None              # last: a planner process starts only for a whole stack
@@ -236,12 +238,8 @@ class RobotStack:
         the fastest stream the scale shows in the ``measure_delay_s`` after it (what the person reacted to)."""
         if pushed:
             if t - self.last_push_t > ONSET_QUIET_S:
-                self._new_onset()
-                self._onset_t = t
-                self._onset_peak_g_s = -math.inf
+                self._new_onset(t)
             self.last_push_t = t
-        if self.cfg.pace_model == "joint" and t - self._onset_t <= self.observer.measure_delay_s:
-            self._onset_peak_g_s = max(self._onset_peak_g_s, self.observer.rate_g_s)
 
     def _read_evidence(self, t: float, classified: str) -> str | None:
         """``_evidence``, and a change of action within one push starts a new onset (a stop straight after
@@ -249,12 +247,14 @@ class RobotStack:
         previous = self._push_action
         action = self._evidence(t, classified)
         if action is not None and previous is not None and action != previous:
-            self._new_onset()
+            self._new_onset(t)
         return action
 
-    def _new_onset(self) -> None:
+    def _new_onset(self, t: float) -> None:
         self._onset_g = self.observer.poured_g
         self._push_evidence = 0
+        if self._joint_pace:
+            self.less_readings.onset(t, self.observer.rate_g_s)
 
     def _evidence_amount(self, action: str) -> float:
         """The poured amount a push is evidence at. With ``onset_evidence``: the amount when the push began,
@@ -269,24 +269,22 @@ class RobotStack:
         return self.observer.poured_g
 
     def _joint_evidence(self, t: float, action: str, x_e: float, first: bool) -> None:
-        """A push read through the joint pace (belief.pace.JointPaceParams). The first reading of a "less"
-        waits until the stream the person reacted to has reached the scale (``measure_delay_s`` after the
-        push began: flight, scale lag and the rate filter) and is read at the fastest stream the scale showed
-        meanwhile: read at once, the lagging rate is that of the stream before the one they saw (measured:
-        2.2 g/s on the scale while 9.4 g/s left the cup), and their push slows it afterwards. Every other
-        push is read at once, at the rate now."""
-        if self._pending_less is not None:
-            self._apply_pending_less()
-        if action == "less" and first and t < self._onset_t + self.observer.measure_delay_s:
-            self._pending_less = (x_e, self._onset_t + self.observer.measure_delay_s)
-            return
-        rate = self._onset_peak_g_s if action == "less" and first else self.observer.rate_g_s
+        """A push read through the joint pace (belief.pace.JointPaceParams): the first reading of a "less"
+        at the stream the person reacted to, once the scale shows it (scenarios.less_readings); every other
+        push at once, at the rate now."""
+        rate: float | None = self.observer.rate_g_s
+        if action == "less" and first:
+            rate = self.less_readings.read(t, x_e)
+            if rate is None:
+                return
         self.belief.update(self.obs_model, action, x_e, rate_g_s=rate)
 
-    def _apply_pending_less(self) -> None:
-        x_e, _ = self._pending_less
-        self._pending_less = None
-        self.belief.update(self.obs_model, "less", x_e, rate_g_s=self._onset_peak_g_s)
+    def _apply_less(self, t: float, due: list[tuple[float, float]]) -> None:
+        """Waiting "less" readings now due: evidence at their peak stream, and a replan on them."""
+        for x_e, peak in due:
+            self.belief.update(self.obs_model, "less", x_e, rate_g_s=peak)
+        if due:
+            self.plan_client.next_t = t
 
     def _expected_gap_g(self) -> float:
         """E_belief[max(beta - poured, 0)] (g): what is left to pour, as the robot believes it."""
@@ -325,8 +323,8 @@ class RobotStack:
         self._prev_twist = np.zeros(6)
         self._accel = np.zeros(3)
         self.plan_client.new_pour(t)
-        if self._pending_less is not None:
-            self._apply_pending_less()
+        if self._joint_pace:
+            self._apply_less(t, self.less_readings.flush())
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()
         self.pour_start_t = t
@@ -339,7 +337,7 @@ class RobotStack:
         self.observer.update(scale_g, tilt, self.dt)
         if self.volume is not None:
             self.observer.volume_scale, self.observer.flow_gain = self.volume.update(
-                t, self.observer.rate_g_s, tilt, self.observer.cup_g)
+                t, self.observer.rate_g_s, tilt, self.observer.cup_g, self.observer.stalled)
         elif self.cfg.adapt_flow:
             self.observer.flow_gain = self.flow_gain.update(self.observer.rate_g_s, self.observer.expected_g_s,
                                                             self.observer.stalled, self.dt)
@@ -366,7 +364,7 @@ class RobotStack:
                     self.pace.update(action, self.observer.rate_g_s, self._expected_gap_g())
                 first = self._push_evidence == 0
                 x_e = self._evidence_amount(action)
-                if self.cfg.pace_model == "joint":
+                if self._joint_pace:
                     self._joint_evidence(t, action, x_e, first)
                 else:
                     self.belief.update(self.obs_model, action, x_e)
@@ -378,8 +376,8 @@ class RobotStack:
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
 
-        if self._pending_less is not None and t >= self._pending_less[1]:
-            self._apply_pending_less()
+        if self._joint_pace:
+            self._apply_less(t, self.less_readings.see(t, self.observer.rate_g_s))
         if self.plan_client.due(t, self.wrench_estimator.calibrated):
             self.plan_client.submit(t, self._observation(t, tilt), self.belief)
             self.counters.replans += 1

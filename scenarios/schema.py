@@ -148,7 +148,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
         "adapt_volume": Key(bool, False, doc="learn the material's volume per gram (so its onset tilt and head) with "
-                                             "the flow gain from the scale (planner/volume_scale.py)"),
+                                             "the flow gain from the scale (planner/volume_scale.py; its gain replaces adapt_flow's)"),
         "pace_model": Key(str, "gap", choices=("gap", "joint"), doc="joint: a more/less pushed while the stream "
                                                                  "flows is read through the person's pace (approach "
                                                                  "time, slowest stream) learnt with beta "

@@ -127,8 +127,10 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
                    "final_p95_g": round(robot.belief.quantile(0.95), 3),
                    "lapse_mean": _lapse(robot.belief)},
         "planner": dict(robot.planner.stats.chosen) if robot.planner else {},
-        "flow_gain": {"gain": round(robot.flow_gain.gain, 4), "samples": robot.flow_gain.samples,
-                      "adapted": robot.cfg.adapt_flow},
+        "flow_gain": ({"gain": round(robot.flow_gain.gain, 4), "samples": robot.flow_gain.samples,
+                       "adapted": robot.cfg.adapt_flow} if robot.volume is None else
+                      {"gain": round(robot.volume.gain, 4), "samples": robot.volume.samples, "adapted": True,
+                       "by": "volume_scale"}),
         "pace": _pace(robot),
         "volume_scale": (None if robot.volume is None else
                          {"scale": round(robot.volume.scale, 4), "gain": round(robot.volume.gain, 4),

@@ -21,6 +21,7 @@ from scipy.stats import norm
 from belief.observation import SigmoidGapModel
 from belief.pace import JointPaceParams
 from belief.particles import ParticleBelief
+from scenarios.less_readings import LessReadings
 
 P = JointPaceParams()
 
@@ -106,31 +107,64 @@ def test_without_a_pace_the_update_is_the_gap_models():
     assert a.pace_quantiles(0.5) is None
 
 
-def test_the_robot_reads_a_less_at_the_fastest_stream_after_the_push_began():
-    """The first reading of a "less" waits for the stream the person saw to reach the scale, and is read at
-    its peak (mutation caught: reading it at once at the lagging rate)."""
+def test_a_less_is_read_at_the_peak_of_its_own_window():
+    """scenarios.less_readings: a first "less" waits until the stream the person saw reaches the scale and
+    is read at the peak since its push began; a new push or a new action meanwhile opens its own window and
+    flushes nothing (mutations caught, found by review: a waiting less read at the next push's peak, read
+    early when the next reading came, or a later less read at an old window's peak)."""
+    r = LessReadings(wait_s=0.45)
+    dt, t = 0.001, 0.0
+    r.onset(t, 2.0)                                   # push A: the scale still shows 2 g/s
+    due = []
+    for k in range(1, 1000):
+        t = k * dt
+        rate = 2.0 + 7.0 * min(k / 150, 1.0) if t < 0.3 else 1.0    # A's stream arrives (9 g/s), then slows
+        if k == 100:
+            assert r.read(t, 50.0) is None            # A's less is read at 0.1 s: it waits
+        if k == 400:
+            r.onset(t, rate)                          # push B begins at 0.4 s, before A's reading is due
+            assert r.read(t, 55.0) is None            # and B's own less waits in B's window
+        due += [(round(t, 3), x, peak) for x, peak in r.see(t, rate)]
+    assert due[0][1:] == (50.0, 9.0) and 0.45 <= due[0][0] <= 0.452      # A at its own peak, when due
+    assert due[1][1:] == (55.0, 1.0) and 0.85 <= due[1][0] <= 0.852      # B at B's peak
+    # a less read after its window is read at once, at that window's peak
+    r.onset(2.0, 3.0)
+    r.see(2.1, 7.0)
+    assert r.read(2.6, 60.0) == 7.0
+    assert r.flush() == []
+
+
+def test_the_robot_waits_for_a_less_and_replans_on_it():
+    """RobotStack wiring: with the joint pace the first less is not evidence when read, but once due, at the
+    peak, and a replan is asked for then."""
     from scenarios import schema
     from scenarios.runner import build
 
     s = schema.load(schema.default_scenario_path()).replace("robot", pace_model="joint")
     _, robot, _ = build(s)
     seen = []
-    robot.belief = SimpleNamespace(update=lambda model, action, x_e, rate_g_s=None: seen.append((action, rate_g_s)))
+    robot.belief.update = lambda model, action, x_e, rate_g_s=None: seen.append((action, rate_g_s))
     robot.observer = SimpleNamespace(rate_g_s=2.0, poured_g=50.0, measure_delay_s=0.45)
-    dt, t = 0.001, 5.0
-    robot._track_onset(t, True)                       # the push begins; the scale still shows 2 g/s
-    for k in range(1, 200):                           # the stream the person saw arrives: up to 9 g/s
-        t += dt
-        robot.observer.rate_g_s = 2.0 + 7.0 * min(k / 150, 1.0)
-        robot._track_onset(t, True)
-    robot._push_evidence = 0
-    robot._joint_evidence(t, "less", 50.0, first=True)
-    assert seen == []                                 # 0.2 s after the onset: not yet
-    for _ in range(300):                              # the person's push slows the stream again
-        t += dt
-        robot.observer.rate_g_s = max(robot.observer.rate_g_s - 0.03, 1.0)
-        robot._track_onset(t, True)
-        if robot._pending_less is not None and t >= robot._pending_less[1]:
-            robot._apply_pending_less()
-    assert len(seen) == 1 and seen[0][0] == "less"
-    assert abs(seen[0][1] - 9.0) < 1e-9               # the peak, not the 1-2 g/s of later
+    t = 5.0
+    robot._track_onset(t, True)
+    robot._joint_evidence(t + 0.1, "less", 50.0, first=True)
+    assert seen == []
+    robot.observer.rate_g_s = 9.0
+    robot._apply_less(t + 0.3, robot.less_readings.see(t + 0.3, 9.0))
+    assert seen == []
+    robot.plan_client.next_t = 99.0
+    robot._apply_less(t + 0.46, robot.less_readings.see(t + 0.46, 4.0))
+    assert seen == [("less", 9.0)] and robot.plan_client.next_t == t + 0.46
+    robot._joint_evidence(t + 0.5, "more", 51.0, first=True)        # any other push: at once, at the rate now
+    assert seen[-1] == ("more", 9.0)
+
+
+def test_point_beliefs_ignore_the_joint_pace():
+    """The baselines' one-number beliefs have no pace: pace_model = "joint" leaves their updates as they are
+    (found by review: they were called with a rate they do not take)."""
+    from scenarios import schema
+    from scenarios.runner import build
+
+    s = schema.load(schema.default_scenario_path()).replace("robot", pace_model="joint", policy="point_estimate")
+    _, robot, _ = build(s)
+    assert not robot._joint_pace
