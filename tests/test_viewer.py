@@ -131,10 +131,16 @@ def test_ctrl_c_ends_the_run_and_keeps_it(scenario, tmp_path):
             if self.syncs == 60:                   # ~1 s in
                 os.kill(os.getpid(), signal.SIGINT)
 
-    assert _view(scenario, _args(tmp_path), lambda m, d: Interrupting(m, d)) == 0
-    tr = read_csv(tmp_path / "view" / "trace.csv")
-    assert 0.9 < tr["t"][-1] < 1.1
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # The handler the viewer must restore is whatever was there before: set it here, since a pytest-xdist
+    # worker may run with SIGINT ignored (found when the suite ran on two workers in a clean clone).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert _view(scenario, _args(tmp_path), lambda m, d: Interrupting(m, d)) == 0
+        tr = read_csv(tmp_path / "view" / "trace.csv")
+        assert 0.9 < tr["t"][-1] < 1.1
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_the_mouse_reads_zero_unless_the_cup_is_dragged():
