@@ -223,9 +223,8 @@ class PourObserver:
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)
         # Compare with what the model expected when the material now reaching the scale left the cup.
-        v = self.volume_scale
-        self._expected.append(1000.0 * float(mass_rate(self.model, v * self.cup_g / 1000.0, tilt, 0.0)) / v
-                              if self.cup_g > 10.0 else 0.0)
+        self._expected.append(1000.0 * float(mass_rate(self.model, self.effective_cup_kg, tilt, 0.0))
+                              / self.volume_scale if self.cup_g > 10.0 else 0.0)
         if len(self._expected) * dt > self.measure_delay_s:
             expected = self._expected.popleft()
         else:

@@ -33,7 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.flow_gain import FlowGainEstimator
 from planner.pour_model import PourModelParams, mass_rate
+
+_FG = FlowGainEstimator      # the gain's prior, memory and bounds are the flow gain's
 
 
 @dataclass
@@ -49,12 +52,12 @@ class VolumeScaleEstimator:
     delay_s: float = 0.45              # planner.api.PourObserver.measure_delay_s: when a change shows
     steady_rad_s: float = 0.1
     min_measured_g_s: float = 1.0
-    memory_s: float = 20.0
-    prior_gain: float = 1.0
-    prior_s: float = 2.0               # planner.flow_gain: the prior weighs like 2 s of flow at phi_ref
-    phi_ref_g_s: float = 10.0
-    gain_lo: float = 0.5
-    gain_hi: float = 2.0
+    memory_s: float = _FG.memory_s
+    prior_gain: float = _FG.prior_gain
+    prior_s: float = _FG.prior_s       # the prior weighs like 2 s of flow at phi_ref
+    phi_ref_g_s: float = _FG.phi_ref_g_s
+    gain_lo: float = _FG.lo
+    gain_hi: float = _FG.hi
     samples: int = 0
     scale: float = 1.0                 # the estimate the robot plans with (a grid value)
     gain: float = 1.0

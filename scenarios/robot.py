@@ -33,10 +33,10 @@ from planner.api import Observation, Plan, Planner, PourObserver
 from planner.flow_gain import FlowGainEstimator
 from planner.mpc import MPCParams, expected_left
 from planner.pour_model import PourModelParams, onset_tilt
-from planner.volume_scale import VolumeScaleEstimator
-from scenarios.less_readings import LessReadings
 from planner.primitives import PRIMITIVE_CODES
 from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
+from planner.volume_scale import VolumeScaleEstimator
+from scenarios.less_readings import LessReadings
 from scenarios.plan_client import PlanClient
 
 
@@ -158,7 +158,9 @@ class RobotStack:
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
-        self.volume = None
+        # with adapt_volume its gain replaces the flow gain's (planner.volume_scale)
+        self.volume = (VolumeScaleEstimator(pour_model, delay_s=self.observer.measure_delay_s)
+                       if cfg.adapt_volume else None)
         self.pace = PaceBelief() if cfg.learn_pace else None
         self.cup_com = np.array(cfg.cup_com_in_cup)
         self.q_ref = np.asarray(home_q, float).copy()
@@ -180,8 +182,6 @@ class RobotStack:
         self._onset_g = 0.0
         self._joint_pace = getattr(self.belief, "pace", None) is not None     # more/less read through the pace
         self.less_readings = LessReadings(self.observer.measure_delay_s)
-        if cfg.adapt_volume:       # its gain replaces the flow gain's (planner.volume_scale)
-            self.volume = VolumeScaleEstimator(pour_model, delay_s=self.observer.measure_delay_s)
         self._push_evidence = 0
         self.pour_start_t = 0.0
         source: PlanSource | None = None              # last: a planner process starts only for a whole stack
@@ -234,8 +234,7 @@ class RobotStack:
         return np.concatenate([v, c.hold_gain_rot * err])
 
     def _track_onset(self, t: float, pushed: bool) -> None:
-        """A push that follows ``ONSET_QUIET_S`` without one is a new push: note what the bowl held then, and
-        the fastest stream the scale shows in the ``measure_delay_s`` after it (what the person reacted to)."""
+        """A push that follows ``ONSET_QUIET_S`` without one is a new push: note what the bowl held then."""
         if pushed:
             if t - self.last_push_t > ONSET_QUIET_S:
                 self._new_onset(t)
@@ -411,8 +410,7 @@ class RobotStack:
         """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of
         the person's approach time and slowest stream; with the grid pace, its approach time."""
         approach, slowest = None if self.pace is None else self.pace.median_s(), None
-        joint = getattr(self.belief, "pace_quantiles", None)
-        if joint is not None and self.belief.pace is not None:
+        if self._joint_pace:
             approach, slowest = self.belief.pace_quantiles(0.5)
         return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                            stalled=self.observer.stalled, skill_prior=self.skills.posterior(),

@@ -35,10 +35,9 @@ def _pace(robot) -> dict | None:
     if robot.pace is not None:
         return {"median_s": round(robot.pace.median_s(), 3), "p10_s": round(robot.pace.quantile(0.1), 3),
                 "p90_s": round(robot.pace.quantile(0.9), 3), "updates": robot.pace.updates}
-    joint = getattr(robot.belief, "pace_quantiles", None)
-    if joint is None or robot.belief.pace is None:
+    if not robot._joint_pace:
         return None
-    (t10, s10), (t50, s50), (t90, s90) = (joint(q) for q in (0.1, 0.5, 0.9))
+    (t10, s10), (t50, s50), (t90, s90) = (robot.belief.pace_quantiles(q) for q in (0.1, 0.5, 0.9))
     return {"median_s": round(t50, 3), "p10_s": round(t10, 3), "p90_s": round(t90, 3),
             "slowest_median_g_s": round(s50, 3), "slowest_p10_g_s": round(s10, 3), "slowest_p90_g_s": round(s90, 3)}
 
