@@ -32,10 +32,14 @@ class PlanClient:
     def _stop(self, t: float, poured_g: float, fallback: bool = False) -> Plan:
         return Plan(Stop(self.pour_model), t, math.nan, poured_g, fallback=fallback)
 
+    def replan_now(self, t: float) -> None:
+        """The belief changed: ask for a plan at this tick instead of waiting for the period."""
+        self.next_t = t
+
     def evidence(self, t: float, action: str, poured_g: float) -> bool:
         """New evidence was read: replan now. True if it latched the person's stop (a plan in work is then
         dropped and the tick stops at once)."""
-        self.next_t = t
+        self.replan_now(t)
         if not self.latch_stops:
             return False
         if action == "stop" and not self.stopped_by_person:

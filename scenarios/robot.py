@@ -1,8 +1,10 @@
 """The robot side of one control tick: sensors in, joint command out.
 
-Wires control (kinematics, wrench estimation, admittance, whole-body QP),
-belief (push classification, goal and skill posteriors) and planner
-(receding-horizon MPC over primitives). It is handed sensor readings only:
+Builds the robot's parts from its config and runs them as a pipeline of stages, each its own object:
+sense (scenarios.sense: kinematics, F/T compensation, the scale's observer) -> the overload reflex ->
+learn (scenarios.learn: admittance, push classification, goal and skill posteriors) -> plan
+(scenarios.plan_client: the plan buffer beside the tick) -> shared control and joint command
+(scenarios.command: yield, hold, slew, speed guard, whole-body QP). It is handed sensor readings only:
 joint states, the raw F/T sample and the scale; never the world's truth.
 """
 
@@ -12,7 +14,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from belief.actions import ClassifierParams, PushClassifier
 from belief.observation import MODELS as OBSERVATION_MODELS
@@ -21,26 +22,24 @@ from belief.particles import GridBelief, ParticleBelief
 from belief.lapse import LapsePrior
 from belief.point import FixedGuess, PointEstimate
 from belief.skills import SkillBelief
-from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator, shift_twist, shift_wrench
+from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.reflex import OverloadReflex
-from control.robot_model import Kinematics, RobotModel, ToolMount, tilt_angle
-from control.shared_control import yield_to_push
+from control.robot_model import RobotModel, ToolMount, tilt_angle
 from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
-from control.vec3 import norm
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver
 from planner.flow_gain import FlowGainEstimator
-from planner.mpc import MPCParams, expected_left
+from planner.mpc import MPCParams
 from planner.pour_model import PourModelParams, onset_tilt
 from planner.primitives import PRIMITIVE_CODES
 from planner.service import LockstepPlanner, PlanSource, ProcessPlanner
 from planner.volume_scale import VolumeScaleEstimator
-from scenarios.less_readings import LessReadings
+from scenarios.command import HoldGains, JointCommand, SharedControl
+from scenarios.learn import LearnStage, Learnt
 from scenarios.plan_client import PlanClient
+from scenarios.sense import SenseStage
 
-
-ONSET_QUIET_S = 0.2     # a push that follows this long without one is a new push
 
 POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate")
 """belief_mpc: ours (Bayes over beta + MPC); admittance_only: yields, never moves by itself; fixed: plans for the
@@ -127,7 +126,9 @@ class RobotCounters:
 
 
 class RobotStack:
-    """Everything on the robot side, stepped once per control tick."""
+    """Everything on the robot side, stepped once per control tick as a pipeline of stages:
+    sense (scenarios.sense) -> overload reflex -> learn (scenarios.learn) -> plan (scenarios.plan_client)
+    -> shared control -> joint command (scenarios.command)."""
 
     def __init__(self, cfg: RobotConfig, urdf_path: str, mount: ToolMount, home_q: np.ndarray,
                  pour_model: PourModelParams, fill_g: float, dt: float, rng: np.random.Generator,
@@ -144,8 +145,6 @@ class RobotStack:
         self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
                               QPParams(backend=cfg.qp_backend))
         self.speed_guard = SpeedGuard(self.qp.v_cmd_max, self.qp.w_cmd_max, self.qp.ddq_max, dt)
-        pos = self.qp.joint_limits[1]
-        self._q_ref_lo, self._q_ref_hi = pos.lo_q, pos.hi_q     # the position limit's inner line (same arrays)
         self.classifier = PushClassifier(ClassifierParams(), dt)
         if cfg.policy not in POLICIES:
             raise ValueError(f"unknown policy {cfg.policy!r} (allowed: {', '.join(POLICIES)})")
@@ -163,32 +162,37 @@ class RobotStack:
                        if cfg.adapt_volume else None)
         self.pace = PaceBelief() if cfg.learn_pace else None
         self.cup_com = np.array(cfg.cup_com_in_cup)
-        self.q_ref = np.asarray(home_q, float).copy()
-        home = self.model.kinematics(self.q_ref)
-        self.home_lip = home.lip_pos
-        self.home_rot = home.cup_rot
-        self._ur = np.zeros(6)
-        self._slew_step = np.array([cfg.slew_lin] * 3 + [cfg.slew_rot] * 3) * dt
-        self._prev_twist = np.zeros(6)
-        self._dq_cmd = np.zeros(7)
-        self._accel = np.zeros(3)
-        self.counters = RobotCounters()
         self.tracking = TrackingLog()
-        self.evidence: list[tuple[float, str, float]] = []     # (t, action, poured estimate) of every update
-        self._push_action: str | None = None
-        self._last_evidence_t = -math.inf
+        self.counters = RobotCounters()
+        home = self.model.kinematics(np.asarray(home_q, float))
+        self.sense = SenseStage(self.model, pour_model, self.observer, self.wrench_estimator, self.flow_gain,
+                                cfg.adapt_flow, self.volume, cfg.cup_empty_kg, self.cup_com, dt)
+        self.learn = LearnStage(self.admittance, self.classifier, self.belief, self.obs_model, self.skills,
+                                self.pace, self.observer, self.cup_com, cfg.push_pivot, cfg.onset_evidence,
+                                cfg.evidence_repeat_s)
+        self.shared = SharedControl(HoldGains(cfg.hold_gain_lin, cfg.hold_gain_rot, cfg.hold_speed_max,
+                                              cfg.slew_lin, cfg.slew_rot), home.lip_pos, home.cup_rot, dt)
+        self.command = JointCommand(self.model, self.qp, self.speed_guard, self.tracking, home_q,
+                                    cfg.tracking_band_rad, dt)
+        self.evidence = self.learn.evidence     # (t, action, poured estimate) of every update
+        self.less_readings = self.learn.less_readings
+        self._joint_pace = self.learn.joint_pace
         self._done_since: float | None = None
-        self.last_push_t = -math.inf
-        self._onset_g = 0.0
-        self._joint_pace = getattr(self.belief, "pace", None) is not None     # more/less read through the pace
-        self.less_readings = LessReadings(self.observer.measure_delay_s)
-        self._push_evidence = 0
         self.pour_start_t = 0.0
         source: PlanSource | None = None              # last: a planner process starts only for a whole stack
         if self.planner is not None:
             source = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
                       if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
         self.plan_client = PlanClient(source, cfg.mpc_hz, pour_model, cfg.stop_latch)
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        """The position reference sent with this tick's velocity command (scenarios.command)."""
+        return self.command.q_ref
+
+    @property
+    def last_push_t(self) -> float:
+        return self.learn.last_push_t
 
     # ------------------------------------------------------------ plan stage
     @property
@@ -212,199 +216,48 @@ class RobotStack:
     # ---------------------------------------------------------------- helpers
     def payload(self) -> Payload:
         """Cup + estimated contents, with their joint centre of mass in the cup frame."""
-        contents = self.observer.cup_g / 1000.0
-        geom_r = self.pour_model.cup_radius_m
-        h = self.observer.volume_scale * contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
-        com_contents = np.array([0.0, 0.0, -0.5 * self.pour_model.cup_height_m + 0.5 * h])
-        total = self.cfg.cup_empty_kg + contents
-        com = (self.cfg.cup_empty_kg * self.cup_com + contents * com_contents) / total
-        return Payload(total, com)
+        return self.sense.payload()
 
-    def _hold_twist(self, lip_pos: np.ndarray, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
-        """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free).
-        The soft side of the QP's hard pour-plane band."""
-        c = self.cfg
-        v = c.hold_gain_lin * (self.home_lip - lip_pos)
-        n = norm(v)
-        if n > c.hold_speed_max:
-            v *= c.hold_speed_max / n
-        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
-        err = pin.log3(r_des @ cup_rot.T)
-        err[0] = 0.0
-        return np.concatenate([v, c.hold_gain_rot * err])
-
-    def _track_onset(self, t: float, pushed: bool) -> None:
-        """A push that follows ``ONSET_QUIET_S`` without one is a new push: note what the bowl held then."""
-        if pushed:
-            if t - self.last_push_t > ONSET_QUIET_S:
-                self._new_onset(t)
-            self.last_push_t = t
-
-    def _read_evidence(self, t: float, classified: str) -> str | None:
-        """``_evidence``, and a change of action within one push starts a new onset (a stop straight after
-        a held "less" was begun when the stop began, not when the less did)."""
-        previous = self._push_action
-        action = self._evidence(t, classified)
-        if action is not None and previous is not None and action != previous:
-            self._new_onset(t)
-        return action
-
-    def _new_onset(self, t: float) -> None:
-        self._onset_g = self.observer.poured_g
-        self._push_evidence = 0
-        if self._joint_pace:
-            self.less_readings.onset(t, self.observer.rate_g_s)
-
-    def _evidence_amount(self, action: str) -> float:
-        """The poured amount a push is evidence at. With ``onset_evidence``: the amount when the push began,
-        for a stop and for the first reading of any push (the person decided then; the classifier reads a
-        push 0.1-0.5 s later, while the stream still runs, and a stop read late says the target is higher
-        than it is); a held more/less read again later is read at the amount then (the person still
-        holds it). Else the amount when the classifier reads it."""
-        n = self._push_evidence
-        self._push_evidence += 1
-        if self.cfg.onset_evidence and (action == "stop" or n == 0):
-            return self._onset_g
-        return self.observer.poured_g
-
-    def _joint_evidence(self, t: float, action: str, x_e: float, first: bool) -> None:
-        """A push read through the joint pace (belief.pace.JointPaceParams): the first reading of a "less"
-        at the stream the person reacted to, once the scale shows it (scenarios.less_readings); every other
-        push at once, at the rate now."""
-        rate: float | None = self.observer.rate_g_s
-        if action == "less" and first:
-            rate = self.less_readings.read(t, x_e)
-            if rate is None:
-                return
-        self.belief.update(self.obs_model, action, x_e, rate_g_s=rate)
-
-    def _apply_less(self, t: float, due: list[tuple[float, float]]) -> None:
-        """Waiting "less" readings now due: evidence at their peak stream, and a replan on them."""
-        for x_e, peak in due:
-            self.belief.update(self.obs_model, "less", x_e, rate_g_s=peak)
-        if due:
-            self.plan_client.next_t = t
-
-    def _expected_gap_g(self) -> float:
-        """E_belief[max(beta - poured, 0)] (g): what is left to pour, as the robot believes it."""
-        return expected_left(*self.belief.compressed(32), self.observer.poured_g)
-
-    def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One admittance tick: the person's twist (at the lip, at the grip) from their wrench at the lip.
-
-        The person holds the cup by its body: the admittance reads the push about the grip (the empty cup's
-        centre of mass in the robot's model) and moves the cup as a rigid body about it. Read at the lip
-        instead, a stop's upward pull on a steeply tilted cup has a moment that tilts it *further*
-        (measured, population 0.2.2 person 46: 28 N up with 2.2 N m back at 1.1 rad read as +0.09 rad/s, a
-        "more", and the cup tipped on to 1.4 rad while the person pulled it back).
-        ``push_pivot`` = "grip": the cup turns about the grip (a rigid body held there; the lip swings and the
-        hold twist brings it back); "lip": the same twist turns it about the lip (the pour point stays put)."""
-        grip = kin.sensor_pos + kin.cup_rot @ self.cup_com
-        uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))
-        if self.cfg.push_pivot == "lip":        # the same twist, its rotation about the lip: the lip stays put
-            return uh_grip, uh_grip
-        return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip
-
-    def _slew(self, target: np.ndarray) -> np.ndarray:
-        step = self._slew_step
-        self._ur = self._ur + np.clip(target - self._ur, -step, step)
-        return self._ur
+    def _take_learnt(self, t: float, learnt: Learnt) -> None:
+        """The learn stage's output into the plan stage: new evidence asks for a plan now, and a person's stop
+        may latch the pour (stop_latch)."""
+        if learnt.action is not None and self.plan_client.evidence(t, learnt.action, self.observer.poured_g):
+            self.counters.stop_latches += 1
+        if learnt.replan:
+            self.plan_client.replan_now(t)
 
     def new_pour(self, t: float, fill_g: float, q: np.ndarray) -> None:
         """The cup was refilled (upright, at rest, at ``q``): learn the F/T bias again with the new load and
         start the motion state afresh there (what is learnt about the person is kept)."""
-        self.q_ref = np.asarray(q, float).copy()
-        self.admittance.reset()
-        self.qp.reset()
-        self.speed_guard.reset()
-        self._ur[:] = 0.0
-        self._dq_cmd = np.zeros(7)
-        self._prev_twist = np.zeros(6)
-        self._accel = np.zeros(3)
+        self.command.reset(q)
+        self.shared.reset()
         self.plan_client.new_pour(t)
-        if self._joint_pace:
-            self._apply_less(t, self.less_readings.flush())
-        self.observer.refill(fill_g)
-        self.wrench_estimator.rebias()
+        if self.learn.new_pour():
+            self.plan_client.replan_now(t)
+        self.sense.new_pour(fill_g)
         self.pour_start_t = t
         self._done_since = None
 
     # ------------------------------------------------------------------- tick
     def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
-        kin = self.model.kinematics(q)
-        tilt = tilt_angle(kin.cup_rot)
-        self.observer.update(scale_g, tilt, self.dt)
-        if self.volume is not None:
-            self.observer.volume_scale, self.observer.flow_gain = self.volume.update(
-                t, self.observer.rate_g_s, tilt, self.observer.cup_g, self.observer.stalled)
-        elif self.cfg.adapt_flow:
-            self.observer.flow_gain = self.flow_gain.update(self.observer.rate_g_s, self.observer.expected_g_s,
-                                                            self.observer.stalled, self.dt)
-        twist_meas = kin.jacobian @ dq
-        self.tracking.measured(twist_meas)
-        a_raw = (twist_meas[:3] - self._prev_twist[:3]) / self.dt
-        self._accel += 0.2 * (a_raw - self._accel)       # 5 ms low-pass: little lag at shake frequencies
-        self._prev_twist = twist_meas
-        wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
-                                                self._accel)
-        if self.reflex.update(kin.jacobian, wrench):
+        sensed = self.sense.step(t, q, dq, ft, scale_g)
+        kin, tilt = sensed.kin, sensed.tilt
+        self.tracking.measured(sensed.twist)
+        if self.reflex.update(kin.jacobian, sensed.wrench):
             return self._brake(t, q, tilt)
-        uh, uh_grip = self.read_push(kin, wrench)
-        pushed = bool(np.any(uh_grip))
-        self._track_onset(t, pushed)
-        event = self.classifier.push(uh_grip, self.admittance.disturbance)
-        action = None
+        learnt = self.learn.step(sensed)
         if self.admittance.disturbance:
             self.counters.disturbances += 1
-        if event is not None:
-            action = self._read_evidence(t, event.action)
-            if action is not None:
-                if self.pace is not None:       # before the goal update: the gap the person saw the push in
-                    self.pace.update(action, self.observer.rate_g_s, self._expected_gap_g())
-                first = self._push_evidence == 0
-                x_e = self._evidence_amount(action)
-                if self._joint_pace:
-                    self._joint_evidence(t, action, x_e, first)
-                else:
-                    self.belief.update(self.obs_model, action, x_e)
-                self.evidence.append((t, action, x_e))
-                self.skills.observe_action(event.action, self.cfg.evidence_repeat_s, event.frequency_hz,
-                                           event.amplitude)
-                if self.plan_client.evidence(t, action, self.observer.poured_g):     # replan now
-                    self.counters.stop_latches += 1
-            elif event.action == "none" and self.observer.stalled:
-                self.skills.observe_stall(self.classifier.p.decision_s)
-
-        if self._joint_pace:
-            self._apply_less(t, self.less_readings.see(t, self.observer.rate_g_s))
+        self._take_learnt(t, learnt)
         if self.plan_client.due(t, self.wrench_estimator.calibrated):
             self.plan_client.submit(t, self._observation(t, tilt), self.belief)
             self.counters.replans += 1
         self.plan_client.swap(t)
-        u_plan = yield_to_push(self.plan.twist(t, tilt, self.observer.effective_cup_kg), uh)
-        ur = self._slew(u_plan + self._hold_twist(kin.lip_pos, kin.cup_rot, tilt))
-        give = self.speed_guard.give(kin.jacobian, dq, self._dq_cmd)     # the servos' give under a pull
-        asked = ur + uh
-        u = self.speed_guard.target(asked, give)
-        res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
-        dq_cmd = res.dq
-        if not res.fallback:               # the give must not carry the hand too fast
-            dq_cmd = self.speed_guard.limit(res.dq, kin.jacobian, dq, self._dq_cmd, self.qp.rows(), give)
-            if dq_cmd is not res.dq:
-                self.qp.reset(dq_cmd)      # the next tick's acceleration box is about what was sent
-        if not res.fallback and not pushed:            # free motion: log how well the twist is realised
-            self.tracking.commanded(asked, kin.jacobian @ dq_cmd)   # against the unshaped target
-        band = self.cfg.tracking_band_rad
-        # q_ref follows the measured q within a band (a push is yielded to, not fought) but never leaves the
-        # position limit's inner line: otherwise a sustained push drags q_ref, and the joint with it, past
-        # the limit a band at a time (measured: 25 N down for 6 s took joint 4 0.18 mrad past its URDF limit).
-        self.q_ref = np.clip(np.clip(self.q_ref + dq_cmd * self.dt, q - band, q + band), self._q_ref_lo,
-                             self._q_ref_hi)
-        tau_ff = self.model.feedforward_torque(q, (dq_cmd - self._dq_cmd) / self.dt)
-        self._dq_cmd = dq_cmd
-        return TickInfo(uh=uh, ur=ur.copy(), dq_cmd=dq_cmd, tau_ff=tau_ff, tilt=tilt,
-                        primitive=PRIMITIVE_CODES[self.plan.name], fallback=res.fallback, pushing_action=action,
-                        disturbance=self.admittance.disturbance)
+        ur = self.shared.step(self.plan.twist(t, tilt, self.observer.effective_cup_kg), learnt.uh, kin, tilt)
+        out = self.command.step(q, dq, kin, ur, learnt.uh, learnt.pushed)
+        return TickInfo(uh=learnt.uh, ur=ur.copy(), dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
+                        primitive=PRIMITIVE_CODES[self.plan.name], fallback=out.fallback,
+                        pushing_action=learnt.action, disturbance=self.admittance.disturbance)
 
     def _observation(self, t: float, tilt: float) -> Observation:
         """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of
@@ -421,30 +274,12 @@ class RobotStack:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan
         still in the planner is dropped: it was made for an arm that was moving; replan on release)."""
         self.plan_client.brake(t)
-        self.admittance.reset()
-        self.qp.reset()
-        self.speed_guard.reset()
-        self._ur[:] = 0.0
-        self._dq_cmd = np.zeros(7)
-        self.q_ref = q.copy()
+        self.learn.brake()
+        self.command.reset(q)
+        self.shared.reset()
         zero = np.zeros(7)
         return TickInfo(uh=np.zeros(6), ur=np.zeros(6), dq_cmd=zero, tau_ff=zero, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=False, brake=True)
-
-    def _evidence(self, t: float, action: str) -> str | None:
-        """Turn the classifier's 10 Hz actions into belief evidence: one observation when a push starts
-        or changes, then one more per ``evidence_repeat_s`` while it lasts (a held push is one message,
-        not ten a second). A "more" while no stream flows is a "resume" ("not done yet")."""
-        if action == "none":
-            self._push_action = None
-            return None
-        if action == "more" and self.observer.rate_g_s < 1.0:
-            action = "resume"
-        if action != self._push_action or t - self._last_evidence_t >= self.cfg.evidence_repeat_s:
-            self._push_action = action
-            self._last_evidence_t = t
-            return action
-        return None
 
     def close(self) -> None:
         """Stop the planner process, if there is one (idempotent)."""
@@ -464,4 +299,4 @@ class RobotStack:
             return False
         if self._done_since is None:
             self._done_since = t
-        return t - self._done_since >= quiet_s and t - self.last_push_t >= quiet_s
+        return t - self._done_since >= quiet_s and t - self.learn.last_push_t >= quiet_s

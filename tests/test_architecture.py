@@ -50,7 +50,8 @@ def test_pure_world_math_imports_nothing_of_ours(module):
     assert all(n.split(".")[0] in STDLIB | {"__future__", "numpy"} for n in names), names
 
 
-@pytest.mark.parametrize("module", ["robot.py", "robot_io.py", "plan_client.py", "pacing.py", "less_readings.py"])
+@pytest.mark.parametrize("module", ["robot.py", "sense.py", "learn.py", "plan_client.py", "command.py", "robot_io.py",
+                                    "pacing.py", "less_readings.py"])
 def test_the_robot_stack_imports_nothing_of_the_world(module):
     """The robot's side of scenarios/ (its stack and the hardware boundary) owns its constants: nothing
     from sim/ (the planner's pure flow laws come in through planner/ only)."""

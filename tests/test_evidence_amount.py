@@ -1,4 +1,4 @@
-"""Which poured amount a push is evidence at (RobotStack._evidence_amount)."""
+"""Which poured amount a push is evidence at (scenarios.learn.LearnStage.evidence_amount)."""
 
 from __future__ import annotations
 
@@ -9,19 +9,20 @@ from scenarios.runner import build
 
 
 def test_onset_evidence_reads_a_stop_at_the_amount_when_the_push_began():
-    """RobotStack._evidence_amount: with onset_evidence a stop, and the first reading of any push, are read
+    """LearnStage.evidence_amount: with onset_evidence a stop, and the first reading of any push, are read
     at the amount when the push began; a held more/less read again later at the amount then; without it,
     every reading at the amount when the classifier read it. (Mutation caught: the stop read late.)"""
     for onset in (True, False):
         s = schema.load(schema.default_scenario_path()).replace("robot", onset_evidence=onset)
-        _, robot, _ = build(s)
-        robot.observer = SimpleNamespace(poured_g=0.0)
+        _, stack, _ = build(s)
+        learn = stack.learn
+        learn.observer = SimpleNamespace(poured_g=0.0)
         reads = []
         for push, steps in ((["less", "less", "less"], (100.0, 104.0, 108.0)), (["stop", "stop"], (140.0, 143.0))):
-            robot._onset_g, robot._push_evidence = steps[0] - 3.0, 0      # the push began 3 g earlier
+            learn._onset_g, learn._push_evidence = steps[0] - 3.0, 0      # the push began 3 g earlier
             for action, x in zip(push, steps):
-                robot.observer.poured_g = x
-                reads.append(robot._evidence_amount(action))
+                learn.observer.poured_g = x
+                reads.append(learn.evidence_amount(action))
         if onset:
             assert reads == [97.0, 104.0, 108.0, 137.0, 137.0]
         else:
@@ -29,11 +30,12 @@ def test_onset_evidence_reads_a_stop_at_the_amount_when_the_push_began():
 
 
 def test_onset_tracking_starts_a_new_push_after_quiet_and_on_a_new_action():
-    """RobotStack._track_onset and _read_evidence, as the tick calls them (mutations caught: the onset never
+    """LearnStage.track_onset and read_evidence, as the tick calls them (mutations caught: the onset never
     reset, or reset on every tick; a stop straight after a held "less" read at the less's onset)."""
     s = schema.load(schema.default_scenario_path()).replace("robot", onset_evidence=True)
-    _, robot, _ = build(s)
-    robot.observer = SimpleNamespace(poured_g=0.0)
+    _, stack, _ = build(s)
+    learn = stack.learn
+    learn.observer = SimpleNamespace(poured_g=0.0)
     dt = 0.001
     t = 1.0
 
@@ -41,22 +43,22 @@ def test_onset_tracking_starts_a_new_push_after_quiet_and_on_a_new_action():
         nonlocal t
         for _ in range(n):
             t += dt
-            robot.observer.poured_g += grams_per_tick
-            robot._track_onset(t, pushed)
+            learn.observer.poured_g += grams_per_tick
+            learn.track_onset(t, pushed)
 
     ticks(10, True, 0.01)                                # a push begins at 0.01 g
-    onset = robot._onset_g
+    onset = learn._onset_g
     assert abs(onset - 0.01) < 1e-12
     ticks(100, False, 0.01)                              # 0.1 s of quiet: the same push
     ticks(10, True, 0.01)
-    assert robot._onset_g == onset
+    assert learn._onset_g == onset
     ticks(300, False, 0.01)                              # 0.3 s of quiet: a new push
     ticks(1, True, 0.01)
-    assert robot._onset_g > onset + 2.9
+    assert learn._onset_g > onset + 2.9
     # In one push: "less" read, then "stop" read 1 s later (the tick's rule): the stop's onset is the later one.
-    robot._push_action = None
-    assert robot._read_evidence(t, "less") == "less"
-    x_less = robot._evidence_amount("less")
+    learn._push_action = None
+    assert learn.read_evidence(t, "less") == "less"
+    x_less = learn.evidence_amount("less")
     ticks(1000, True, 0.01)
-    assert robot._read_evidence(t, "stop") == "stop"
-    assert robot._evidence_amount("stop") > x_less + 9.9
+    assert learn.read_evidence(t, "stop") == "stop"
+    assert learn.evidence_amount("stop") > x_less + 9.9

@@ -135,27 +135,31 @@ def test_a_less_is_read_at_the_peak_of_its_own_window():
 
 
 def test_the_robot_waits_for_a_less_and_replans_on_it():
-    """RobotStack wiring: with the joint pace the first less is not evidence when read, but once due, at the
-    peak, and a replan is asked for then."""
+    """The learn stage's wiring (scenarios.learn): with the joint pace the first less is not evidence when
+    read, but once due, at the peak, and the stack asks for a replan then."""
     from scenarios import schema
+    from scenarios.learn import Learnt
     from scenarios.runner import build
 
     s = schema.load(schema.default_scenario_path()).replace("robot", pace_model="joint")
     _, robot, _ = build(s)
+    learn = robot.learn
     seen = []
-    robot.belief.update = lambda model, action, x_e, rate_g_s=None: seen.append((action, rate_g_s))
-    robot.observer = SimpleNamespace(rate_g_s=2.0, poured_g=50.0, measure_delay_s=0.45)
+    learn.belief.update = lambda model, action, x_e, rate_g_s=None: seen.append((action, rate_g_s))
+    learn.observer = SimpleNamespace(rate_g_s=2.0, poured_g=50.0, measure_delay_s=0.45)
     t = 5.0
-    robot._track_onset(t, True)
-    robot._joint_evidence(t + 0.1, "less", 50.0, first=True)
+    learn.track_onset(t, True)
+    learn.joint_evidence(t + 0.1, "less", 50.0, first=True)
     assert seen == []
-    robot.observer.rate_g_s = 9.0
-    robot._apply_less(t + 0.3, robot.less_readings.see(t + 0.3, 9.0))
+    learn.observer.rate_g_s = 9.0
+    assert not learn.apply_less(learn.less_readings.see(t + 0.3, 9.0))
     assert seen == []
+    assert learn.apply_less(learn.less_readings.see(t + 0.46, 4.0))
+    assert seen == [("less", 9.0)]
     robot.plan_client.next_t = 99.0
-    robot._apply_less(t + 0.46, robot.less_readings.see(t + 0.46, 4.0))
-    assert seen == [("less", 9.0)] and robot.plan_client.next_t == t + 0.46
-    robot._joint_evidence(t + 0.5, "more", 51.0, first=True)        # any other push: at once, at the rate now
+    robot._take_learnt(t + 0.46, Learnt(np.zeros(6), np.zeros(6), True, None, replan=True))
+    assert robot.plan_client.next_t == t + 0.46
+    learn.joint_evidence(t + 0.5, "more", 51.0, first=True)        # any other push: at once, at the rate now
     assert seen[-1] == ("more", 9.0)
 
 

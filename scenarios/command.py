@@ -1,0 +1,120 @@
+"""The tick's last stages: shared control, then the joint command.
+
+Shared control (``SharedControl``): the plan's twist yields to the person's push (control.shared_control),
+the hold twist keeps the lip at its pour point and the cup in its pour plane, and the sum is slew-rate
+limited: u_r. The joint command (``JointCommand``): u = u_r + u_h, shaped by the speed guard so the hand
+stays under the collaborative speed limit even with the servos' give under a pull, then the whole-body QP
+within every joint limit, the position reference q_ref and the feed-forward torque.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from control.robot_model import Kinematics, RobotModel
+from control.shared_control import yield_to_push
+from control.speed_guard import SpeedGuard
+from control.tracking import TrackingLog
+from control.vec3 import norm
+from control.wbqp import WholeBodyQP
+
+
+@dataclass(frozen=True)
+class HoldGains:
+    """How the lip is pulled back to its pour point and the cup's roll/yaw to the pour plane, and the
+    reference twist's slew limits (from RobotConfig)."""
+
+    lin: float               # 1/s
+    rot: float               # 1/s
+    speed_max: float         # m/s
+    slew_lin: float          # m/s^2
+    slew_rot: float          # rad/s^2
+
+
+class SharedControl:
+    """u_r = slew(yield(plan twist, u_h) + hold twist)."""
+
+    def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float) -> None:
+        self.gains = gains
+        self.home_lip = home_lip
+        self.home_rot = home_rot
+        self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
+        self.ur = np.zeros(6)
+
+    def hold_twist(self, lip_pos: np.ndarray, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
+        """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free).
+        The soft side of the QP's hard pour-plane band."""
+        g = self.gains
+        v = g.lin * (self.home_lip - lip_pos)
+        n = norm(v)
+        if n > g.speed_max:
+            v *= g.speed_max / n
+        r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
+        err = pin.log3(r_des @ cup_rot.T)
+        err[0] = 0.0
+        return np.concatenate([v, g.rot * err])
+
+    def step(self, plan_twist: np.ndarray, uh: np.ndarray, kin: Kinematics, tilt: float) -> np.ndarray:
+        target = yield_to_push(plan_twist, uh) + self.hold_twist(kin.lip_pos, kin.cup_rot, tilt)
+        self.ur = self.ur + np.clip(target - self.ur, -self._step, self._step)
+        return self.ur
+
+    def reset(self) -> None:
+        self.ur[:] = 0.0
+
+
+@dataclass
+class JointCommandOut:
+    dq_cmd: np.ndarray
+    tau_ff: np.ndarray
+    fallback: bool           # the QP failed and its safe fallback was sent
+
+
+class JointCommand:
+    """The speed guard and the whole-body QP: joint velocities within every limit, q_ref, feed-forward."""
+
+    def __init__(self, model: RobotModel, qp: WholeBodyQP, speed_guard: SpeedGuard, tracking: TrackingLog,
+                 home_q: np.ndarray, tracking_band_rad: float, dt: float) -> None:
+        self.model = model
+        self.qp = qp
+        self.speed_guard = speed_guard
+        self.tracking = tracking
+        self.band = tracking_band_rad
+        self.dt = dt
+        pos = qp.joint_limits[1]
+        self._q_ref_lo, self._q_ref_hi = pos.lo_q, pos.hi_q     # the position limit's inner line (same arrays)
+        self.q_ref = np.asarray(home_q, float).copy()
+        self.dq_last = np.zeros(7)
+
+    def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
+             pushed: bool) -> JointCommandOut:
+        give = self.speed_guard.give(kin.jacobian, dq, self.dq_last)     # the servos' give under a pull
+        asked = ur + uh
+        u = self.speed_guard.target(asked, give)
+        res = self.qp.solve(q, kin.jacobian, u, self.dt, cup_rot=kin.cup_rot)
+        dq_cmd = res.dq
+        if not res.fallback:               # the give must not carry the hand too fast
+            dq_cmd = self.speed_guard.limit(res.dq, kin.jacobian, dq, self.dq_last, self.qp.rows(), give)
+            if dq_cmd is not res.dq:
+                self.qp.reset(dq_cmd)      # the next tick's acceleration box is about what was sent
+        if not res.fallback and not pushed:            # free motion: log how well the twist is realised
+            self.tracking.commanded(asked, kin.jacobian @ dq_cmd)   # against the unshaped target
+        # q_ref follows the measured q within a band (a push is yielded to, not fought) but never leaves the
+        # position limit's inner line: otherwise a sustained push drags q_ref, and the joint with it, past
+        # the limit a band at a time (measured: 25 N down for 6 s took joint 4 0.18 mrad past its URDF limit).
+        self.q_ref = np.clip(np.clip(self.q_ref + dq_cmd * self.dt, q - self.band, q + self.band), self._q_ref_lo,
+                             self._q_ref_hi)
+        tau_ff = self.model.feedforward_torque(q, (dq_cmd - self.dq_last) / self.dt)
+        self.dq_last = dq_cmd
+        return JointCommandOut(dq_cmd, tau_ff, res.fallback)
+
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Start the motion state afresh (at ``q``, if given): QP, speed guard, last command."""
+        self.qp.reset()
+        self.speed_guard.reset()
+        self.dq_last = np.zeros(7)
+        if q is not None:
+            self.q_ref = np.asarray(q, float).copy()

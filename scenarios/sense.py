@@ -1,0 +1,87 @@
+"""The tick's first stage: sense and estimate.
+
+From the raw readings (q, dq, F/T sample, scale) to what the later stages act on: the cup's pose and
+tilt, the hand's measured twist and acceleration, the person's wrench at the lip with the payload's
+gravity and inertia compensated, and the scale's pour observer with the material's flow gain (or volume
+per gram) learnt online. Nothing here decides anything.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from control.admittance import Payload, WrenchEstimator
+from control.robot_model import Kinematics, RobotModel, tilt_angle
+from planner.api import PourObserver
+from planner.flow_gain import FlowGainEstimator
+from planner.pour_model import PourModelParams
+from planner.volume_scale import VolumeScaleEstimator
+
+
+@dataclass
+class Sensed:
+    """What one tick's readings say about the arm, the cup and the push."""
+
+    t: float
+    kin: Kinematics
+    tilt: float              # rad, the cup's tilt from upright
+    twist: np.ndarray        # the hand's measured twist J(q) dq (world frame, at the lip)
+    wrench: np.ndarray       # the person's wrench at the lip, payload compensated (world frame)
+
+
+class SenseStage:
+    """Kinematics, the scale's observer and its flow learning, the hand's acceleration, the F/T wrench."""
+
+    def __init__(self, model: RobotModel, pour_model: PourModelParams, observer: PourObserver,
+                 wrench_estimator: WrenchEstimator, flow_gain: FlowGainEstimator, adapt_flow: bool,
+                 volume: VolumeScaleEstimator | None, cup_empty_kg: float, cup_com: np.ndarray, dt: float) -> None:
+        self.model = model
+        self.pour_model = pour_model
+        self.observer = observer
+        self.wrench_estimator = wrench_estimator
+        self.flow_gain = flow_gain
+        self.adapt_flow = adapt_flow        # off: the flow gain stays nominal
+        self.volume = volume                # with it, its gain replaces the flow gain's (planner.volume_scale)
+        self.cup_empty_kg = cup_empty_kg
+        self.cup_com = cup_com
+        self.dt = dt
+        self._prev_twist = np.zeros(6)
+        self._accel = np.zeros(3)
+
+    def payload(self) -> Payload:
+        """Cup + estimated contents, with their joint centre of mass in the cup frame."""
+        contents = self.observer.cup_g / 1000.0
+        geom_r = self.pour_model.cup_radius_m
+        h = self.observer.volume_scale * contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
+        com_contents = np.array([0.0, 0.0, -0.5 * self.pour_model.cup_height_m + 0.5 * h])
+        total = self.cup_empty_kg + contents
+        com = (self.cup_empty_kg * self.cup_com + contents * com_contents) / total
+        return Payload(total, com)
+
+    def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed:
+        kin = self.model.kinematics(q)
+        tilt = tilt_angle(kin.cup_rot)
+        obs = self.observer
+        obs.update(scale_g, tilt, self.dt)
+        if self.volume is not None:
+            obs.volume_scale, obs.flow_gain = self.volume.update(t, obs.rate_g_s, tilt, obs.cup_g, obs.stalled)
+        elif self.adapt_flow:
+            obs.flow_gain = self.flow_gain.update(obs.rate_g_s, obs.expected_g_s, obs.stalled, self.dt)
+        twist = kin.jacobian @ dq
+        a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt
+        self._accel += 0.2 * (a_raw - self._accel)       # 5 ms low-pass: little lag at shake frequencies
+        self._prev_twist = twist
+        wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
+                                                self._accel)
+        return Sensed(t, kin, tilt, twist, wrench)
+
+    def new_pour(self, fill_g: float) -> None:
+        """The cup was refilled at rest: the observer starts from the new contents, the F/T bias is learnt
+        again with the new load, the acceleration filter starts from rest."""
+        self._prev_twist = np.zeros(6)
+        self._accel = np.zeros(3)
+        self.observer.refill(fill_g)
+        self.wrench_estimator.rebias()
