@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
+from numba.experimental import structref
 from numba.extending import intrinsic
 
 INACTIVE = 1e30
@@ -401,21 +402,49 @@ def hot_solve(Px, c, Ax, A, l, u, fns, solver, x, y, x_try, y_try, x_osqp, y_osq
 OK, NOT_FINITE, NOT_SOLVED, CHECK_FAILED = 0, 1, 2, 3
 
 
+@structref.register
+class FusedQPType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class FusedQP(structref.StructRefProxy):
+    """Everything the fused tick reads besides the tick's own inputs, by name, in one compiled struct
+    (a numba structref: one pointer to unbox per call; a NamedTuple of the same fields cost ~7 us more per
+    tick in the dispatcher, 29 positional arguments ~2 us more).
+
+    Constants: ``w_task`` (6,) twist task weights, ``p_const`` posture + damping Hessian, ``posture_k``,
+    ``q_home``. Limits: ``v_max``, ``q_lo``/``q_hi`` (the position limit's inner line), ``ddq``,
+    ``speed_rows`` (the speed polytopes on the twist). Band (control.limits.PourPlaneBand): ``tilt_axis``,
+    ``spout``, ``minus_skew_x``, ``band_sin``, ``band_gain``. The problem, filled in place: ``Px``, ``c``,
+    ``Ax`` (OSQP's CSC data), ``A``, ``l``, ``u``. The OSQP workspace (control.osqp_path): ``fns`` (its C
+    functions' addresses), ``solver`` (address), ``x``, ``y``, ``x_try``, ``y_try``, ``x_osqp``, ``y_osqp``
+    (OSQP's own solution, read in place), ``confirm``/``search``/``tight`` (Settings addresses), ``status``,
+    ``counts``."""
+
+
+FUSED_QP_FIELDS = ("w_task", "p_const", "posture_k", "q_home", "v_max", "q_lo", "q_hi", "ddq", "speed_rows",
+                   "tilt_axis", "spout", "minus_skew_x", "band_sin", "band_gain", "Px", "c", "Ax", "A", "l", "u",
+                   "fns", "solver", "x", "y", "x_try", "y_try", "x_osqp", "y_osqp", "confirm", "search", "tight",
+                   "status", "counts")
+structref.define_proxy(FusedQP, FusedQPType, list(FUSED_QP_FIELDS))
+
+
 @njit(cache=True)
-def qp_tick(J, twist, q, dq_prev, dt, rot, has_band, w, p_const, k_post, q_home, v_max, q_lo, q_hi, ddq,
-            speed_rows, band_axis, spout, skew, band_sin, band_gain, Px, c, Ax, A, l, u, fns, solver, x, y, x_try,
-            y_try, x_osqp, y_osqp, confirm, search, tight, status, counts, dq, v_cmd, w_cmd):
+def qp_tick(J, twist, q, dq_prev, dt, rot, has_band, s, dq, v_cmd, w_cmd):
     """assemble, hot_solve, finish in one call (one argument conversion instead of three, no Python glue
-    between them). Returns (code, speed clamps); on OK the command is in dq."""
-    if not assemble(J, twist, w, p_const, k_post, q_home, q, dq_prev, dt, v_max, q_lo, q_hi, ddq, speed_rows,
-                    rot, has_band, band_axis, spout, skew, band_sin, band_gain, Px, c, Ax, A, l, u):
+    between them), everything else read by name from ``s`` (a FusedQP). Returns (code, speed clamps); on OK
+    the command is in dq."""
+    if not assemble(J, twist, s.w_task, s.p_const, s.posture_k, s.q_home, q, dq_prev, dt, s.v_max, s.q_lo, s.q_hi,
+                    s.ddq, s.speed_rows, rot, has_band, s.tilt_axis, s.spout, s.minus_skew_x, s.band_sin,
+                    s.band_gain, s.Px, s.c, s.Ax, s.A, s.l, s.u):
         return NOT_FINITE, 0
-    st = hot_solve(Px, c, Ax, A, l, u, fns, solver, x, y, x_try, y_try, x_osqp, y_osqp, confirm, search, tight,
-                   status, counts)
+    st = hot_solve(s.Px, s.c, s.Ax, s.A, s.l, s.u, s.fns, s.solver, s.x, s.y, s.x_try, s.y_try, s.x_osqp,
+                   s.y_osqp, s.confirm, s.search, s.tight, s.status, s.counts)
     if st != OSQP_SOLVED:
         return NOT_SOLVED, 0
-    dq[:] = x
-    code, clamps = finish(A, l, u, J, dq, v_cmd, w_cmd, 1e-4)
+    dq[:] = s.x
+    code, clamps = finish(s.A, s.l, s.u, J, dq, v_cmd, w_cmd, 1e-4)
     if code != 0 or not np.all(np.isfinite(dq)):
         return CHECK_FAILED, clamps
     return OK, clamps

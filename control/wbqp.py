@@ -233,15 +233,15 @@ class WholeBodyQP:
     def _fuse(self) -> None:
         """Bind the fused compiled tick (control/compiled.py) to this QP's constants and buffers."""
         self._tick = compiled.qp_tick
-        self._tick_args = (*self._fast_consts, *self._fast_limits, *self._fast_band, self._Px, self._c, self._Ax,
-                           self._A, self._l, self._u, *self.osqp.compiled_state())
+        self._fused = compiled.FusedQP(*self._fast_consts, *self._fast_limits, *self._fast_band, self._Px, self._c,
+                                       self._Ax, self._A, self._l, self._u, *self.osqp.compiled_state())
 
     def _solve_fused(self, q, jacobian, twist, dt, cup_rot, t0) -> QPResult:
         """The fused tick: the same steps and numbers as the step-by-step OSQP path, one compiled call."""
         rot = _EYE3 if cup_rot is None else np.ascontiguousarray(cup_rot, dtype=float)
         dq = np.empty(self.n)
         code, clamps = self._tick(jacobian, np.asarray(twist, float), np.asarray(q, float), self._dq_prev, dt, rot,
-                                  cup_rot is not None, *self._tick_args, dq, self.v_cmd_max, self.w_cmd_max)
+                                  cup_rot is not None, self._fused, dq, self.v_cmd_max, self.w_cmd_max)
         return self._conclude(dq if code == compiled.OK else None, clamps, t0, dt,
                               count_failure=code != compiled.NOT_FINITE)
 
