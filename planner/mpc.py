@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from planner import codegen
 from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_tilt_pour
 from planner.primitives import Shake, Tap
 from sim import flow_laws as fl
@@ -57,6 +58,7 @@ class MPCParams:
     stop_lag_s: float = 0.8
     solver: str = "sqpmethod"          # or "ipopt"
     max_iter: int = 40
+    compiled: bool = False             # the NLPs as compiled C, cached on disk (planner.codegen): same plans, faster
 
 
 @dataclass
@@ -82,17 +84,22 @@ def expected_left(betas: np.ndarray, weights: np.ndarray, poured_g: np.ndarray |
     return float(left) if left.ndim == 0 else left
 
 
-def _solver(name: str, nlp: dict, opts_iter: int, kind: str) -> ca.Function:
+def _solver(name: str, nlp: dict, opts_iter: int, kind: str, compiled: bool = False) -> ca.Function:
     if kind == "ipopt":
-        opts = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.max_iter": 100, "ipopt.tol": 1e-8}
-        return ca.nlpsol(name, "ipopt", nlp, opts)
-    opts = {"expand": True, "print_time": False, "print_header": False, "print_iteration": False,
-            "print_status": False, "qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": opts_iter,
-            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                              "error_on_fail": False},
-            "error_on_fail": False, "tol_du": 1e-7, "tol_pr": 1e-8, "max_iter_ls": 10}
-    return ca.nlpsol(name, "sqpmethod", nlp, opts)
+        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 100,
+                "ipopt.tol": 1e-8}
+    else:
+        opts = {"print_time": False, "print_header": False, "print_iteration": False,
+                "print_status": False, "qpsol": "qrqp", "convexify_strategy": "eigen-reflect", "max_iter": opts_iter,
+                "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                  "error_on_fail": False},
+                "error_on_fail": False, "tol_du": 1e-7, "tol_pr": 1e-8, "max_iter_ls": 10}
+    solver = ca.nlpsol(name, kind, nlp, {"expand": True, **opts})
+    return codegen.compiled_nlpsol(solver, kind, opts) if compiled else solver
+
+
+def _compiled(fn: ca.Function, compiled: bool) -> ca.Function:
+    return codegen.compiled_function(fn) if compiled else fn
 
 
 class PourMPC:
@@ -160,16 +167,18 @@ class PourMPC:
         arrive_rate = 0.5 * (rate_g_s + arrive - ca.sqrt((rate_g_s - arrive) ** 2 + 1e-4))   # smooth min
         cost = (self._expected_cost(final, betas, weights, arrive_rate) + self.p.time_weight * stop_s
                 + self.p.tilt_weight * z[0] ** 2)
-        self.tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
-        self.tilt_rate = ca.Function("tilt_rate", [z, p], [rate_g_s])
+        c = self.p.compiled
+        tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
+        tilt_rate = ca.Function("tilt_rate", [z, p], [rate_g_s])
+        self.tilt_cost, self.tilt_rate = _compiled(tilt_cost, c), _compiled(tilt_rate, c)
         nlp = {"x": z, "p": p, "f": cost, "g": rate_g_s - rate_cap}
-        self.tilt_solver = _solver("tilt_pour", nlp, self.p.max_iter, self.p.solver)
+        self.tilt_solver = _solver("tilt_pour", nlp, self.p.max_iter, self.p.solver, c)
         self.tilt_lbx = [0.0, 0.0]
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
         d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
-        self._grid_cost = self.tilt_cost.map(self._grid.shape[1])
-        self._grid_rate = self.tilt_rate.map(self._grid.shape[1])
+        self._grid_cost = _compiled(tilt_cost.map(self._grid.shape[1]), c)
+        self._grid_rate = _compiled(tilt_rate.map(self._grid.shape[1]), c)
 
     def _build_unjam(self) -> None:
         m = self.model
@@ -183,8 +192,9 @@ class PourMPC:
         cost = ((1 - p_un) * c_stall + p_un * c_go + self.p.effort_weight * (z[1] * omega) ** 2 * z[2]
                 + self.p.time_weight * z[2])
         g = z[1] * omega                           # peak lateral speed
-        self.shake_cost = ca.Function("shake_cost", [z, p], [cost, p_un])
-        self.shake_solver = _solver("shake", {"x": z, "p": p, "f": cost, "g": g}, self.p.max_iter, self.p.solver)
+        c = self.p.compiled
+        self.shake_cost = _compiled(ca.Function("shake_cost", [z, p], [cost, p_un]), c)
+        self.shake_solver = _solver("shake", {"x": z, "p": p, "f": cost, "g": g}, self.p.max_iter, self.p.solver, c)
         b = Shake.BOUNDS
         self.shake_lbx = [b["frequency_hz"][0], b["amplitude_m"][0], b["duration_s"][0]]
         self.shake_ubx = [b["frequency_hz"][1], b["amplitude_m"][1], b["duration_s"][1]]
@@ -195,8 +205,8 @@ class PourMPC:
         period = Tap.BOUNDS["period_s"][0]
         cost_t = ((1 - p_tap) * c_stall + p_tap * c_go + self.p.effort_weight * zt[0] * zt[1] ** 2
                   + self.p.time_weight * zt[0] * period)
-        self.tap_cost = ca.Function("tap_cost", [zt, p], [cost_t, p_tap])
-        self.tap_solver = _solver("tap", {"x": zt, "p": p, "f": cost_t}, self.p.max_iter, self.p.solver)
+        self.tap_cost = _compiled(ca.Function("tap_cost", [zt, p], [cost_t, p_tap]), c)
+        self.tap_solver = _solver("tap", {"x": zt, "p": p, "f": cost_t}, self.p.max_iter, self.p.solver, c)
         bt = Tap.BOUNDS
         self.tap_lbx = [bt["count"][0], bt["strength_mps"][0]]
         self.tap_ubx = [bt["count"][1], bt["strength_mps"][1]]

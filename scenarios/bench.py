@@ -7,7 +7,7 @@
           has its own limits, not our acceleration and speed limits); plus the OSQP path on a motion
           pushed 20x over the limits a third of the time. Each row says how much faster than pink.
 - belief: one particle update vs particle count (10^2 .. 10^6).
-- mpc:    one full replan (all candidates) for sqpmethod+qrqp and ipopt on a set of beliefs.
+- mpc:    one full replan (all candidates) for sqpmethod+qrqp (interpreted and compiled to C) and ipopt on a set of beliefs.
 - tick:   the robot's whole control tick in the default scenario's closed loop, with and without a
           replan in it.
 - granular: the particle check of the reduced granular model (not part of ``all``).
@@ -153,13 +153,14 @@ def bench_mpc(steps: int) -> list[dict]:
     pm = robot_pour_model(load(default_scenario_path()), CupGeometry())
     rng = np.random.default_rng(0)
     rows = []
-    for solver in ("sqpmethod", "ipopt"):
-        planner = Planner(pm, MPCParams(solver=solver))
+    for solver, compiled in (("sqpmethod", False), ("sqpmethod", True), ("ipopt", False)):
+        planner = Planner(pm, MPCParams(solver=solver, compiled=compiled))
         beliefs = [ParticleBelief(50, 350, 500, rng) for _ in range(4)]
         obs = [Observation(0.0, x, 400.0 - x, tilt) for x, tilt in ((0.0, 0.0), (40.0, 1.5), (90.0, 1.6), (130.0, 1.0))]
         n = max(20, min(steps, 300))
         times = _time(lambda i: planner.plan(beliefs[i % 4], obs[i % 4]), n, warmup=8)
-        rows.append(_stats(f"mpc_replan_{solver}", times, failures=planner.mpc.stats.failures,
+        rows.append(_stats(f"mpc_replan_{solver}{'_compiled' if compiled else ''}", times,
+                           failures=planner.mpc.stats.failures,
                            gap_pct_max=round(_optimality_gap(planner, GridBelief), 3)))
     return rows
 

@@ -86,6 +86,7 @@ class RobotConfig:
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
     solver: str = "sqpmethod"
+    mpc_compiled: bool = False            # the NLPs as compiled C (planner.codegen): same plans, faster
     qp_backend: str = "osqp"
     skill_prior_shake: float = 0.5        # prior pseudo-counts of the un-jamming skills
     skill_prior_tap: float = 0.5
@@ -153,7 +154,7 @@ class RobotStack:
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
         mpc = MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
-                        stop_share=cfg.expect_stop)
+                        stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled)
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()

@@ -158,6 +158,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                   "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced"),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),
+        "mpc_compiled": Key(bool, False, doc="the MPC's NLPs as compiled C (planner/codegen.py; needs a C compiler, "
+                                             "~25 s per pour model the first time, then cached): the same plans, "
+                                             "about twice as fast"),
         "qp_backend": Key(str, "osqp", choices=("osqp", "daqp", "proxqp")),
         "skill_prior_shake": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the shake skill"),
         "skill_prior_tap": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the tap skill"),

@@ -1,0 +1,87 @@
+"""CasADi functions and NLP solvers compiled to C, cached on disk (opt-in: ``MPCParams.compiled``).
+
+CasADi's SX virtual machine interprets each NLP's expression graph; the same graph generated as C and
+compiled with ``-O1`` evaluates the exact Hessian of the tilt-pour Lagrangian about 2x and the start grid's
+60 roll-outs about 5x faster, with the same IEEE double operations in the same order (no fast-math), so
+plans are bit-identical to the interpreted ones (tests/test_codegen.py). Compiling the tilt-pour NLP takes
+~20 s per pour model, so the library is cached under ``$PHRI_POUR_CASADI_CACHE`` (default
+``~/.cache/phri-pour/casadi``), named by the SHA-256 of its C source, the compiler and its flags; a build
+is written to a temporary name and renamed into place, so concurrent workers never load half a file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import subprocess
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+
+CC = os.environ.get("CC", "gcc")
+CFLAGS = ("-O1", "-fPIC", "-shared")     # no -ffast-math: the compiled arithmetic stays the interpreter's
+
+
+def cache_dir() -> Path:
+    d = Path(os.environ.get("PHRI_POUR_CASADI_CACHE", Path.home() / ".cache" / "phri-pour" / "casadi"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+@lru_cache(maxsize=1)
+def _compiler_id() -> str:
+    try:
+        out = subprocess.run([CC, "--version"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        raise RuntimeError(f"MPC compilation needs a C compiler ({CC!r}): {e}") from e
+    return out.splitlines()[0] if out else CC
+
+
+def _library(source: str, stem: str) -> Path:
+    """The shared library of this C source, compiled once and then taken from the cache."""
+    key = hashlib.sha256("\n".join([source, _compiler_id(), *CFLAGS]).encode()).hexdigest()[:20]
+    out = cache_dir() / f"{stem}-{key}.so"
+    if out.exists():
+        return out
+    with tempfile.TemporaryDirectory() as tmp:
+        c_file = Path(tmp) / f"{stem}.c"
+        c_file.write_text(source)
+        partial = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        try:
+            subprocess.run([CC, *CFLAGS, str(c_file), "-o", str(partial)], check=True, capture_output=True)
+        except subprocess.CalledProcessError as e:
+            partial.unlink(missing_ok=True)
+            raise RuntimeError(f"compiling {stem} failed: {e.stderr.decode(errors='replace')[:500]}") from e
+        os.replace(partial, out)
+    return out
+
+
+def _generated(write) -> str:
+    """The C source a CasADi generator writes (``write(name)``: a bare file name, written to the current
+    directory, which is a fresh temporary one meanwhile)."""
+    with tempfile.TemporaryDirectory() as tmp, contextlib.chdir(tmp):
+        write("gen.c")
+        return (Path(tmp) / "gen.c").read_text()
+
+
+def compiled_function(fn: ca.Function) -> ca.Function:
+    """``fn`` (and everything it calls) as compiled C, same name, inputs and outputs."""
+    name = fn.name()
+
+    def write(file_name: str) -> None:
+        gen = ca.CodeGenerator(file_name)
+        gen.add(fn)
+        gen.generate()
+
+    source = _generated(write)
+    return ca.external(name, str(_library(source, name)))
+
+
+def compiled_nlpsol(solver: ca.Function, plugin: str, opts: dict) -> ca.Function:
+    """A solver of the same NLP whose functions (objective, constraints, their derivatives and the
+    Hessian of the Lagrangian) are compiled C; ``opts`` are the solver's options (without ``expand``)."""
+    source = _generated(solver.generate_dependencies)
+    return ca.nlpsol(solver.name(), plugin, str(_library(source, solver.name())), opts)
