@@ -19,6 +19,7 @@ from belief.actions import PushClassifier
 from belief.pace import PaceBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, shift_twist, shift_wrench
+from control.robot_model import Kinematics
 from planner.api import PourObserver
 from planner.mpc import expected_left
 from scenarios.less_readings import LessReadings
@@ -65,7 +66,7 @@ class LearnStage:
         self._push_evidence = 0
 
     # ------------------------------------------------------------------ push
-    def read_push(self, sensed: Sensed) -> tuple[np.ndarray, np.ndarray]:
+    def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One admittance tick: the person's twist (at the lip, at the grip) from their wrench at the lip.
 
         The person holds the cup by its body: the admittance reads the push about the grip (the empty cup's
@@ -75,16 +76,15 @@ class LearnStage:
         "more", and the cup tipped on to 1.4 rad while the person pulled it back).
         ``push_pivot`` = "grip": the cup turns about the grip (a rigid body held there; the lip swings and the
         hold twist brings it back); "lip": the same twist turns it about the lip (the pour point stays put)."""
-        kin = sensed.kin
         grip = kin.sensor_pos + kin.cup_rot @ self.cup_com
-        uh_grip = self.admittance.step(shift_wrench(sensed.wrench, kin.lip_pos, grip))
+        uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))
         if self.push_pivot == "lip":        # the same twist, its rotation about the lip: the lip stays put
             return uh_grip, uh_grip
         return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip
 
     def step(self, sensed: Sensed) -> Learnt:
         t = sensed.t
-        uh, uh_grip = self.read_push(sensed)
+        uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
         pushed = bool(np.any(uh_grip))
         self.track_onset(t, pushed)
         event = self.classifier.push(uh_grip, self.admittance.disturbance)

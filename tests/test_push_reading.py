@@ -1,4 +1,4 @@
-"""The robot reads a push about the hand that holds the cup, at any tilt (RobotStack.read_push).
+"""The robot reads a push about the hand that holds the cup, at any tilt (scenarios.learn.LearnStage.read_push).
 
 Independent truth: the push is applied where the world applies it (MuJoCo's cup body centre of mass,
 ``xipos``) and reaches the robot as the same wrench about its lip; the robot's own tick code turns it
@@ -48,7 +48,7 @@ def _read(robot, kin, wrench_at_lip: np.ndarray) -> tuple[list[str], np.ndarray]
     robot.admittance.reset()
     actions, uh = [], np.zeros(6)
     for i in range(600):
-        uh, uh_grip = robot.read_push(kin, wrench_at_lip)
+        uh, uh_grip = robot.learn.read_push(kin, wrench_at_lip)
         ev = classifier.push(uh_grip, robot.admittance.disturbance)
         if ev is not None and i >= 300:
             actions.append(ev.action)
