@@ -10,6 +10,7 @@ joint states, the raw F/T sample and the scale; never the world's truth.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -46,6 +47,31 @@ POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate")
 prior's mean and never learns; point_estimate: plans for one estimate stepped by each push (belief.point)."""
 
 
+# What the "policy default" keys (None, or pace_model "auto") of RobotConfig mean. Ours since 0.4.0: the stop
+# latch, the pace learnt jointly with beta, a 2 g/s floor. Chosen on the population's people 0-24 (sessions 8-9)
+# and kept because it held on the 51 people it was not chosen on (people 25-75 of studies/population.toml,
+# 14 % less pushing than the 0.3 default, Wilcoxon p 0.013; README "Population"). The baselines keep the
+# settings they have been measured with since 0.3 (no latch, gap model, 8 g/s), so comparisons across
+# versions stay paired.
+POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0}}
+BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0}
+
+
+def resolved(cfg: "RobotConfig") -> "RobotConfig":
+    """``cfg`` with its policy-default keys filled in (POLICY_DEFAULTS). pace_model "auto" is the joint pace
+    only where it applies (particles without resample-move); explicit values are kept as given."""
+    base = POLICY_DEFAULTS.get(cfg.policy, BASELINE_DEFAULTS)
+    changes: dict = {}
+    if cfg.stop_latch is None:
+        changes["stop_latch"] = base["stop_latch"]
+    if cfg.min_stream_g_s is None:
+        changes["min_stream_g_s"] = base["min_stream_g_s"]
+    if cfg.pace_model == "auto":
+        joint_ok = cfg.belief == "particles" and not cfg.resample_move
+        changes["pace_model"] = base["pace_model"] if joint_ok else "gap"
+    return dataclasses.replace(cfg, **changes) if changes else cfg
+
+
 def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
     """The policy's belief over beta: particles or the exact grid for ours, a point for the baselines."""
     if cfg.policy == "fixed":
@@ -75,13 +101,13 @@ class RobotConfig:
     adapt_flow: bool = True               # learn a flow gain from the scale (planner.flow_gain)
     adapt_volume: bool = False            # learn the material's volume per gram with the gain (planner.volume_scale)
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
-    min_stream_g_s: float = 8.0           # the planner's slowest stream cap (planner.mpc.MPCParams.min_rate_g_s)
+    min_stream_g_s: float | None = None   # the planner's slowest stream cap (MPCParams.min_rate_g_s); None: policy's
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
-    pace_model: str = "gap"               # gap | joint: more/less read through the person's pace, learnt with beta
-    stop_latch: bool = False              # a person's stop ends the pour until resume/more (scenarios.plan_client)
+    pace_model: str = "auto"              # auto | gap | joint: more/less read through the person's pace, learnt with beta
+    stop_latch: bool | None = None        # a person's stop ends the pour until resume/more (scenarios.plan_client)
     mpc_hz: float = 10.0
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
@@ -134,6 +160,7 @@ class RobotStack:
     def __init__(self, cfg: RobotConfig, urdf_path: str, mount: ToolMount, home_q: np.ndarray,
                  pour_model: PourModelParams, fill_g: float, dt: float, rng: np.random.Generator,
                  armature: np.ndarray | None = None) -> None:
+        cfg = resolved(cfg)
         self.cfg = cfg
         self.dt = dt
         self.model = RobotModel(urdf_path, mount)

@@ -135,8 +135,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                              "no particle explains (follows a late change of mind like the grid)"),
         "adapt_flow": Key(bool, True, doc="learn the real/nominal outflow ratio from the scale (planner/flow_gain.py) "
                                           "and plan with it"),
-        "min_stream_g_s": Key(_NUM, 8.0, 1.0, 25.0, doc="the slowest stream the planner asks for near the target "
-                                                      "(g/s); a slower cap is raised to it"),
+        "min_stream_g_s": Key(_NUM, None, 1.0, 25.0, doc="the slowest stream the planner asks for near the target "
+                                                       "(g/s); a slower cap is raised to it (default: 2 for "
+                                                       "belief_mpc, 8 for the baselines; scenarios/robot.py)"),
         "expect_stop": Key(_NUM, 0.0, 0.0, 1.0, doc="the planner's probability that the person stops a pour that "
                                                   "passes their target (then only the grams of their lag overshoot); "
                                                   "0: the plan's end is the outcome"),
@@ -149,12 +150,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
         "adapt_volume": Key(bool, False, doc="learn the material's volume per gram (so its onset tilt and head) with "
                                              "the flow gain from the scale (planner/volume_scale.py; its gain replaces adapt_flow's)"),
-        "pace_model": Key(str, "gap", choices=("gap", "joint"), doc="joint: a more/less pushed while the stream "
-                                                                 "flows is read through the person's pace (approach "
-                                                                 "time, slowest stream) learnt with beta "
-                                                                 "(belief/pace.py; needs belief = 'particles')"),
-        "stop_latch": Key(bool, False, doc="a person's stop ends the pour (the planner is not asked again) until "
-                                           "they push resume or more; the stop is still evidence"),
+        "pace_model": Key(str, "auto", choices=("auto", "gap", "joint"),
+                          doc="joint: a more/less pushed while the stream flows is read through the person's pace "
+                              "(approach time, slowest stream) learnt with beta (belief/pace.py; needs belief = "
+                              "'particles'); gap: through the gap model alone; auto (default): joint for "
+                              "belief_mpc with particles and no resample_move, else gap"),
+        "stop_latch": Key(bool, None, doc="a person's stop ends the pour (the planner is not asked again) until "
+                                          "they push resume or more; the stop is still evidence (default: on for "
+                                          "belief_mpc, off for the baselines)"),
         "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                   "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced"),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),

@@ -16,7 +16,7 @@ def test_onset_evidence_reads_a_stop_at_the_amount_when_the_push_began():
         s = schema.load(schema.default_scenario_path()).replace("robot", onset_evidence=onset)
         _, stack, _ = build(s)
         learn = stack.learn
-        learn.observer = SimpleNamespace(poured_g=0.0)
+        learn.observer = SimpleNamespace(poured_g=0.0, rate_g_s=0.0)
         reads = []
         for push, steps in ((["less", "less", "less"], (100.0, 104.0, 108.0)), (["stop", "stop"], (140.0, 143.0))):
             learn._onset_g, learn._push_evidence = steps[0] - 3.0, 0      # the push began 3 g earlier
@@ -35,7 +35,7 @@ def test_onset_tracking_starts_a_new_push_after_quiet_and_on_a_new_action():
     s = schema.load(schema.default_scenario_path()).replace("robot", onset_evidence=True)
     _, stack, _ = build(s)
     learn = stack.learn
-    learn.observer = SimpleNamespace(poured_g=0.0)
+    learn.observer = SimpleNamespace(poured_g=0.0, rate_g_s=0.0)
     dt = 0.001
     t = 1.0
 
