@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from planner.mpc import Candidate, MPCParams, PourMPC
-from planner.pour_model import PourModelParams, mass_rate
+from planner.pour_model import PourModelParams, mass_rate, onset_tilt
 from planner.primitives import Hold, Shake, Stop, Tap, TiltPour
 
 
@@ -124,15 +124,19 @@ class Planner:
         self.stats.chosen[best.name] = self.stats.chosen.get(best.name, 0) + 1
         if self._still_running(best.name, obs.t):
             return self.last            # a shake or tap is finished before it may start anew
-        plan = Plan(self._primitive(best), obs.t, best.cost, best.predicted_final_g, tuple(candidates),
+        plan = Plan(self._primitive(best, obs), obs.t, best.cost, best.predicted_final_g, tuple(candidates),
                     observation=obs)
         self.last = plan
         return plan
 
     def _still_running(self, name: str, t: float) -> bool:
+        """A shake or tap not yet finished, or a waiting stop chosen again (its wait is not restarted)."""
         last = self.last
-        return (last is not None and last.name == name and name in ("shake", "tap")
-                and t - last.t0 < last.primitive.duration_s)
+        if last is None or last.name != name:
+            return False
+        if name == "stop":
+            return getattr(last.primitive, "hold_s", 0.0) > 0.0
+        return name in ("shake", "tap") and t - last.t0 < last.primitive.duration_s
 
     def _choose(self, candidates: list[Candidate], prior: dict[str, float]) -> Candidate:
         """Lowest expected cost; among the un-jamming skills the skill posterior breaks ties.
@@ -150,13 +154,17 @@ class Planner:
             others.append(pick)
         return min(others, key=lambda c: c.cost)
 
-    def _primitive(self, c: Candidate) -> Any:
+    def _primitive(self, c: Candidate, obs: Observation | None = None) -> Any:
         if c.name == "tilt_pour" and c.params["stop_s"] > 0.05:
             return TiltPour(c.params["extra_tilt"], c.params["stop_s"], self.model)
         if c.name == "shake":
             return Shake(c.params["frequency_hz"], c.params["amplitude_m"], c.params["duration_s"])
         if c.name == "tap":
             return Tap(int(c.params["count"]), c.params["period_s"], c.params["strength_mps"])
+        pause = self.mpc.p.stop_pause_s
+        if pause > 0.0 and obs is not None:
+            onset = onset_tilt(self.model, obs.volume_scale * obs.cup_g / 1000.0)
+            return Stop(self.model, hold_tilt=max(float(onset) - self.mpc.p.pause_margin_rad, 0.0), hold_s=pause)
         return Stop(self.model)
 
     def _fallback(self, obs: Observation, stop: Candidate | None) -> Plan:

@@ -56,6 +56,11 @@ class MPCParams:
     # push, and ~0.25 s of material in flight.
     stop_share: float = 0.0
     stop_lag_s: float = 0.8
+    # The robot's own stop waits below the onset before going upright (planner.primitives.Stop): ``stop_pause_s``
+    # (0: straight upright) at ``pause_margin_rad`` below the nominal onset of what the cup holds. The margin
+    # covers the onset's error from the material's volume (+-8 % density: ~0.05 rad) three times over.
+    stop_pause_s: float = 0.0
+    pause_margin_rad: float = 0.15
     solver: str = "sqpmethod"          # or "ipopt"
     max_iter: int = 40
     compiled: bool = False             # the NLPs as compiled C, cached on disk (planner.codegen): same plans, faster

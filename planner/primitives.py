@@ -41,13 +41,21 @@ class TiltPour:
 
 @dataclass(frozen=True)
 class Stop:
-    """Return upright now (the stop time is 0; the return speed is the model's)."""
+    """Return upright now (the stop time is 0; the return speed is the model's).
+
+    With ``hold_s`` > 0 it first returns only to ``hold_tilt`` (below the onset: no stream) and waits there
+    ``hold_s`` seconds before going upright, so that a person who wants more can say so and the robot
+    resumes from near the onset instead of from upright. It never tilts up to the hold."""
 
     model: PourModelParams
     name: str = "stop"
+    hold_tilt: float = 0.0
+    hold_s: float = 0.0
 
     def twist(self, t: float, tilt: float, cup_kg: float = 0.0) -> np.ndarray:
-        return np.array([0.0, 0.0, 0.0, float(return_rate(self.model, tilt)), 0.0, 0.0])
+        above = tilt - self.hold_tilt if t < self.hold_s else tilt
+        w = return_rate(self.model, above) if above > 0.0 else 0.0
+        return np.array([0.0, 0.0, 0.0, float(w), 0.0, 0.0])
 
 
 @dataclass(frozen=True)

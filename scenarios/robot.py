@@ -103,6 +103,7 @@ class RobotConfig:
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float | None = None   # the planner's slowest stream cap (MPCParams.min_rate_g_s); None: policy's
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
+    stop_pause_s: float = 0.0             # the robot's own stop waits this long below the onset (MPCParams.stop_pause_s)
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)
@@ -181,7 +182,7 @@ class RobotStack:
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
         mpc = MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
-                        stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled)
+                        stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled, stop_pause_s=cfg.stop_pause_s)
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()
