@@ -53,8 +53,13 @@ prior's mean and never learns; point_estimate: plans for one estimate stepped by
 # 14 % less pushing than the 0.3 default, Wilcoxon p 0.013; README "Population"). The baselines keep the
 # settings they have been measured with since 0.3 (no latch, gap model, 8 g/s), so comparisons across
 # versions stay paired.
-POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0}}
-BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0}
+# 0.4.1 adds the stop that waits below the onset (2.5 s = the session's quiet_s, how long the robot already
+# assumes a person takes to object; the 0.15 rad margin from the onset's volume error): on the same 76 people,
+# 0 % median change (most people never see it) but p 0.0001, later pours 5.7 -> 3.5 s, 15 % below
+# point_estimate (p 0.01).
+POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
+                                  "stop_pause_s": 2.5}}
+BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0}
 
 
 def resolved(cfg: "RobotConfig") -> "RobotConfig":
@@ -66,6 +71,8 @@ def resolved(cfg: "RobotConfig") -> "RobotConfig":
         changes["stop_latch"] = base["stop_latch"]
     if cfg.min_stream_g_s is None:
         changes["min_stream_g_s"] = base["min_stream_g_s"]
+    if cfg.stop_pause_s is None:
+        changes["stop_pause_s"] = base["stop_pause_s"]
     if cfg.pace_model == "auto":
         joint_ok = cfg.belief == "particles" and not cfg.resample_move
         changes["pace_model"] = base["pace_model"] if joint_ok else "gap"
@@ -103,7 +110,7 @@ class RobotConfig:
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float | None = None   # the planner's slowest stream cap (MPCParams.min_rate_g_s); None: policy's
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
-    stop_pause_s: float = 0.0             # the robot's own stop waits this long below the onset (MPCParams.stop_pause_s)
+    stop_pause_s: float | None = None     # the robot's own stop waits this long below the onset (MPCParams.stop_pause_s)
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
     learn_pace: bool = False              # learn the person's approach time from more/less pushes (belief.pace)

@@ -141,9 +141,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "expect_stop": Key(_NUM, 0.0, 0.0, 1.0, doc="the planner's probability that the person stops a pour that "
                                                   "passes their target (then only the grams of their lag overshoot); "
                                                   "0: the plan's end is the outcome"),
-        "stop_pause_s": Key(_NUM, 0.0, 0.0, 10.0, doc="the robot's own stop first returns to just below the onset "
-                                                   "and waits this long there before going upright, so a resume "
-                                                   "starts near the onset (0: straight upright)"),
+        "stop_pause_s": Key(_NUM, None, 0.0, 10.0, doc="the robot's own stop first returns to just below the onset "
+                                                    "and waits this long there before going upright, so a resume "
+                                                    "starts near the onset (0: straight upright; default 2.5 for "
+                                                    "belief_mpc, 0 for the baselines)"),
         "onset_evidence": Key(bool, False, doc="read a push as evidence at the poured amount when it began (not when "
                                                "the classifier read it, while the stream ran on)"),
         "push_pivot": Key(str, "grip", choices=("grip", "lip"), doc="a push is read about the grip; its rotation "

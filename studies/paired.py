@@ -1,7 +1,7 @@
 """Paired reduction of interaction time for a set of policies over the people who have every one of them, in a
 range of people (the README's split of a study into the people a variant was designed on and the new ones).
 
-    python studies/paired.py LEDGER POLICY[,POLICY...] [BASE] [LO-HI]
+    python studies/paired.py LEDGER[,LEDGER...] POLICY[,POLICY...] [BASE] [LO-HI]
 
 Prints each policy's interaction median [p10, p90], error and later pours (how many without a push, how
 many with a "stop" reading), then each policy's paired
@@ -9,11 +9,11 @@ reduction (BASE - it) / BASE against BASE (default admittance_only): median, p10
 """
 import sqlite3, json, sys, numpy as np
 from scipy.stats import wilcoxon
-db = sys.argv[1]; pols = sys.argv[2].split(',')
-c = sqlite3.connect(db)
+dbs = sys.argv[1].split(','); pols = sys.argv[2].split(',')
 d = {}
-for p, pol, s in c.execute("select person, policy, summary_json from runs where status='done'"):
-    d[(p, pol)] = json.loads(s)
+for db in dbs:                                # several ledgers of the same people: their runs side by side
+    for p, pol, s in sqlite3.connect(db).execute("select person, policy, summary_json from runs where status='done'"):
+        d[(p, pol)] = json.loads(s)
 lo_hi = [int(v) for v in sys.argv[4].split("-")] if len(sys.argv) > 4 else [0, 10**6]
 people = sorted({p for p, _ in d if lo_hi[0] <= p <= lo_hi[1] and all((p, q) in d for q in pols)})
 print(len(people), 'people with all of', pols)
