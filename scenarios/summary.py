@@ -109,6 +109,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "speed_clamps": qp.speed_clamps,
             "speed_guard_ticks": robot.speed_guard.stats.scaled_ticks,
             "overload_reflexes": robot.reflex.triggers,
+            "reflex_steady_releases": robot.reflex.steady_releases,
             "braked_s": round(robot.reflex.braked_ticks * robot.dt, 3),
             "peak_torque_share": round(robot.reflex.peak_share, 3),
             "joint_limit_hits": int(np.sum(np.any((q < qmin) | (q > qmax), axis=1))),

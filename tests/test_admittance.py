@@ -124,3 +124,32 @@ def test_overload_reflex_triggers_on_torque_budget_and_releases_after_calm():
         assert reflex.update(jac, np.array([0, 0, 0, 2.0, 0, 0]))       # calm, but not for 0.5 s yet
     assert not reflex.update(jac, np.zeros(6))
     assert reflex.triggers == 1 and reflex.braked_ticks == 500
+
+
+def test_overload_reflex_lets_a_steady_push_go_after_the_hold_and_rearms_after_calm():
+    """A push the motors can hold (0.6 of a limit, over the 0.5 trigger) is braked for release_s, then yielded
+    to; while it lasts only a load above steady_share (0.75) brakes again; after a calm the 0.5 trigger is
+    back. Mutation caught: without the steady release (steady_share = 0, the 0.4.1 reflex) the arm stays
+    braked as long as the person pushes (the first loop's assertion fails at 0.5 s)."""
+    from control.reflex import OverloadReflex, ReflexParams
+
+    tau_max = np.array([87, 87, 87, 87, 12, 12, 12.0])
+    jac = np.zeros((6, 7))
+    jac[3, 5] = 1.0
+    push = np.array([0, 0, 0, 7.2, 0, 0])                               # 0.6 of joint 6's 12 N m
+    for steady_share, stays_braked in ((0.75, False), (0.0, True)):
+        reflex = OverloadReflex(tau_max, 0.001, ReflexParams(steady_share=steady_share))
+        braked = [reflex.update(jac, push) for _ in range(2000)]
+        assert all(braked[:500])                                        # held on the brakes for 0.5 s
+        assert all(braked[500:]) == stays_braked and any(braked[500:]) == stays_braked
+    reflex = OverloadReflex(tau_max, 0.001)
+    for _ in range(600):
+        reflex.update(jac, push)
+    assert not reflex.update(jac, np.array([0, 0, 0, 8.9, 0, 0]))       # 0.74 while yielding: still free
+    assert reflex.update(jac, np.array([0, 0, 0, 9.1, 0, 0]))           # 0.76: brake again
+    for _ in range(500):
+        reflex.update(jac, push)                                        # steady again: let go again
+    assert not reflex.engaged and reflex.steady_releases == 2 and reflex.triggers == 2
+    for _ in range(500):
+        reflex.update(jac, np.zeros(6))                                 # calm for 0.5 s: the trigger is 0.5 again
+    assert not reflex.yielding and reflex.update(jac, push)

@@ -257,3 +257,36 @@ def test_a_push_along_a_shaking_hand_stays_under_the_speed_limit():
     the lip reach 0.267 m/s (0.229 with it)."""
     assert _hand_speed_shaking_under_a_pull([0, -50.0, 0, 0, 0, 0], 2.0) <= 0.25
     assert _hand_speed_shaking_under_a_pull([0, -50.0, 0, 0, 0, 0], 2.0, shape_target=False) > 0.25
+
+
+def _yield_to_a_steady_push(steady_share: float, seconds: float = 3.0) -> tuple[float, float, float]:
+    """Braked seconds, joint-space distance moved (rad) and the largest joint speed share on the MuJoCo states
+    while a person twists the cup back with a steady 7 N m (0.59 of a wrist joint's limit at the start pose:
+    over the reflex's trigger, within what the motors hold)."""
+    from control.reflex import ReflexParams
+
+    s = load(default_scenario_path()).replace("", duration_s=seconds + 1).replace("robot", policy="admittance_only")
+    world, robot, _ = build(s)
+    world.person = _Puller([0, 0, 0, -7.0, 0, 0])
+    robot.reflex.p = ReflexParams(steady_share=steady_share)
+    q0 = world.q.copy()
+    q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
+    fastest = 0.0
+    for _ in range(int(seconds / world.dt)):
+        rd = world.step(q_ref, dq_ref, tau, brake)
+        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+        q_ref, dq_ref, tau, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+        fastest = max(fastest, float(np.max(np.abs(rd.dq) / robot.model.dq_max)))
+    return robot.reflex.braked_ticks * world.dt, float(np.linalg.norm(world.q - q0)), fastest
+
+
+def test_a_steady_push_over_the_reflex_trigger_is_yielded_to_within_the_joint_limits():
+    """The population's braked deadlocks (0.4.1: a person's 25-30 N stop push at an extended pose tripped the
+    reflex and, the arm not yielding, went on for 20-60 s): a steady 7 N m twist is braked for the 0.5 s hold,
+    then the admittance follows it (the cup turns back, > 1 rad in joint space in 3 s) with every joint under
+    its speed limit on the MuJoCo states. Mutation caught: no steady release (steady_share = 0) keeps the arm
+    braked for the whole 2.7 s of the push and it moves 0.12 rad (the brakes' creep)."""
+    braked_s, moved, fastest = _yield_to_a_steady_push(0.75)
+    assert braked_s <= 0.55 and moved > 1.0 and fastest <= 1.0, (braked_s, moved, fastest)
+    braked_s, moved, _ = _yield_to_a_steady_push(0.0)
+    assert braked_s > 2.5 and moved < 0.3, (braked_s, moved)
