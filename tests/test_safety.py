@@ -200,16 +200,21 @@ def test_a_sustained_push_drives_joints_into_their_position_limits_and_no_furthe
     assert unlimited.min() < -0.002, unlimited
 
 
-def _fastest_lip(world, robot, seconds: float) -> float:
-    """Step world and robot together for ``seconds``; the largest lip speed on the MuJoCo states."""
+def _largest(world, robot, seconds: float, measure) -> float:
+    """Step world and robot together for ``seconds``; the largest ``measure(reading)`` on the MuJoCo states."""
     q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
-    fastest = 0.0
+    largest = 0.0
     for _ in range(int(seconds / world.dt)):
         rd = world.step(q_ref, dq_ref, tau, brake)
         info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
         q_ref, dq_ref, tau, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
-        fastest = max(fastest, float(np.linalg.norm(rd.lip_vel)))
-    return fastest
+        largest = max(largest, float(measure(rd)))
+    return largest
+
+
+def _fastest_lip(world, robot, seconds: float) -> float:
+    """The largest lip speed on the MuJoCo states while world and robot step together for ``seconds``."""
+    return _largest(world, robot, seconds, lambda rd: np.linalg.norm(rd.lip_vel))
 
 
 def _hand_speed_under_a_pull(wrench, seconds: float, guard: bool = True) -> float:
@@ -270,13 +275,7 @@ def _yield_to_a_steady_push(steady_share: float, seconds: float = 3.0) -> tuple[
     world.person = _Puller([0, 0, 0, -7.0, 0, 0])
     robot.reflex.p = ReflexParams(steady_share=steady_share)
     q0 = world.q.copy()
-    q_ref, dq_ref, tau, brake = world.q, np.zeros(7), np.zeros(7), False
-    fastest = 0.0
-    for _ in range(int(seconds / world.dt)):
-        rd = world.step(q_ref, dq_ref, tau, brake)
-        info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
-        q_ref, dq_ref, tau, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
-        fastest = max(fastest, float(np.max(np.abs(rd.dq) / robot.model.dq_max)))
+    fastest = _largest(world, robot, seconds, lambda rd: np.max(np.abs(rd.dq) / robot.model.dq_max))
     return robot.reflex.braked_ticks * world.dt, float(np.linalg.norm(world.q - q0)), fastest
 
 
