@@ -160,6 +160,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 1 if any(r["regressed"] for r in result) else 0
 
 
+def _people_range(text: str | None) -> tuple[int, int] | None:
+    """``--people LO-HI`` (inclusive, 0-based) as a pair; None when not given."""
+    if text is None:
+        return None
+    parts = text.split("-")
+    if len(parts) != 2 or not all(p.isdigit() for p in parts) or int(parts[0]) > int(parts[1]):
+        raise ScenarioError(f"--people: expected LO-HI with 0 <= LO <= HI (e.g. 76-99), got {text!r}")
+    return int(parts[0]), int(parts[1])
+
+
 def cmd_study(args: argparse.Namespace) -> int:
     from scenarios.study_report import write_report
     from scenarios.study_run import run_study
@@ -169,6 +179,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--workers: must be >= 1, got {args.workers}")
     if args.limit is not None and args.limit < 0:
         raise ScenarioError(f"--limit: must be >= 0, got {args.limit}")
+    people = _people_range(args.people)
     spec = load_study(args.file)
     out = Path(args.out)
     show = not args.quiet and sys.stderr.isatty()
@@ -184,7 +195,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             bar.update(task, completed=done, total=total, failed=failed)
 
         res = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                        limit=args.limit, outputs=args.outputs, on_progress=progress,
+                        limit=args.limit, outputs=args.outputs, people=people, on_progress=progress,
                         warn=lambda w: print(f"pour: warning: {w}", file=sys.stderr))
     report, _ = write_report(out)
     left = res.total - res.skipped - res.ran
@@ -345,6 +356,8 @@ def parser() -> argparse.ArgumentParser:
                                                       "for a LocalCluster (needs phri-pour[cluster])")
     st.add_argument("--resume", action="store_true", help="continue the study in --out, skipping recorded runs")
     st.add_argument("--limit", type=int, default=None, help="run at most N runs now (resume later)")
+    st.add_argument("--people", default=None, metavar="LO-HI",
+                    help="only people LO..HI of the population (inclusive; same run keys as the whole study)")
     st.add_argument("--outputs", action="store_true", help="also write each run's trace and plots under "
                                                            "DIR/runs/")
     st.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -232,13 +232,17 @@ def make_executor(scheduler: str | None, workers: int):
 
 def run_study(spec: StudySpec, out: Path, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, limit: int | None = None, outputs: bool = False,
+              people: tuple[int, int] | None = None,
               on_progress: Callable[[int, int, int], None] | None = None,
               warn: Callable[[str], None] | None = None) -> StudyResult:
-    """Run every (person, policy) run not yet in the ledger (at most ``limit`` of them)."""
+    """Run every (person, policy) run not yet in the ledger (at most ``limit`` of them; only people
+    ``people[0]..people[1]``, inclusive, when given: a slice of the population, the same keys as the whole)."""
     from scenarios.summary import version
 
     ver = version()
     runs = spec.runs(ver)
+    if people is not None:
+        runs = [r for r in runs if people[0] <= r.person <= people[1]]
     out.mkdir(parents=True, exist_ok=True)
     ledger = open_ledger(spec, out, resume, ver, runs, warn)
     try:

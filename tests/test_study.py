@@ -418,3 +418,19 @@ def test_a_fixed_list_value_is_drawn_as_is():
     text = TINY + '\n"faults.ft_nan_at_s" = { dist = "fixed", value = [1.0, 3.3] }\n'     # TINY ends in [vary]
     spec = parse(tomllib.loads(text), "s.toml")
     assert spec.person_scenario(0)["faults"]["ft_nan_at_s"] == [1.0, 3.3]
+
+
+def test_a_slice_of_people_runs_only_them_with_the_whole_studys_keys(uninterrupted, tmp_path, capsys):
+    """``--people 1-1``: the runs of person 1 only, each with the key and summary the whole study gave it (so
+    slices of one population can be run apart and read together); a malformed range is a one-line error."""
+    path, ref = uninterrupted
+    res = run_study(load_study(path), tmp_path / "slice", workers=1, people=(1, 1))
+    assert res.total == 2 and res.ran == 2 and res.failed == 0
+    whole = {r[0]: without_timing(json.loads(r[4])) for r in _ledger_rows(ref) if r[1] == 1}
+    part = {r[0]: without_timing(json.loads(r[4])) for r in _ledger_rows(tmp_path / "slice")}
+    assert part == whole and len(part) == 2
+    for bad in ("3-1", "x-2", "5"):
+        assert cli.main(["study", str(path), "--out", str(tmp_path / "bad"), "--people", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--people" in err[0], err
+    assert not (tmp_path / "bad").exists()
