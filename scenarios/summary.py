@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from importlib import metadata
 from typing import Any
@@ -88,6 +89,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
         "human_work_j": round(sum(r["human_work_j"] for r in rows), 4),
         "task_s": round(sum(r["task_s"] for r in rows), 3),
         "pours": rows,
+        "robot": dataclasses.asdict(robot.cfg),      # the settings that ran, the policy's defaults resolved
         "solver": {
             "qp_backend": robot.cfg.qp_backend,
             "qp_median_us": _pct(qp.solve_us, 50), "qp_p99_us": _pct(qp.solve_us, 99),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from belief.observation import SigmoidGapModel
@@ -64,3 +66,15 @@ def test_point_estimate_learns_from_pushes():
     assert summary["belief"]["updates"] >= 1
     assert summary["rel_error"] < 0.05
     assert summary["belief"]["final_mean_g"] != 200.0                    # moved off the prior's mean
+
+
+@pytest.mark.parametrize("policy, latch, pause, pace", [("belief_mpc", True, 2.5, "joint"),
+                                                        ("point_estimate", False, 0.0, "gap")])
+def test_summary_records_the_settings_that_ran_with_the_policys_defaults_resolved(policy, latch, pause, pace):
+    """summary.json's "robot" holds the resolved RobotConfig, so a run says which defaults it ran with (the
+    scenario leaves stop_latch, stop_pause_s and pace_model to the policy: None / "auto")."""
+    s = load(default_scenario_path()).replace("", duration_s=1.0).replace("robot", policy=policy, particles=100)
+    robot = summarise(run_episode(s))["robot"]
+    assert (robot["policy"], robot["stop_latch"], robot["stop_pause_s"], robot["pace_model"]) == \
+        (policy, latch, pause, pace)
+    assert robot["particles"] == 100 and json.dumps(robot)            # JSON as it is written
