@@ -182,7 +182,6 @@ class PourMPC:
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
         d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
-        self._grid_cost = _compiled(tilt_cost.map(self._grid.shape[1]), c)
         self._grid_rate = _compiled(tilt_rate.map(self._grid.shape[1]), c)
 
     def _build_unjam(self) -> None:
@@ -265,10 +264,14 @@ class PourMPC:
                                [volume_scale]])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
-        """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables)."""
-        cols = ca.repmat(ca.DM(p), 1, self._grid.shape[1])
-        c = np.asarray(self._grid_cost(self._grid, cols)[0]).ravel()
-        c[np.asarray(self._grid_rate(self._grid, cols)).ravel() > float(p[4])] = np.inf
+        """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables). The
+        cost (~50 us a point) is evaluated only where the rate (~1 us) is within the cap: the same answer as
+        costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
+        n = self._grid.shape[1]
+        over = np.asarray(self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, n))).ravel() > float(p[4])
+        c = np.full(n, np.inf)
+        if not over.all():                  # the cost function maps itself over the columns of its z
+            c[~over] = np.asarray(self.tilt_cost(self._grid[:, ~over], p)[0]).ravel()
         i = int(np.argmin(c))
         return self._grid[:, i].tolist(), float(c[i])
 
