@@ -1,7 +1,10 @@
 """Paced real-time runs: hold a loop to the wall clock at its period and count the deadlines it misses.
 
 Tick i of a pour is due by start + (i + 1) * dt, the clock starting at the pour's first tick (a refill
-between pours is not a deadline). A tick that ends later than that is a deadline miss (a 1 kHz
+between pours is not a deadline). The run's very first tick is start-up, not a deadline: it pays the
+one-time set-up (numba's compiled functions loaded from cache, OSQP's first factorisation, the planner's
+first answer: ~0.8 s here), which a real controller does before it enters its 1 kHz loop; the clock
+starts when it ends and its duration is reported apart (``startup_ms``). A tick that ends later than that is a deadline miss (a 1 kHz
 controller would have sent no command in that period); the loop then runs on without sleeping until it
 has caught up, so sim time stays tied to the wall clock. The wait sleeps to within ``SPIN_S`` of the
 deadline and spins the rest (Linux sleeps overshoot by 50-100 us). The robot's own share of each tick
@@ -30,6 +33,7 @@ class Pacer:
     max_late_s: float = 0.0
     loop_s: list[float] = field(default_factory=list)      # compute time of each loop tick (before the wait)
     robot_s: list[float] = field(default_factory=list)     # of the robot's tick alone
+    startup_s: float | None = None                         # the run's first tick (start-up, not a deadline)
     _start: float | None = None
     _in_pour: int = 0
     _tick_began: float = 0.0
@@ -51,8 +55,12 @@ class Pacer:
     def end(self) -> None:
         """Call at the bottom of every tick: count a miss, or wait for the tick's deadline."""
         now = self.clock()
-        self.loop_s.append(now - self._tick_began)
         self.ticks += 1
+        if self.startup_s is None:              # start-up done: the deadlines count from here
+            self.startup_s = now - self._tick_began
+            self._start, self._in_pour = now, 0
+            return
+        self.loop_s.append(now - self._tick_began)
         self._in_pour += 1
         deadline = self._start + self._in_pour * self.dt
         late = now - deadline
@@ -72,6 +80,7 @@ class Pacer:
         return {"paced": True, "ticks": self.ticks, "deadline_misses": self.misses,
                 "miss_share": round(self.misses / max(self.ticks, 1), 6),
                 "max_late_ms": round(1e3 * self.max_late_s, 3),
+                "startup_ms": None if self.startup_s is None else round(1e3 * self.startup_s, 1),
                 "loop_median_us": pct(self.loop_s, 50), "loop_p99_us": pct(self.loop_s, 99),
                 "loop_p999_us": pct(self.loop_s, 99.9),
                 "robot_tick_median_us": pct(self.robot_s, 50), "robot_tick_p99_us": pct(self.robot_s, 99),

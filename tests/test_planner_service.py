@@ -147,8 +147,11 @@ def test_a_robot_whose_planner_died_stops_this_pour_and_the_next():
 
 
 def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
-    """Scripted clock, dt = 1, tick k due by k: every tick computes 0.5 except the fourth (2.4). Tick 4 ends
-    at 5.4 > 4, tick 5 at 5.9 > 5, tick 6 at 6.4 > 6; tick 7 ends at 6.9 < 7: caught up, it waits."""
+    """Scripted clock, dt = 1. The run's first tick is start-up (7.0 of set-up): no deadline, reported apart,
+    the clock starts at its end (7). Then tick k is due by 7 + k: every tick computes 0.5 except the fourth
+    (2.4). Tick 4 ends at 12.4 > 11, tick 5 at 12.9 > 12, tick 6 at 13.4 > 13; tick 7 ends at 13.9 < 14:
+    caught up, it waits. Mutation caught: counting the start-up tick as a deadline makes all 10 ticks late
+    (the first by 6 s, the rest catching up)."""
     now = [0.0]
 
     def clock() -> float:                 # a spinning wait reads the clock: each read moves it on 1 us
@@ -159,13 +162,15 @@ def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
         now[0] += seconds
 
     pacer = Pacer(1.0, clock=clock, sleep=sleep)
-    for work in [0.5, 0.5, 0.5, 2.4, 0.5, 0.5, 0.5, 0.5, 0.5]:
+    for work in [7.0, 0.5, 0.5, 0.5, 2.4, 0.5, 0.5, 0.5, 0.5, 0.5]:
         pacer.begin()
         now[0] += work
         pacer.end()
-    assert pacer.ticks == 9 and pacer.misses == 3
+    assert pacer.ticks == 10 and pacer.misses == 3
+    assert pacer.startup_s == pytest.approx(7.0, abs=1e-4) and pacer.summary()["startup_ms"] == 7000.0
     assert pacer.max_late_s == pytest.approx(1.4, abs=1e-4)
-    assert now[0] == pytest.approx(9.0, abs=1e-4)          # the last tick waited for its deadline
+    assert now[0] == pytest.approx(16.0, abs=1e-4)         # the last tick waited for its deadline
+    assert len(pacer.loop_s) == 9 and max(pacer.loop_s) < 2.5        # the start-up is not a loop tick
     pacer.new_pour()                                      # a refill between pours is not a deadline
     now[0] += 50.0
     pacer.begin()
