@@ -10,9 +10,12 @@ A braked arm cannot yield, so a person who pushes it (to stop a pour, say) keeps
 falls to ``release_share`` and the arm stays braked while they push (the population study of 0.4.1 had
 runs braked for 20-60 s of a deliberate 25-30 N push, every policy alike). A shove is brief; a push the
 motors can hold is not a danger. So the brakes also let go when the load has stayed below
-``steady_share`` of every limit for ``release_s`` (a steady push with a quarter of each motor's torque
-left for control), and the admittance yields to it; until the next calm, only a load above
-``steady_share`` brakes again.
+``steady_share`` of every limit for ``release_s``, and the admittance yields to it; until the next calm,
+only a load above ``steady_share`` brakes again. The share counts the external load only: the arm's own
+gravity load comes on top (a quarter of joint 4's limit at the start pose), so a 0.75 push on joint 4 in
+gravity's direction leaves its motor little margin. The simulated motors do not saturate, so no test here
+sees that; the trigger (0.5) has the same blind spot. A person who keeps leaning above the calm share
+(0.2) keeps the 0.75 trigger, so a shove between 0.5 and 0.75 meanwhile is not braked.
 The simulated person's pushes peak at 0.26 of a limit (default scenario): the trigger has a 2x margin.
 """
 

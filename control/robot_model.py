@@ -74,8 +74,9 @@ class RobotModel:
 
     def feedforward_torque(self, q: np.ndarray, ddq: np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
         """M(q) ddq of the arm (gravity is compensated elsewhere), clamped to the joint torque limits."""
-        mass = pin.crba(self.model, self.data, q)      # upper triangle only: mirror it (in place, ~1 us;
-        mass[self._lower] = mass.T[self._lower]        # np.triu twice was ~10 us a tick)
+        mass = pin.crba(self.model, self.data, q)      # Pinocchio 4 returns it symmetric, older versions
+        mass[self._lower] = mass.T[self._lower]        # fill the upper triangle: mirror it in place (~1 us;
+                                                       # two np.triu were ~13 us a tick)
         return np.clip(mass @ ddq, -self.tau_max, self.tau_max)
 
     @property

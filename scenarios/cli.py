@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import re
 import sys
 import zipfile
 from pathlib import Path
@@ -164,10 +165,10 @@ def _people_range(text: str | None) -> tuple[int, int] | None:
     """``--people LO-HI`` (inclusive, 0-based) as a pair; None when not given."""
     if text is None:
         return None
-    parts = text.split("-")
-    if len(parts) != 2 or not all(p.isdigit() for p in parts) or int(parts[0]) > int(parts[1]):
+    m = re.fullmatch(r"([0-9]+)-([0-9]+)", text)
+    if m is None or int(m.group(1)) > int(m.group(2)):
         raise ScenarioError(f"--people: expected LO-HI with 0 <= LO <= HI (e.g. 76-99), got {text!r}")
-    return int(parts[0]), int(parts[1])
+    return int(m.group(1)), int(m.group(2))
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -181,6 +182,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--limit: must be >= 0, got {args.limit}")
     people = _people_range(args.people)
     spec = load_study(args.file)
+    if people is not None and people[0] >= spec.people:
+        raise ScenarioError(f"--people: {args.people} starts past the study's {spec.people} people (0-{spec.people - 1})")
     out = Path(args.out)
     show = not args.quiet and sys.stderr.isatty()
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \

@@ -3,7 +3,8 @@
     python studies/rerun.py SRC_LEDGER[,SRC_LEDGER...] OUT_DIR [--policies A,B] [--people LO-HI]
                             [--reflex-only] [--workers N]
 
-Each run's scenario is the one the source ledger recorded (fully resolved: person, world, policy keys), so a
+Rows keep the source ledgers' keys (their summaries carry today's version; the ledger's study table
+records the version, the sources and the selection). Each run's scenario is the one the source ledger recorded (fully resolved: person, world, policy keys), so a
 rerun is the same person, world and seed under today's robot. Lockstep runs are deterministic: a change that
 cannot act in a run (``--reflex-only``: the overload reflex never triggered in it, so a change to the reflex's
 release cannot alter it) leaves it identical, and only the runs it can act in need running again.
@@ -56,7 +57,11 @@ def main(argv: list[str] | None = None) -> int:
                     a.reflex_only)
     print(f"{len(runs)} runs to re-run", flush=True)
     t0 = time.perf_counter()
+    from scenarios.summary import version
+
     with Ledger(a.out) as ledger:
+        ledger.set_meta(name="rerun", version=version(), rerun_of=a.sources,
+                        selection=f"policies={a.policies} people={a.people} reflex_only={a.reflex_only}")
         done = ledger.done_keys()
         todo = [r for r in runs if r.key not in done]
         executor = PoolExecutor(a.workers)

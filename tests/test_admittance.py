@@ -124,6 +124,7 @@ def test_overload_reflex_triggers_on_torque_budget_and_releases_after_calm():
         assert reflex.update(jac, np.array([0, 0, 0, 2.0, 0, 0]))       # calm, but not for 0.5 s yet
     assert not reflex.update(jac, np.zeros(6))
     assert reflex.triggers == 1 and reflex.braked_ticks == 500
+    assert reflex.steady_releases == 0 and not reflex.yielding     # a calm release is not a steady one
 
 
 def test_overload_reflex_lets_a_steady_push_go_after_the_hold_and_rearms_after_calm():
@@ -153,3 +154,9 @@ def test_overload_reflex_lets_a_steady_push_go_after_the_hold_and_rearms_after_c
     for _ in range(500):
         reflex.update(jac, np.zeros(6))                                 # calm for 0.5 s: the trigger is 0.5 again
     assert not reflex.yielding and reflex.update(jac, push)
+    # A load under the trigger held before the push must not count towards the hold (the steady timer
+    # restarts when the brakes go on): 0.4 for 2 s, then the push is braked its full 0.5 s.
+    reflex = OverloadReflex(tau_max, 0.001)
+    for _ in range(2000):
+        assert not reflex.update(jac, np.array([0, 0, 0, 4.8, 0, 0]))
+    assert all(reflex.update(jac, push) for _ in range(500)) and not reflex.update(jac, push)

@@ -8,7 +8,7 @@ import pytest
 
 from belief.particles import GridBelief
 from planner.api import Observation, Planner
-from planner.mpc import MPCParams
+from planner.mpc import STOP_UNIT_S, MPCParams
 from planner.pour_model import simulate_tilt_pour
 from scenarios.runner import robot_pour_model
 from scenarios.schema import default_scenario_path, load
@@ -200,3 +200,31 @@ def test_the_persons_slowest_stream_raises_the_cap_near_the_target_and_only_ther
     assert near(1.0)[4] == pytest.approx(2.0)             # never below the physical floor
     far = planner.mpc.tilt_parameters(60.0, 300.0, 1.0, betas, weights, 1.0, 3.0, 5.0)
     assert far[4] == pytest.approx((40.0 + 44.0) / 2 / 3.0)   # far from the target the gap rules
+
+
+def test_the_start_grid_is_the_best_point_within_the_cap_costed_one_by_one(model):
+    """_grid_start against an independent truth: each grid point costed and rated on its own. For caps that
+    leave none, one, a few and all points feasible, the start is the cheapest point whose rate is within the
+    cap (grid[:, 0] and inf when none is), and the tilt-pour plan built on it keeps the rate within the cap.
+    Mutations caught: the cap mask dropped (the start and then the plan go over the cap), costs written
+    to the wrong points, the cost's second output (the predicted amount) taken for the cost."""
+    mpc = Planner(model).mpc
+    b = _belief("wide")
+    betas, weights = b.compressed(mpc.K)
+    base = mpc.tilt_parameters(60.0, 340.0, 1.5, betas, weights)
+    rates = np.array([float(mpc.tilt_rate(mpc._grid[:, i], base)) for i in range(mpc._grid.shape[1])])
+    costs = np.array([float(mpc.tilt_cost(mpc._grid[:, i], base)[0]) for i in range(mpc._grid.shape[1])])
+    caps = np.sort(rates)
+    for cap in (caps[0] - 1.0, caps[0], caps[2], float(np.median(caps)), caps[-1] + 1.0):
+        p = np.array(base, float)
+        p[4] = cap
+        start, cost = mpc._grid_start(p)
+        ok = rates <= cap
+        if not ok.any():
+            assert start == mpc._grid[:, 0].tolist() and cost == np.inf
+            continue
+        i = int(np.argmin(np.where(ok, costs, np.inf)))
+        assert start == mpc._grid[:, i].tolist() and cost == costs[i], (cap, start, cost)
+        cand = mpc.plan_tilt_pour(p)
+        z = [cand.params["extra_tilt"], (cand.params["stop_s"] - float(p[5])) / STOP_UNIT_S]
+        assert float(mpc.tilt_rate(z, p)) <= cap + 0.05

@@ -165,18 +165,22 @@ def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
     for work in [7.0, 0.5, 0.5, 0.5, 2.4, 0.5, 0.5, 0.5, 0.5, 0.5]:
         pacer.begin()
         now[0] += work
+        pacer.robot_took(work / 2)
         pacer.end()
     assert pacer.ticks == 10 and pacer.misses == 3
     assert pacer.startup_s == pytest.approx(7.0, abs=1e-4) and pacer.summary()["startup_ms"] == 7000.0
     assert pacer.max_late_s == pytest.approx(1.4, abs=1e-4)
     assert now[0] == pytest.approx(16.0, abs=1e-4)         # the last tick waited for its deadline
-    assert len(pacer.loop_s) == 9 and max(pacer.loop_s) < 2.5        # the start-up is not a loop tick
+    assert len(pacer.loop_s) == 9 and max(pacer.loop_s) < 2.5        # the start-up is not a loop tick,
+    assert len(pacer.robot_s) == 9 and max(pacer.robot_s) < 1.3      # nor its robot share
+    assert pacer.summary()["miss_share"] == pytest.approx(3 / 9)
     pacer.new_pour()                                      # a refill between pours is not a deadline
     now[0] += 50.0
     pacer.begin()
     now[0] += 0.5
     pacer.end()
-    assert pacer.misses == 3
+    assert pacer.misses == 3 and len(pacer.loop_s) == 10      # and a new pour's first tick is no start-up
+    assert pacer.startup_s == pytest.approx(7.0, abs=1e-4)
 
 
 def test_a_paced_run_with_the_planner_in_its_own_process_takes_plans_and_reports_deadlines():

@@ -27,11 +27,16 @@ def test_rerun_selects_reflex_runs_by_policy_and_people_with_the_last_ledger_win
         a.record("k3", 3, "base", "y", _summary(2), None, 1.0)
         a.record("k4", 90, "ours", "z", _summary(1), None, 1.0)     # outside the people asked for
         a.record("k5", 4, "ours", "w", None, "boom", 1.0)           # failed: nothing to re-run
+        a.record("k6", 5, "other", "v", _summary(1), None, 1.0)     # a policy not asked for
+        a.record("k7", 75, "ours", "u", _summary(1), None, 1.0)     # the range's last person
     with Ledger(tmp_path / "b") as b:
         b.record("k1", 1, "ours", "new", _summary(1), None, 1.0)
     rerun = _rerun_module()
     runs = rerun.selected([str(tmp_path / "a" / "ledger.sqlite"), str(tmp_path / "b" / "ledger.sqlite")],
                           {"ours", "base"}, (0, 75), reflex_only=True)
-    assert [(r.person, r.policy, r.scenario_toml) for r in runs] == [(1, "ours", "new"), (3, "base", "y")]
+    assert [(r.person, r.policy, r.scenario_toml) for r in runs] == [(1, "ours", "new"), (3, "base", "y"),
+                                                                      (75, "ours", "u")]
     every = rerun.selected([str(tmp_path / "a" / "ledger.sqlite")], None, (0, 100), reflex_only=False)
-    assert [r.key for r in every] == ["k1", "k2", "k3", "k4"]
+    assert [r.key for r in every] == ["k1", "k2", "k3", "k6", "k7", "k4"]
+    some = rerun.selected([str(tmp_path / "a" / "ledger.sqlite")], None, (2, 5), reflex_only=False)
+    assert [r.key for r in some] == ["k2", "k3", "k6"]

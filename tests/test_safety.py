@@ -286,6 +286,6 @@ def test_a_steady_push_over_the_reflex_trigger_is_yielded_to_within_the_joint_li
     its speed limit on the MuJoCo states. Mutation caught: no steady release (steady_share = 0) keeps the arm
     braked for the whole 2.7 s of the push and it moves 0.12 rad (the brakes' creep)."""
     braked_s, moved, fastest = _yield_to_a_steady_push(0.75)
-    assert braked_s <= 0.55 and moved > 1.0 and fastest <= 1.0, (braked_s, moved, fastest)
+    assert 0.45 <= braked_s <= 0.55 and moved > 1.0 and fastest <= 1.0, (braked_s, moved, fastest)
     braked_s, moved, _ = _yield_to_a_steady_push(0.0)
     assert braked_s > 2.5 and moved < 0.3, (braked_s, moved)

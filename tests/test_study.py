@@ -429,8 +429,10 @@ def test_a_slice_of_people_runs_only_them_with_the_whole_studys_keys(uninterrupt
     whole = {r[0]: without_timing(json.loads(r[4])) for r in _ledger_rows(ref) if r[1] == 1}
     part = {r[0]: without_timing(json.loads(r[4])) for r in _ledger_rows(tmp_path / "slice")}
     assert part == whole and len(part) == 2
-    for bad in ("3-1", "x-2", "5"):
+    for bad in ("3-1", "x-2", "5", "76-", "\u00b2-3", "2-9"):     # "2-9": past the tiny study's 2 people
         assert cli.main(["study", str(path), "--out", str(tmp_path / "bad"), "--people", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--people" in err[0], err
     assert not (tmp_path / "bad").exists()
+    assert cli.main(["study", str(path), "--out", str(tmp_path / "cli"), "--people", "0-0", "--quiet"]) == 0
+    assert {r[1] for r in _ledger_rows(tmp_path / "cli")} == {0}          # the CLI passes the slice on
