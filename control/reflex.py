@@ -64,7 +64,7 @@ class OverloadReflex:
             if share > (self.p.steady_share if self.yielding else self.p.trigger_share):
                 self.engaged = True
                 self.triggers += 1
-                self._calm_s = self._steady_s = 0.0
+                self._steady_s = 0.0             # (the calm timer is 0 already: the load is over the trigger)
             elif self.yielding and self._calm_s >= self.p.release_s:
                 self.yielding = False
         elif self._calm_s >= self.p.release_s:

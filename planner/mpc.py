@@ -268,10 +268,10 @@ class PourMPC:
         cost (~50 us a point) is evaluated only where the rate (~1 us) is within the cap: the same answer as
         costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
         n = self._grid.shape[1]
-        over = np.asarray(self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, n))).ravel() > float(p[4])
+        within = ~(np.asarray(self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, n))).ravel() > float(p[4]))
         c = np.full(n, np.inf)
-        if not over.all():                  # the cost function maps itself over the columns of its z
-            c[~over] = np.asarray(self.tilt_cost(self._grid[:, ~over], p)[0]).ravel()
+        if within.any():                    # the cost function maps itself over the columns of its z
+            c[within] = np.asarray(self.tilt_cost(self._grid[:, within], p)[0]).ravel()
         i = int(np.argmin(c))
         return self._grid[:, i].tolist(), float(c[i])
 

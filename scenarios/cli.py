@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import re
 import sys
 import zipfile
 from pathlib import Path
@@ -161,26 +160,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 1 if any(r["regressed"] for r in result) else 0
 
 
-def _people_range(text: str | None) -> tuple[int, int] | None:
-    """``--people LO-HI`` (inclusive, 0-based) as a pair; None when not given."""
-    if text is None:
-        return None
-    m = re.fullmatch(r"([0-9]+)-([0-9]+)", text)
-    if m is None or int(m.group(1)) > int(m.group(2)):
-        raise ScenarioError(f"--people: expected LO-HI with 0 <= LO <= HI (e.g. 76-99), got {text!r}")
-    return int(m.group(1)), int(m.group(2))
-
-
 def cmd_study(args: argparse.Namespace) -> int:
     from scenarios.study_report import write_report
-    from scenarios.study_run import run_study
+    from scenarios.study_run import parse_people, run_study
     from scenarios.study_spec import load as load_study
 
     if args.workers is not None and args.workers < 1:
         raise ScenarioError(f"--workers: must be >= 1, got {args.workers}")
     if args.limit is not None and args.limit < 0:
         raise ScenarioError(f"--limit: must be >= 0, got {args.limit}")
-    people = _people_range(args.people)
+    people = parse_people(args.people)
     spec = load_study(args.file)
     if people is not None and people[0] >= spec.people:
         raise ScenarioError(f"--people: {args.people} starts past the study's {spec.people} people (0-{spec.people - 1})")

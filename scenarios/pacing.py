@@ -59,7 +59,7 @@ class Pacer:
         if self.startup_s is None:              # start-up done: the deadlines count from here
             self.startup_s = now - self._tick_began
             self._start, self._in_pour = now, 0
-            del self.robot_s[:]                  # its robot share is start-up too, not a loop tick's
+            self.robot_s.clear()                 # its robot share is start-up too, not a loop tick's
             return
         self.loop_s.append(now - self._tick_began)
         self._in_pour += 1
@@ -79,7 +79,7 @@ class Pacer:
             return round(float(np.percentile(np.array(samples) * 1e6, q)), 1) if samples else None
 
         return {"paced": True, "ticks": self.ticks, "deadline_misses": self.misses,
-                "miss_share": round(self.misses / max(self.ticks - (self.startup_s is not None), 1), 6),
+                "miss_share": round(self.misses / max(len(self.loop_s), 1), 6),     # over the deadline ticks
                 "max_late_ms": round(1e3 * self.max_late_s, 3),
                 "startup_ms": None if self.startup_s is None else round(1e3 * self.startup_s, 1),
                 "loop_median_us": pct(self.loop_s, 50), "loop_p99_us": pct(self.loop_s, 99),

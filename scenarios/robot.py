@@ -67,12 +67,9 @@ def resolved(cfg: "RobotConfig") -> "RobotConfig":
     only where it applies (particles without resample-move); explicit values are kept as given."""
     base = POLICY_DEFAULTS.get(cfg.policy, BASELINE_DEFAULTS)
     changes: dict = {}
-    if cfg.stop_latch is None:
-        changes["stop_latch"] = base["stop_latch"]
-    if cfg.min_stream_g_s is None:
-        changes["min_stream_g_s"] = base["min_stream_g_s"]
-    if cfg.stop_pause_s is None:
-        changes["stop_pause_s"] = base["stop_pause_s"]
+    for key in ("stop_latch", "min_stream_g_s", "stop_pause_s"):         # None: the policy's value
+        if getattr(cfg, key) is None:
+            changes[key] = base[key]
     if cfg.pace_model == "auto":
         joint_ok = cfg.belief == "particles" and not cfg.resample_move
         changes["pace_model"] = base["pace_model"] if joint_ok else "gap"

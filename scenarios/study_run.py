@@ -19,6 +19,7 @@ import concurrent.futures as cf
 import hashlib
 import multiprocessing
 import os
+import re
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -228,6 +229,16 @@ def open_ledger(spec: StudySpec, out: Path, resume: bool, version: str, runs: li
 
 def make_executor(scheduler: str | None, workers: int):
     return PoolExecutor(workers) if scheduler is None else DaskExecutor(scheduler, workers)
+
+
+def parse_people(text: str | None) -> tuple[int, int] | None:
+    """``--people LO-HI`` (inclusive, 0-based) as a pair; None when not given."""
+    if text is None:
+        return None
+    m = re.fullmatch(r"([0-9]+)-([0-9]+)", text)
+    if m is None or int(m.group(1)) > int(m.group(2)):
+        raise ScenarioError(f"--people: expected LO-HI with 0 <= LO <= HI (e.g. 76-99), got {text!r}")
+    return int(m.group(1)), int(m.group(2))
 
 
 def run_study(spec: StudySpec, out: Path, workers: int | None = None, scheduler: str | None = None,

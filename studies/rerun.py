@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scenarios.ledger import Ledger                          # noqa: E402
-from scenarios.study_run import PoolExecutor                 # noqa: E402
+from scenarios.study_run import PoolExecutor, parse_people   # noqa: E402
 from scenarios.study_spec import RunSpec                     # noqa: E402
 
 
@@ -52,9 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reflex-only", action="store_true")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     a = ap.parse_args(argv)
-    lo, hi = (int(v) for v in a.people.split("-"))
-    runs = selected(a.sources.split(","), None if a.policies is None else set(a.policies.split(",")), (lo, hi),
-                    a.reflex_only)
+    runs = selected(a.sources.split(","), None if a.policies is None else set(a.policies.split(",")),
+                    parse_people(a.people), a.reflex_only)
     print(f"{len(runs)} runs to re-run", flush=True)
     t0 = time.perf_counter()
     from scenarios.summary import version
