@@ -42,9 +42,12 @@ from scenarios.plan_client import PlanClient
 from scenarios.sense import SenseStage
 
 
-POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate")
+POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate", "oracle")
 """belief_mpc: ours (Bayes over beta + MPC); admittance_only: yields, never moves by itself; fixed: plans for the
-prior's mean and never learns; point_estimate: plans for one estimate stepped by each push (belief.point)."""
+prior's mean and never learns; point_estimate: plans for one estimate stepped by each push (belief.point);
+oracle: ours told the person's target (the runner narrows its prior to it, ``scenarios.runner.oracle_prior``):
+not a robot anyone can build, but the floor of pushing for any robot that learns beta, the rest being the
+person's pace, stops and the planner."""
 
 
 # What the "policy default" keys (None, or pace_model "auto") of RobotConfig mean. Ours since 0.4.0: the stop
@@ -59,6 +62,7 @@ prior's mean and never learns; point_estimate: plans for one estimate stepped by
 # point_estimate (p 0.01).
 POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
                                   "stop_pause_s": 2.5}}
+POLICY_DEFAULTS["oracle"] = POLICY_DEFAULTS["belief_mpc"]
 BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0}
 
 

@@ -95,6 +95,18 @@ def person_params(s: Scenario) -> PersonParams:
                         **{k: p[k] for k in direct})
 
 
+ORACLE_BAND = 0.002
+"""Half-width of the oracle's prior, a share of the target: within the person's own 0.5 % stop band."""
+
+
+def oracle_prior(s: Scenario) -> tuple[float, float]:
+    """The ``oracle`` policy's prior: the amount the person wants the scale to show (their first target
+    less their reading bias), +- ORACLE_BAND. The only place a robot is told the person's hidden target."""
+    p = s["person"]
+    wanted = p["target_g"] - p["scale_bias_g"]
+    return wanted * (1.0 - ORACLE_BAND), wanted * (1.0 + ORACLE_BAND)
+
+
 def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Person]:
     """World and robot for a scenario (fresh random streams from its seed)."""
     seed = s[""]["seed"]
@@ -109,9 +121,11 @@ def build(s: Scenario, policy: str | None = None) -> tuple[World, RobotStack, Pe
     world = World(urdf, layout, world_material(s), c["fill_g"], person, world_rng,
                   scale=ScaleParams(dropout_prob=f["scale_dropout"]),
                   faults=SensorFaults(nan_at_s=tuple(f["ft_nan_at_s"]), spike_at_s=tuple(f["ft_spike_at_s"])))
-    r = s["robot"]
+    r = {**s["robot"], "policy": policy or s["robot"]["policy"]}
+    if r["policy"] == "oracle":
+        r["prior_min_g"], r["prior_max_g"] = oracle_prior(s)
     # Every [robot] key is a RobotConfig field of the same name (a new key fails here until it is one).
-    cfg = RobotConfig(**{**r, "policy": policy or r["policy"]}, cup_empty_kg=cup.empty_mass_kg,
+    cfg = RobotConfig(**r, cup_empty_kg=cup.empty_mass_kg,
                       cup_com_in_cup=(0.0, 0.0, -0.3 * cup.height_m))
     mount = ToolMount(rotation=layout.mount_rotation, lip_in_cup=cup.lip_in_cup())
     robot = RobotStack(cfg, str(urdf), mount, np.array(layout.home_q), robot_pour_model(s, cup), c["fill_g"],

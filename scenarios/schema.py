@@ -114,9 +114,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "hand_tremor_share": Key(_NUM, _H.tremor_share, 0.0, 0.2, doc="realistic hand: tremor share of the force"),
     },
     "robot": {
-        "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only", "fixed", "point_estimate"),
+        "policy": Key(str, "belief_mpc", choices=("belief_mpc", "admittance_only", "fixed", "point_estimate",
+                                                   "oracle"),
                       doc="belief_mpc (ours) or a baseline: admittance_only, fixed (prior mean), point_estimate "
-                          "(Bajcsy/Losey online estimate)"),
+                          "(Bajcsy/Losey online estimate), oracle (ours told the person's target: a floor)"),
         "prior_min_g": Key(_NUM, 50.0, 1.0, 2000.0),
         "prior_max_g": Key(_NUM, 350.0, 1.0, 2000.0),
         "particles": Key(int, 5000, 10, 1_000_000),
@@ -285,7 +286,7 @@ def _warnings(path: str, v: dict[str, dict[str, Any]]) -> tuple[str, ...]:
     r, p = v["robot"], v["person"]
     for key in ("target_g", "change_target_g"):
         t = p[key]
-        if t is not None and r["policy"] != "admittance_only" and not r["prior_min_g"] <= t <= r["prior_max_g"]:
+        if t is not None and r["policy"] not in ("admittance_only", "oracle") and not r["prior_min_g"] <= t <= r["prior_max_g"]:
             out.append(f"{path}: [person] {key}: {t:g} g is outside the robot's prior [{r['prior_min_g']:g}, "
                        f"{r['prior_max_g']:g}] g: the belief can never reach it")
     if r["planner"] == "async" and r["plan_latency_s"] > 0.0:

@@ -78,3 +78,18 @@ def test_summary_records_the_settings_that_ran_with_the_policys_defaults_resolve
     assert (robot["policy"], robot["stop_latch"], robot["stop_pause_s"], robot["pace_model"]) == \
         (policy, latch, pause, pace)
     assert robot["particles"] == 100 and json.dumps(robot)            # JSON as it is written
+
+
+def test_oracle_is_ours_told_what_the_person_wants_the_scale_to_show():
+    """The oracle's prior is +-0.2 % around target - reading bias, whatever the scenario's prior says, with
+    ours' defaults; ours keeps the scenario's prior (mutations caught: the bias added instead of taken off,
+    the band applied to every policy, the oracle left with the baseline defaults)."""
+    s = (load(default_scenario_path()).replace("", duration_s=1.0)
+         .replace("person", target_g=210.0, scale_bias_g=4.0).replace("robot", particles=100))
+    oracle = summarise(run_episode(s.replace("robot", policy="oracle")))
+    assert oracle["robot"]["prior_min_g"] == pytest.approx(206.0 * 0.998)
+    assert oracle["robot"]["prior_max_g"] == pytest.approx(206.0 * 1.002)
+    assert (oracle["robot"]["stop_latch"], oracle["robot"]["pace_model"]) == (True, "joint")
+    assert oracle["belief"]["final_mean_g"] == pytest.approx(206.0, abs=0.5)
+    ours = summarise(run_episode(s))["robot"]
+    assert (ours["prior_min_g"], ours["prior_max_g"]) == (s["robot"]["prior_min_g"], s["robot"]["prior_max_g"])
