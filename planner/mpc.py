@@ -183,6 +183,11 @@ class PourMPC:
         d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
         self._grid_rate = _compiled(tilt_rate.map(self._grid.shape[1]), c)
+        # The stream depends on the tilt alone: a fine line of tilts finds those whose stream is a share of the
+        # cap when the cap cuts the grid (``_cap_points``).
+        self._line = np.vstack([np.linspace(0.0, self.p.max_extra_tilt, 91), np.zeros(91)])
+        self._line_rate = _compiled(tilt_rate.map(self._line.shape[1]), c)
+        self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5)
 
     def _build_unjam(self) -> None:
         m = self.model
@@ -263,17 +268,35 @@ class PourMPC:
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive,
                                [volume_scale]])
 
+    CAP_SHARES = (0.3, 0.6, 0.9)
+
+    def _cap_points(self, p: np.ndarray) -> np.ndarray:
+        """Start points at the tilts whose stream is CAP_SHARES of the cap, at a few stop times: where the cap
+        cuts the grid the streams within it can lie between two of its tilts (a granular stream grows from
+        nothing to several g/s within 0.1 rad of its onset), and a start on the flat part below them never
+        reaches them. Each tilt is the largest on a 0.005 rad line whose stream (running max) is within its
+        share, so every point is within the cap."""
+        rates = np.maximum.accumulate(np.asarray(self._line_rate(self._line, ca.repmat(ca.DM(p), 1,
+                                                                                      self._line.shape[1]))).ravel())
+        idx = np.searchsorted(rates, np.asarray(self.CAP_SHARES) * float(p[4]), side="right") - 1
+        tilts = np.unique(self._line[0, idx[idx > 0]])
+        return np.vstack([np.repeat(tilts, len(self._cap_times)), np.tile(self._cap_times, len(tilts))])
+
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
-        """Best feasible point of a coarse grid and its cost (the NLP is non-convex in its two variables). The
-        cost (~50 us a point) is evaluated only where the rate (~1 us) is within the cap: the same answer as
-        costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
+        """Best feasible start point and its cost (the NLP is non-convex in its two variables): the coarse
+        grid's points within the rate cap and, when the cap cuts the grid, ``_cap_points``. The cost (~50 us a
+        point) is evaluated only where the rate (~1 us) is within the cap: the same answer as costing the
+        whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
         n = self._grid.shape[1]
         within = ~(np.asarray(self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, n))).ravel() > float(p[4]))
-        c = np.full(n, np.inf)
-        if within.any():                    # the cost function maps itself over the columns of its z
-            c[within] = np.asarray(self.tilt_cost(self._grid[:, within], p)[0]).ravel()
+        points = self._grid[:, within]
+        if not within.all():
+            points = np.hstack([points, self._cap_points(p)])
+        if points.shape[1] == 0:
+            return self._grid[:, 0].tolist(), float("inf")
+        c = np.asarray(self.tilt_cost(points, p)[0]).ravel()      # the cost maps itself over z's columns
         i = int(np.argmin(c))
-        return self._grid[:, i].tolist(), float(c[i])
+        return points[:, i].tolist(), float(c[i])
 
     def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
         """Best tilt-pour: solve warm-started from the last solution; if that ends worse than the best point

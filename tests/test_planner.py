@@ -42,13 +42,36 @@ def test_tilt_pour_is_near_the_grid_optimum(model, kind, x0, tilt, push_weight, 
     betas, weights = b.compressed(planner.mpc.K)
     p = planner.mpc.tilt_parameters(x0, 400.0 - x0, tilt, betas, weights)
     cand = planner.mpc.plan_tilt_pour(p)
-    best_grid = np.inf
-    for d in np.linspace(0, planner.mpc.p.max_extra_tilt, 46):
-        for z1 in np.linspace(0, planner.mpc.tilt_ubx[1], 121):
-            if float(planner.mpc.tilt_rate([d, z1], p)) > float(p[4]) + 1e-9:
+    assert cand.cost <= _dense_best(planner.mpc, p) * 1.01 + 1e-4
+
+
+def _dense_best(mpc, p, tilts: int = 46) -> float:
+    """Lowest cost on a dense grid of (extra tilt, stop time) within the rate cap: the truth for the NLP."""
+    best = np.inf
+    for d in np.linspace(0, mpc.p.max_extra_tilt, tilts):
+        for z1 in np.linspace(0, mpc.tilt_ubx[1], 121):
+            if float(mpc.tilt_rate([d, z1], p)) > float(p[4]) + 1e-9:
                 continue
-            best_grid = min(best_grid, float(planner.mpc.tilt_cost([d, z1], p)[0]))
-    assert cand.cost <= best_grid * 1.01 + 1e-4
+            best = min(best, float(mpc.tilt_cost([d, z1], p)[0]))
+    return best
+
+
+@pytest.mark.parametrize("push_weight", [0.0, 4e-3])
+def test_the_last_grams_of_a_granular_pour_are_found_within_a_small_cap(model, push_weight):
+    """Stopped 2.2 g short of a known 88.1 g (the oracle's person 13 of the population, rice): the cap is
+    the person's 3 g/s trickle, and rice streams under it only within ~0.03 rad just above 0.1 rad past
+    its onset, between two of the coarse grid's tilts; the grid's feasible points there pour nothing and
+    the NLP stayed on that flat (cost 0.0034 priced, against 0.0023 on the dense grid). Mutation caught:
+    _grid_start without _cap_points. Priced, the plan pours the last grams (stopping short draws a push)."""
+    planner = Planner(model, MPCParams(push_weight=push_weight, min_rate_g_s=2.0))
+    b = GridBelief(87.9, 88.3, 201)
+    betas, weights = b.compressed(planner.mpc.K)
+    p = planner.mpc.tilt_parameters(85.94, 314.0, 1.28, betas, weights, 1.0, 4.0, 3.0)
+    cand = planner.mpc.plan_tilt_pour(p)
+    assert cand.cost <= _dense_best(planner.mpc, p, tilts=91) * 1.01 + 1e-5
+    assert float(planner.mpc.tilt_rate([cand.params["extra_tilt"], 0.0], p)) <= 3.0 + 0.05
+    if push_weight > 0.0:
+        assert cand.cost < planner.mpc.stop_candidate(p).cost and cand.predicted_final_g > 87.5
 
 
 def test_point_mass_belief_hits_the_target(model):
@@ -203,28 +226,39 @@ def test_the_persons_slowest_stream_raises_the_cap_near_the_target_and_only_ther
 
 
 def test_the_start_grid_is_the_best_point_within_the_cap_costed_one_by_one(model):
-    """_grid_start against an independent truth: each grid point costed and rated on its own. For caps that
-    leave none, one, a few and all points feasible, the start is the cheapest point whose rate is within the
-    cap (grid[:, 0] and inf when none is), and the tilt-pour plan built on it keeps the rate within the cap.
+    """_grid_start against an independent truth: each point costed and rated on its own, the cap's points
+    found by walking the 0.005 rad line one tilt at a time. For caps that leave none, one, a few and all of
+    the grid feasible, the start is the cheapest of the grid's points within the cap and (when the cap cuts
+    the grid) the points at the largest tilts whose stream is within 0.3 / 0.6 / 0.9 of the cap, at five stop
+    times (inf when there is none); the tilt-pour plan built on it keeps the rate within the cap.
     Mutations caught: the cap mask dropped (the start and then the plan go over the cap), costs written
-    to the wrong points, the cost's second output (the predicted amount) taken for the cost."""
+    to the wrong points, the cost's second output (the predicted amount) taken for the cost, the cap's
+    points left out or placed over their share."""
     mpc = Planner(model).mpc
     b = _belief("wide")
     betas, weights = b.compressed(mpc.K)
     base = mpc.tilt_parameters(60.0, 340.0, 1.5, betas, weights)
-    rates = np.array([float(mpc.tilt_rate(mpc._grid[:, i], base)) for i in range(mpc._grid.shape[1])])
-    costs = np.array([float(mpc.tilt_cost(mpc._grid[:, i], base)[0]) for i in range(mpc._grid.shape[1])])
+    grid = [mpc._grid[:, i] for i in range(mpc._grid.shape[1])]
+    rates = np.array([float(mpc.tilt_rate(z, base)) for z in grid])
+    line = np.linspace(0.0, mpc.p.max_extra_tilt, 91)
+    line_rates = np.maximum.accumulate([float(mpc.tilt_rate([d, 0.0], base)) for d in line])
     caps = np.sort(rates)
     for cap in (caps[0] - 1.0, caps[0], caps[2], float(np.median(caps)), caps[-1] + 1.0):
         p = np.array(base, float)
         p[4] = cap
         start, cost = mpc._grid_start(p)
-        ok = rates <= cap
-        if not ok.any():
-            assert start == mpc._grid[:, 0].tolist() and cost == np.inf
+        points = [z for z, r in zip(grid, rates) if r <= cap]
+        if len(points) < len(grid):
+            tilts = sorted({float(line[k]) for share in (0.3, 0.6, 0.9)
+                            for k in [max((j for j in range(91) if line_rates[j] <= share * cap), default=0)] if k})
+            points += [np.array([d, t]) for d in tilts for t in np.geomspace(0.02, mpc.tilt_ubx[1], 5)]
+        if not points:
+            assert cost == np.inf
             continue
-        i = int(np.argmin(np.where(ok, costs, np.inf)))
-        assert start == mpc._grid[:, i].tolist() and cost == costs[i], (cap, start, cost)
+        costs = [float(mpc.tilt_cost(z, p)[0]) for z in points]
+        i = int(np.argmin(costs))
+        assert start == pytest.approx(points[i].tolist(), abs=1e-12) and cost == pytest.approx(costs[i], rel=1e-12)
+        assert float(mpc.tilt_rate(start, p)) <= cap + 1e-9
         cand = mpc.plan_tilt_pour(p)
         z = [cand.params["extra_tilt"], (cand.params["stop_s"] - float(p[5])) / STOP_UNIT_S]
         assert float(mpc.tilt_rate(z, p)) <= cap + 0.05
