@@ -60,10 +60,17 @@ person's pace, stops and the planner."""
 # assumes a person takes to object; the 0.15 rad margin from the onset's volume error): on the same 76 people,
 # 0 % median change (most people never see it) but p 0.0001, later pours 5.7 -> 3.5 s, 15 % below
 # point_estimate (p 0.01).
+# 0.4.3 prices the person's resume push (push_weight 4e-3: a 6.3 g error, ~1.5 s of the person's time at ten
+# times the robot's time weight, stated in 0.2.1 and not refitted) and learns the material's volume per gram
+# with the flow gain (adapt_volume, planner.volume_scale, built in 0.3.7). Found on the oracle's people 13 and
+# 17 (it stopped 2.2 g short of a known target and would not pour them unpriced; water 7.5 % lighter than
+# nominal streamed 3x the planned trickle); on people 0-75, 5.7 % less pushing than 0.4.2 (p 0.0018), 21 %
+# below point_estimate (p 4e-7); confirmed on people 76-111 (README "Population").
 POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
-                                  "stop_pause_s": 2.5}}
+                                  "stop_pause_s": 2.5, "push_weight": 4e-3, "adapt_volume": True}}
 POLICY_DEFAULTS["oracle"] = POLICY_DEFAULTS["belief_mpc"]
-BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0}
+BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0,
+                     "push_weight": 0.0, "adapt_volume": False}
 
 
 def resolved(cfg: "RobotConfig") -> "RobotConfig":
@@ -71,7 +78,7 @@ def resolved(cfg: "RobotConfig") -> "RobotConfig":
     only where it applies (particles without resample-move); explicit values are kept as given."""
     base = POLICY_DEFAULTS.get(cfg.policy, BASELINE_DEFAULTS)
     changes: dict = {}
-    for key in ("stop_latch", "min_stream_g_s", "stop_pause_s"):         # None: the policy's value
+    for key in ("stop_latch", "min_stream_g_s", "stop_pause_s", "push_weight", "adapt_volume"):  # None: the policy's
         if getattr(cfg, key) is None:
             changes[key] = base[key]
     if cfg.pace_model == "auto":
@@ -105,9 +112,9 @@ class RobotConfig:
     belief: str = "particles"             # particles | grid
     observation: str = "sigmoid"          # sigmoid | boltzmann
     lapse: str = "off"                    # off | joint: lapse rate inferred with beta (belief.lapse)
-    push_weight: float = 0.0              # the planner's price of a person's push (planner.mpc.MPCParams)
+    push_weight: float | None = None      # the planner's price of a person's push (MPCParams); None: policy's
     adapt_flow: bool = True               # learn a flow gain from the scale (planner.flow_gain)
-    adapt_volume: bool = False            # learn the material's volume per gram with the gain (planner.volume_scale)
+    adapt_volume: bool | None = None      # learn the material's volume per gram with the gain (planner.volume_scale)
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float | None = None   # the planner's slowest stream cap (MPCParams.min_rate_g_s); None: policy's
     expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)

@@ -153,8 +153,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                                                  "the lip (the pour point stays put)"),
         "learn_pace": Key(bool, False, doc="learn how fast this person wants the stream (their approach time, "
                                            "belief/pace.py) from more/less pushes and slow the pour to it"),
-        "adapt_volume": Key(bool, False, doc="learn the material's volume per gram (so its onset tilt and head) with "
-                                             "the flow gain from the scale (planner/volume_scale.py; its gain replaces adapt_flow's)"),
+        "adapt_volume": Key(bool, None, doc="learn the material's volume per gram (so its onset tilt and head) with "
+                                            "the flow gain from the scale (planner/volume_scale.py; its gain replaces "
+                                            "adapt_flow's; default: on for belief_mpc, off for the baselines)"),
         "pace_model": Key(str, "auto", choices=("auto", "gap", "joint"),
                           doc="joint: a more/less pushed while the stream flows is read through the person's pace "
                               "(approach time, slowest stream) learnt with beta (belief/pace.py; needs belief = "
@@ -163,8 +164,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "stop_latch": Key(bool, None, doc="a person's stop ends the pour (the planner is not asked again) until "
                                           "they push resume or more; the stop is still evidence (default: on for "
                                           "belief_mpc, off for the baselines)"),
-        "push_weight": Key(_NUM, 0.0, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
-                                                  "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced"),
+        "push_weight": Key(_NUM, None, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
+                                                   "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced "
+                                                   "(default: 4e-3 for belief_mpc, 0 for the baselines)"),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),
         "mpc_compiled": Key(bool, False, doc="the MPC's NLPs as compiled C (planner/codegen.py; needs a C compiler, "
                                              "~25 s per pour model the first time, then cached): the same plans, "
