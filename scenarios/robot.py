@@ -64,8 +64,8 @@ person's pace, stops and the planner."""
 # times the robot's time weight, stated in 0.2.1 and not refitted) and learns the material's volume per gram
 # with the flow gain (adapt_volume, planner.volume_scale, built in 0.3.7). Found on the oracle's people 13 and
 # 17 (it stopped 2.2 g short of a known target and would not pour them unpriced; water 7.5 % lighter than
-# nominal streamed 3x the planned trickle); on people 0-75, 5.7 % less pushing than 0.4.2 (p 0.0018), 21 %
-# below point_estimate (p 4e-7); confirmed on people 76-111 (README "Population").
+# nominal streamed 3x the planned trickle); on people 0-75, 4.8 % less pushing than 0.4.2 (p 0.0026; noisy
+# people none worse off than admittance-only, 2 of 12 before); confirmed on people 76-111 (README "Population").
 POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
                                   "stop_pause_s": 2.5, "push_weight": 4e-3, "adapt_volume": True}}
 POLICY_DEFAULTS["oracle"] = POLICY_DEFAULTS["belief_mpc"]

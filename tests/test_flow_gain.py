@@ -53,9 +53,11 @@ def test_gain_is_bounded():
 
 
 def test_closed_loop_gain_finds_the_worlds_mismatch():
+    """The flow gain's own estimate in the loop (adapt_volume off: since 0.4.3 ours learns the volume scale
+    by default, whose gain then replaces this one)."""
     c = BUILTIN["rice"].beverloo_c * 1.3
     s = (load(default_scenario_path()).replace("", duration_s=25.0).replace("material", beverloo_c=c)
-         .replace("person", model="passive").replace("robot", adapt_flow=True, particles=500, prior_min_g=140.0,
+         .replace("person", model="passive").replace("robot", adapt_flow=True, adapt_volume=False, particles=500, prior_min_g=140.0,
                                                       prior_max_g=160.0))
     summary = summarise(run_episode(s))
     assert summary["flow_gain"]["samples"] > 1000
