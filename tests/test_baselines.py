@@ -95,3 +95,13 @@ def test_oracle_is_ours_told_what_the_person_wants_the_scale_to_show():
     assert oracle["belief"]["final_mean_g"] == pytest.approx(206.0, abs=0.5)
     ours = summarise(run_episode(s))["robot"]
     assert (ours["prior_min_g"], ours["prior_max_g"]) == (s["robot"]["prior_min_g"], s["robot"]["prior_max_g"])
+
+
+def test_the_schema_offers_exactly_the_robots_policies():
+    """The scenario schema keeps its own list of policies (it must not import the robot stack, which pulls in
+    CasADi and Pinocchio): the two lists must stay one (mutation caught: a policy added to one list only, as
+    "oracle" had to be added twice)."""
+    from scenarios.robot import POLICIES
+    from scenarios.schema import SCHEMA
+
+    assert tuple(SCHEMA["robot"]["policy"].choices) == POLICIES
