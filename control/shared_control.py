@@ -5,6 +5,13 @@ plan opposes the push on an axis, the plan gives way on that axis, fully once th
 firm; motion along the push, and on axes the person does not push, is kept, so a "stop" or a "more" is
 obeyed at once and nothing else changes.
 
+One exception, opt-in (``hold_against_more``, the robot config's ``hold_pour_tilt``): while a tilt-pour
+pours, a push that tilts the cup further than the plan's pour tilt is yielded to only within
+``PUSH_BAND_RAD`` of it. Tilting further is the one irreversible direction (a stream cannot be taken
+back), a person reacting to what they saw a moment ago keeps pushing after the stream has grown (population
+0.4.3, person 25: 0.27 rad past the plan, 44 g in 1.4 s for a 10 g gap), and the push has already said
+what it means: it is read as evidence and the plan moves. "Less" and "stop" are always yielded to.
+
 Axis by axis, not a projection on the push's direction: removing the plan's component along the whole
 push vector subtracts ``(u_plan . u_h / |u_h|^2) u_h``, a multiple of the *entire* push, off-axis parts
 included, and that multiple is large when the plan is faster than the push. Measured before this module
@@ -21,6 +28,12 @@ import numpy as np
 # 0.05 m/s is 3 N through the admittance's 60 N s/m, 0.1 rad/s is 0.5 N m through its 5 N m s/rad, both
 # just above the deadbands (2 N, 0.25 N m), so a deliberate push is firm and a graze is not.
 FIRM_TWIST = np.array([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
+# How far past the plan's pour tilt a push to tilt further still moves the cup (rad), yielded to in full at
+# the pour tilt and not at all this far past it. Chosen a priori: 0.05 rad (3 deg) is about a tenth of the
+# planner's span of pour tilts (0.45 rad above the onset), a small fraction of a stream's growth from
+# trickle to the fastest cap; not fitted to any population or scenario.
+PUSH_BAND_RAD = 0.05
+TILT = 3                 # the tilt axis's index in a world-aligned twist (rotation about world x)
 
 
 def yield_to_push(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
@@ -32,3 +45,15 @@ def yield_to_push(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
         return u_plan
     firm = np.minimum(1.0, np.abs(uh) / FIRM_TWIST)
     return np.where(oppose, u_plan * (1.0 - firm), u_plan)
+
+
+def hold_against_more(uh: np.ndarray, tilt: float, pour_tilt: float | None) -> np.ndarray:
+    """The twist that cancels the share of a push to tilt further that lies past the plan's pour tilt:
+    0 at or below ``pour_tilt``, -u_h's tilt component from ``PUSH_BAND_RAD`` past it on (the cup holds
+    there while the push lasts). Zero when there is no pour tilt (not pouring) or the push tilts back."""
+    out = np.zeros(6)
+    if pour_tilt is None or uh[TILT] <= 0.0:
+        return out
+    share = min(1.0, max(0.0, (tilt - pour_tilt) / PUSH_BAND_RAD))
+    out[TILT] = -share * uh[TILT]
+    return out

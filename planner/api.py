@@ -72,6 +72,11 @@ class Plan:
         """Reference twist at absolute time ``t`` for the measured tilt and estimated contents."""
         return self.primitive.twist(t - self.t0, tilt, cup_kg)
 
+    def pour_tilt(self, t: float, cup_kg: float = 0.0) -> float | None:
+        """The tilt the plan pours at now (a tilt-pour before its stop time); None for every other plan."""
+        tilt_at = getattr(self.primitive, "pour_tilt", None)
+        return None if tilt_at is None else tilt_at(t - self.t0, cup_kg)
+
 
 @dataclass
 class PlannerStats:

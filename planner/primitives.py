@@ -38,6 +38,10 @@ class TiltPour:
             w += share * return_rate(self.model, tilt)
         return np.array([0.0, 0.0, 0.0, float(w), 0.0, 0.0])
 
+    def pour_tilt(self, t: float, cup_kg: float = 0.0) -> float | None:
+        """The tilt it pours at (rad) until its stop time; None from then on (it is returning upright)."""
+        return onset_tilt(self.model, cup_kg) + self.extra_tilt if t < self.stop_s else None
+
 
 @dataclass(frozen=True)
 class Stop:

@@ -52,3 +52,90 @@ def test_shifting_a_wrench_and_a_twist_to_another_point_keeps_their_power():
         w_b, v_b = shift_wrench(w, a, b), shift_twist(v, a, b)
         assert np.isclose(w @ v, w_b @ v_b)
         np.testing.assert_allclose(shift_twist(v_b, b, a), v, atol=1e-12)
+
+
+# ---------------------------------------------------------------- a push to tilt further, held near the pour tilt
+from control.shared_control import PUSH_BAND_RAD, TILT, hold_against_more  # noqa: E402
+
+
+def _rice_model():
+    """The robot's nominal pour model of the default scenario (rice, the shipped cup)."""
+    from scenarios.runner import robot_pour_model
+    from scenarios.schema import default_scenario_path, load
+    from sim.cup import CupGeometry
+
+    return robot_pour_model(load(default_scenario_path()), CupGeometry())
+
+
+def _more(rate: float) -> np.ndarray:
+    uh = np.zeros(6)
+    uh[TILT] = rate
+    return uh
+
+
+def test_a_push_to_tilt_further_is_cancelled_by_its_share_past_the_pour_tilt():
+    """Full yield at or below the pour tilt, none from PUSH_BAND_RAD past it, linear between; a tilt-back
+    push and a plan that is not pouring are never held. (Mutations caught: the share without its clip to 1
+    commands a tilt-back beyond the push; holding a tilt-back push too; holding with no pour tilt.)"""
+    pour = 1.2
+    uh = _more(0.38)
+    np.testing.assert_array_equal(hold_against_more(uh, pour - 0.1, pour), np.zeros(6))
+    np.testing.assert_array_equal(hold_against_more(uh, pour, pour), np.zeros(6))
+    half = hold_against_more(uh, pour + 0.5 * PUSH_BAND_RAD, pour)
+    assert np.isclose(half[TILT], -0.19) and np.count_nonzero(half) == 1
+    far = hold_against_more(uh, pour + 5 * PUSH_BAND_RAD, pour)
+    assert far[TILT] == -0.38                                        # the cup holds: u_h + this = 0 on the tilt
+    np.testing.assert_array_equal(hold_against_more(_more(-0.3), pour + 0.2, pour), np.zeros(6))
+    np.testing.assert_array_equal(hold_against_more(uh, pour + 0.2, None), np.zeros(6))
+
+
+def test_a_held_more_push_settles_within_the_band_past_the_pour_tilt():
+    """Closed loop of the shared control on a kinematic tilt (d tilt / dt = u_r + u_h on the tilt axis, the
+    QP's job when nothing saturates): a firm 0.38 rad/s "more" push held for 2 s against a tilt-pour that
+    pours at 1.2 rad. With the hold the cup ends within PUSH_BAND_RAD past it; without, the push takes it
+    0.3 rad further (population 0.4.3, person 25). When the push ends the plan brings it back.
+    (Mutation caught: SharedControl.step ignoring its pour_tilt.)"""
+    import pinocchio as pin
+
+    from planner.pour_model import onset_tilt
+    from planner.primitives import TiltPour
+    from scenarios.command import HoldGains, SharedControl
+
+    model = _rice_model()
+    cup_kg = 0.25
+    plan = TiltPour(extra_tilt=1.2 - onset_tilt(model, cup_kg), stop_s=10.0, model=model)
+    home_lip, home_rot, dt = np.zeros(3), np.eye(3), 1e-3
+
+    class Kin:                                  # the lip at its pour point, the cup in its pour plane
+        lip_pos = home_lip
+
+    def run(hold: bool, push_s: float, total_s: float) -> float:
+        shared = SharedControl(HoldGains(2.0, 3.0, 0.1, 6.0, 8.0), home_lip, home_rot, dt)
+        tilt = 1.2
+        for k in range(int(total_s / dt)):
+            t = k * dt
+            Kin.cup_rot = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ home_rot
+            uh = _more(0.38) if t < push_s else np.zeros(6)
+            pour_tilt = plan.pour_tilt(t, cup_kg) if hold else None
+            ur = shared.step(plan.twist(t, tilt, cup_kg), uh, Kin, tilt, pour_tilt)
+            tilt += dt * (ur[TILT] + uh[TILT])
+        return tilt
+
+    held, free = run(True, 2.0, 2.0), run(False, 2.0, 2.0)
+    assert 1.2 + 0.5 * PUSH_BAND_RAD < held <= 1.2 + PUSH_BAND_RAD
+    assert free > 1.2 + 0.3
+    assert abs(run(True, 2.0, 5.0) - 1.2) < 0.01                    # released: back to the pour tilt
+
+
+def test_only_a_pouring_tilt_pour_has_a_pour_tilt():
+    """planner.api.Plan.pour_tilt: a tilt-pour's onset + extra tilt until its stop time, then None (it
+    returns upright); a stop has none."""
+    from planner.api import Plan
+    from planner.pour_model import onset_tilt
+    from planner.primitives import Stop, TiltPour
+
+    model = _rice_model()
+    pour = Plan(TiltPour(0.1, 3.0, model), t0=5.0, cost=0.0, predicted_final_g=0.0)
+    assert np.isclose(pour.pour_tilt(7.9, 0.2), onset_tilt(model, 0.2) + 0.1)
+    assert pour.pour_tilt(8.1, 0.2) is None
+    assert Plan(Stop(model), t0=5.0, cost=0.0, predicted_final_g=0.0).pour_tilt(6.0, 0.2) is None
