@@ -7,7 +7,8 @@
           has its own limits, not our acceleration and speed limits); plus the OSQP path on a motion
           pushed 20x over the limits a third of the time. Each row says how much faster than pink.
 - belief: one particle update vs particle count (10^2 .. 10^6).
-- mpc:    one full replan (all candidates) for sqpmethod+qrqp (interpreted and compiled to C) and ipopt on a set of beliefs.
+- mpc:    one full replan (all candidates) for sqpmethod+qrqp (interpreted and compiled to C) and ipopt on a set of beliefs,
+          with MPCParams' defaults (the baselines' planner); `_ours`: interpreted with ours' resolved parameters.
 - tick:   the robot's whole control tick in the default scenario's closed loop, with and without a
           replan in it.
 - granular: the particle check of the reduced granular model (not part of ``all``).
@@ -17,6 +18,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -146,6 +148,7 @@ def bench_mpc(steps: int) -> list[dict]:
     from belief.particles import GridBelief, ParticleBelief
     from planner.api import Observation, Planner
     from planner.mpc import MPCParams
+    from scenarios.robot import RobotConfig, mpc_params
     from scenarios.runner import robot_pour_model
     from scenarios.schema import default_scenario_path, load
     from sim.cup import CupGeometry
@@ -153,13 +156,16 @@ def bench_mpc(steps: int) -> list[dict]:
     pm = robot_pour_model(load(default_scenario_path()), CupGeometry())
     rng = np.random.default_rng(0)
     rows = []
-    for solver, compiled in (("sqpmethod", False), ("sqpmethod", True), ("ipopt", False)):
-        planner = Planner(pm, MPCParams(solver=solver, compiled=compiled))
+    ours = mpc_params(RobotConfig())          # the planner as ours runs it (push price, 2 g/s floor, pause)
+    setups = {"": MPCParams(), "_ours": ours}
+    for solver, compiled, kind in (("sqpmethod", False, ""), ("sqpmethod", True, ""), ("ipopt", False, ""),
+                                   ("sqpmethod", False, "_ours")):
+        planner = Planner(pm, dataclasses.replace(setups[kind], solver=solver, compiled=compiled))
         beliefs = [ParticleBelief(50, 350, 500, rng) for _ in range(4)]
         obs = [Observation(0.0, x, 400.0 - x, tilt) for x, tilt in ((0.0, 0.0), (40.0, 1.5), (90.0, 1.6), (130.0, 1.0))]
         n = max(20, min(steps, 300))
         times = _time(lambda i: planner.plan(beliefs[i % 4], obs[i % 4]), n, warmup=8)
-        rows.append(_stats(f"mpc_replan_{solver}{'_compiled' if compiled else ''}", times,
+        rows.append(_stats(f"mpc_replan_{solver}{'_compiled' if compiled else ''}{kind}", times,
                            failures=planner.mpc.stats.failures,
                            gap_pct_max=round(_optimality_gap(planner, GridBelief), 3)))
     return rows

@@ -89,6 +89,13 @@ def resolved(cfg: "RobotConfig") -> "RobotConfig":
     return dataclasses.replace(cfg, **changes) if changes else cfg
 
 
+def mpc_params(cfg: "RobotConfig") -> MPCParams:
+    """The planner's parameters for a robot config (its policy defaults resolved)."""
+    cfg = resolved(cfg)
+    return MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
+                     stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled, stop_pause_s=cfg.stop_pause_s)
+
+
 def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
     """The policy's belief over beta: particles or the exact grid for ours, a point for the baselines."""
     if cfg.policy == "fixed":
@@ -199,8 +206,7 @@ class RobotStack:
         self.obs_model = OBSERVATION_MODELS[cfg.observation]()
         self.skills = SkillBelief(prior=(2.0, cfg.skill_prior_shake, cfg.skill_prior_tap, 0.5))
         self.pour_model = pour_model
-        mpc = MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
-                        stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled, stop_pause_s=cfg.stop_pause_s)
+        mpc = mpc_params(cfg)
         self.planner = Planner(pour_model, mpc, cfg.skill_weight) if cfg.policy != "admittance_only" else None
         self.observer = PourObserver(pour_model, fill_g)
         self.flow_gain = FlowGainEstimator()

@@ -3,8 +3,9 @@ range of people (the README's split of a study into the people a variant was des
 
     python studies/paired.py LEDGER[,LEDGER...] POLICY[,POLICY...] [BASE] [LO-HI]
 
-Prints each policy's interaction median [p10, p90], error and later pours (how many without a push, how
-many with a "stop" reading), then each policy's paired
+Prints each policy's interaction median [p10, p90], error (the first pour's) and later pours (how many without
+a push, how many with a "stop" reading), the error of every pour by person model (median, p90, pours over 5 %),
+then each policy's paired
 reduction (BASE - it) / BASE against BASE (default admittance_only): median, p10, share worse off, Wilcoxon p.
 """
 import sqlite3, json, sys, numpy as np
@@ -29,6 +30,13 @@ for q in pols:
                      for k in range(1, len(s['pours'])))
     lp = np.array([r['interaction_s'] for r in later]) if later else np.array([np.nan])
     print(f"{q:18s} interaction median {np.median(x):5.1f} [{np.percentile(x,10):4.1f}, {np.percentile(x,90):5.1f}]  error median {100*np.median(e):.2f} % p90 {100*np.percentile(e,90):.1f} %  later: no push {np.sum(lp==0)}/{len(later)}, median {np.median(lp):.2f} s, with a stop {stops}")
+    by_model = {}
+    for p in people:
+        for r in d[(p, q)]['pours']:
+            by_model.setdefault(d[(p, q)]['person_model'], []).append(abs(r['rel_error']))
+    print(f"{'':18s} every pour's error: " + ";  ".join(
+        f"{m} {100*np.median(v):.2f} % p90 {100*np.percentile(v,90):.1f} % >5 %: {np.sum(np.array(v)>0.05)}/{len(v)}"
+        for m, v in sorted(by_model.items())))
 base = sys.argv[3] if len(sys.argv) > 3 else 'admittance_only'
 for q in pols:
     if q == base: continue
