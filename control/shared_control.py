@@ -12,6 +12,13 @@ back), a person reacting to what they saw a moment ago keeps pushing after the s
 0.4.3, person 25: 0.27 rad past the plan, 44 g in 1.4 s for a 10 g gap), and the push has already said
 what it means: it is read as evidence and the plan moves. "Less" and "stop" are always yielded to.
 
+A second, opt-in (``hold_lip_near``, the robot config's ``hold_lip``): a push moves the lip freely within
+``LIP_FREE_M`` of its pour point, and the part of it that carries the lip further away is cancelled in
+full ``LIP_BAND_M`` beyond that. A real hand's tilt push comes with sideways force (sim.hand); held for
+seconds it carried the lip off the bowl faster than the hold twist (0.1 m/s) brings it back, and the
+robot, which reads the contents as fill minus scale, cannot see the spill (population 0.4.2 person 33:
+98 g; 0.4.4-hold person 51: the whole cup, the person pushing "more" at a bowl that did not fill).
+
 Axis by axis, not a projection on the push's direction: removing the plan's component along the whole
 push vector subtracts ``(u_plan . u_h / |u_h|^2) u_h``, a multiple of the *entire* push, off-axis parts
 included, and that multiple is large when the plan is faster than the push. Measured before this module
@@ -34,6 +41,12 @@ FIRM_TWIST = np.array([0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
 # trickle to the fastest cap; not fitted to any population or scenario.
 PUSH_BAND_RAD = 0.05
 TILT = 3                 # the tilt axis's index in a world-aligned twist (rotation about world x)
+# How far a push moves the lip from its pour point freely (m), and over how much more the part that carries
+# it further away is cancelled. Chosen a priori: free beyond a shake push's swing through the admittance
+# (~1.3 cm at 3 Hz) and a tilt push's swing of the lip about the grip (~2 cm), held in full at 5 cm, about
+# half the radius of the shipped bowl; not fitted to any population or scenario.
+LIP_FREE_M = 0.03
+LIP_BAND_M = 0.02
 
 
 def yield_to_push(u_plan: np.ndarray, uh: np.ndarray) -> np.ndarray:
@@ -56,4 +69,22 @@ def hold_against_more(uh: np.ndarray, tilt: float, pour_tilt: float | None) -> n
         return out
     share = min(1.0, max(0.0, (tilt - pour_tilt) / PUSH_BAND_RAD))
     out[TILT] = -share * uh[TILT]
+    return out
+
+
+def hold_lip_near(uh: np.ndarray, lip_pos: np.ndarray, pour_point: np.ndarray) -> np.ndarray:
+    """The twist that cancels the horizontal part of a push that carries the lip away from its pour point,
+    by a share from 0 at ``LIP_FREE_M`` to 1 at ``LIP_FREE_M + LIP_BAND_M`` (horizontal distance). Motion
+    towards the pour point, around it, vertical and angular motion are left as they are."""
+    out = np.zeros(6)
+    d = np.asarray(lip_pos[:2], float) - np.asarray(pour_point[:2], float)
+    dist = float(np.hypot(d[0], d[1]))
+    if dist <= LIP_FREE_M:
+        return out
+    n = d / dist
+    outward = float(uh[0] * n[0] + uh[1] * n[1])
+    if outward <= 0.0:
+        return out
+    share = min(1.0, (dist - LIP_FREE_M) / LIP_BAND_M)
+    out[:2] = -share * outward * n
     return out

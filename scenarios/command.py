@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from control.robot_model import Kinematics, RobotModel
-from control.shared_control import hold_against_more, yield_to_push
+from control.shared_control import hold_against_more, hold_lip_near, yield_to_push
 from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
 from control.vec3 import norm
@@ -35,7 +35,8 @@ class HoldGains:
 
 
 class SharedControl:
-    """u_r = slew(yield(plan twist, u_h) + hold twist [+ hold against a push past the pour tilt])."""
+    """u_r = slew(yield(plan twist, u_h) + hold twist [+ hold against a push past the pour tilt or carrying
+    the lip off its pour point])."""
 
     def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float) -> None:
         self.gains = gains
@@ -58,12 +59,15 @@ class SharedControl:
         return np.concatenate([v, g.rot * err])
 
     def step(self, plan_twist: np.ndarray, uh: np.ndarray, kin: Kinematics, tilt: float,
-             pour_tilt: float | None = None) -> np.ndarray:
+             pour_tilt: float | None = None, hold_lip: bool = False) -> np.ndarray:
         """``pour_tilt``: the plan's pour tilt when a push to tilt further is held past it
-        (control.shared_control.hold_against_more); None: every push is yielded to."""
+        (control.shared_control.hold_against_more); None: every push is yielded to. ``hold_lip``: a push
+        that carries the lip away from its pour point is held a few cm out (hold_lip_near)."""
         target = yield_to_push(plan_twist, uh) + self.hold_twist(kin.lip_pos, kin.cup_rot, tilt)
         if pour_tilt is not None:
             target += hold_against_more(uh, tilt, pour_tilt)
+        if hold_lip:
+            target += hold_lip_near(uh, kin.lip_pos, self.home_lip)
         self.ur = self.ur + np.clip(target - self.ur, -self._step, self._step)
         return self.ur
 

@@ -68,10 +68,11 @@ person's pace, stops and the planner."""
 # people none worse off than admittance-only, 2 of 12 before); confirmed on people 76-111 (README "Population").
 POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
                                   "stop_pause_s": 2.5, "push_weight": 4e-3, "adapt_volume": True,
-                                  "hold_pour_tilt": False}}
+                                  "hold_pour_tilt": False, "hold_lip": False}}
 POLICY_DEFAULTS["oracle"] = POLICY_DEFAULTS["belief_mpc"]
 BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0,
-                     "push_weight": 0.0, "adapt_volume": False, "hold_pour_tilt": False}
+                     "push_weight": 0.0, "adapt_volume": False, "hold_pour_tilt": False,
+                     "hold_lip": False}
 
 
 def resolved(cfg: "RobotConfig") -> "RobotConfig":
@@ -80,7 +81,7 @@ def resolved(cfg: "RobotConfig") -> "RobotConfig":
     base = POLICY_DEFAULTS.get(cfg.policy, BASELINE_DEFAULTS)
     changes: dict = {}
     for key in ("stop_latch", "min_stream_g_s", "stop_pause_s", "push_weight", "adapt_volume",
-                "hold_pour_tilt"):  # None: the policy's
+                "hold_pour_tilt", "hold_lip"):  # None: the policy's
         if getattr(cfg, key) is None:
             changes[key] = base[key]
     if cfg.pace_model == "auto":
@@ -134,6 +135,7 @@ class RobotConfig:
     pace_model: str = "auto"              # auto | gap | joint: more/less read through the person's pace, learnt with beta
     stop_latch: bool | None = None        # a person's stop ends the pour until resume/more (scenarios.plan_client)
     hold_pour_tilt: bool | None = None    # a push to tilt further is held near the plan's pour tilt (shared_control)
+    hold_lip: bool | None = None          # a push carrying the lip off its pour point is held a few cm out
     mpc_hz: float = 10.0
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
@@ -308,7 +310,7 @@ class RobotStack:
         self.plan_client.swap(t)
         cup_kg = self.observer.effective_cup_kg
         pour_tilt = self.plan.pour_tilt(t, cup_kg) if self.cfg.hold_pour_tilt else None
-        ur = self.shared.step(self.plan.twist(t, tilt, cup_kg), learnt.uh, kin, tilt, pour_tilt)
+        ur = self.shared.step(self.plan.twist(t, tilt, cup_kg), learnt.uh, kin, tilt, pour_tilt, self.cfg.hold_lip)
         out = self.command.step(q, dq, kin, ur, learnt.uh, learnt.pushed)
         return TickInfo(uh=learnt.uh, ur=ur.copy(), dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=out.fallback,

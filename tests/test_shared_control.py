@@ -139,3 +139,50 @@ def test_only_a_pouring_tilt_pour_has_a_pour_tilt():
     assert np.isclose(pour.pour_tilt(7.9, 0.2), onset_tilt(model, 0.2) + 0.1)
     assert pour.pour_tilt(8.1, 0.2) is None
     assert Plan(Stop(model), t0=5.0, cost=0.0, predicted_final_g=0.0).pour_tilt(6.0, 0.2) is None
+
+
+# ---------------------------------------------------------------- a push carrying the lip off its pour point
+from control.shared_control import LIP_BAND_M, LIP_FREE_M, hold_lip_near  # noqa: E402
+
+
+def test_only_the_outward_part_of_a_push_past_the_free_radius_is_cancelled():
+    """Within LIP_FREE_M nothing; beyond it the push's horizontal component away from the pour point is
+    cancelled by the share of the band it has crossed (all of it at the band's end); inward, tangential,
+    vertical and angular motion are kept. (Mutations caught: cancelling the whole horizontal push instead of
+    its outward part; the share without its clip to 1; no free radius.)"""
+    home = np.array([0.4, 0.0, 0.3])
+    uh = np.array([0.1, 0.2, 0.05, 0.3, 0.0, 0.0])
+    np.testing.assert_array_equal(hold_lip_near(uh, home + [0.0, 0.9 * LIP_FREE_M, 0.0], home), np.zeros(6))
+    half = hold_lip_near(uh, home + [0.0, LIP_FREE_M + 0.5 * LIP_BAND_M, 0.0], home)
+    np.testing.assert_allclose(half, [0.0, -0.1, 0.0, 0.0, 0.0, 0.0])      # half of the outward 0.2 m/s in y
+    far = hold_lip_near(uh, home + [0.0, 3 * (LIP_FREE_M + LIP_BAND_M), 0.0], home)
+    np.testing.assert_allclose(far, [0.0, -0.2, 0.0, 0.0, 0.0, 0.0])       # x (tangential) and z kept
+    inward = np.array([0.0, -0.2, 0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(hold_lip_near(inward, home + [0.0, 0.2, 0.0], home), np.zeros(6))
+
+
+def test_a_long_sideways_push_no_longer_carries_the_lip_off_the_bowl():
+    """Closed loop of the shared control on a kinematic lip (d lip / dt = u_r + u_h, linear part): the
+    sideways part of a real hand's push (population 0.4.4-hold, person 51: 0.17 m/s in y, -0.14 in x) held
+    for 3 s. The hold twist alone pulls back at most 0.1 m/s, so the lip drifts tens of cm; with hold_lip it
+    stays within LIP_FREE_M + LIP_BAND_M. (Mutation caught: SharedControl.step ignoring hold_lip.)"""
+    import pinocchio as pin
+
+    from scenarios.command import HoldGains, SharedControl
+
+    home_lip, home_rot, dt = np.array([0.4, 0.0, 0.3]), np.eye(3), 1e-3
+    uh = np.array([-0.137, 0.167, -0.06, 0.0, 0.0, 0.0])
+
+    class Kin:
+        cup_rot = pin.utils.rpyToMatrix(1.2, 0.0, 0.0) @ home_rot
+
+    def run(hold: bool) -> float:
+        shared = SharedControl(HoldGains(2.0, 3.0, 0.1, 6.0, 8.0), home_lip, home_rot, dt)
+        Kin.lip_pos = home_lip.copy()
+        for _ in range(3000):
+            ur = shared.step(np.zeros(6), uh, Kin, 1.2, None, hold)
+            Kin.lip_pos = Kin.lip_pos + dt * (ur[:3] + uh[:3])
+        return float(np.hypot(*(Kin.lip_pos - home_lip)[:2]))
+
+    assert run(True) <= LIP_FREE_M + LIP_BAND_M
+    assert run(False) > 0.15
