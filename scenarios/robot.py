@@ -66,9 +66,13 @@ person's pace, stops and the planner."""
 # 17 (it stopped 2.2 g short of a known target and would not pour them unpriced; water 7.5 % lighter than
 # nominal streamed 3x the planned trickle); on people 0-75, 4.8 % less pushing than 0.4.2 (p 0.0026; noisy
 # people none worse off than admittance-only, 2 of 12 before); confirmed on people 76-111 (README "Population").
+# 0.4.4 holds the lip within a few cm of its pour point against a push (hold_lip, control.shared_control; its
+# 3 / 5 cm chosen a priori): on people 0-75 no change in pushing (0.0 %, p 0.69), spills 43 -> 6 g in all
+# (runs over 1 g: 5 -> 2). hold_pour_tilt (a push to tilt further held near the pour tilt) stays off: 0.0 %
+# median but p 0.033 towards more pushing, for a lower error of delayed people (population-0.4.4-hold).
 POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
                                   "stop_pause_s": 2.5, "push_weight": 4e-3, "adapt_volume": True,
-                                  "hold_pour_tilt": False, "hold_lip": False}}
+                                  "hold_pour_tilt": False, "hold_lip": True}}
 POLICY_DEFAULTS["oracle"] = POLICY_DEFAULTS["belief_mpc"]
 BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0,
                      "push_weight": 0.0, "adapt_volume": False, "hold_pour_tilt": False,

@@ -168,7 +168,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                               "within 0.05 rad past the plan's pour tilt (the push is read and the "
                                               "plan moves; less and stop are always yielded to; default: off)"),
         "hold_lip": Key(bool, None, doc="a push moves the lip freely within 3 cm of its pour point; the part that "
-                                        "carries it further away is cancelled in full at 5 cm (default: off)"),
+                                        "carries it further away is cancelled in full at 5 cm (default: on for "
+                                        "belief_mpc since 0.4.4, off for the baselines)"),
         "push_weight": Key(_NUM, None, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                    "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced "
                                                    "(default: 4e-3 for belief_mpc, 0 for the baselines)"),

@@ -77,8 +77,9 @@ def test_summary_records_the_settings_that_ran_with_the_policys_defaults_resolve
     robot = summarise(run_episode(s))["robot"]
     assert (robot["policy"], robot["stop_latch"], robot["stop_pause_s"], robot["pace_model"]) == \
         (policy, latch, pause, pace)
-    ours = policy == "belief_mpc"                                     # 0.4.3: the push price and the volume scale
-    assert (robot["push_weight"], robot["adapt_volume"]) == ((4e-3, True) if ours else (0.0, False))
+    ours = policy == "belief_mpc"                  # 0.4.3: the push price and the volume scale; 0.4.4: the lip held
+    assert (robot["push_weight"], robot["adapt_volume"], robot["hold_lip"], robot["hold_pour_tilt"]) == \
+        ((4e-3, True, True, False) if ours else (0.0, False, False, False))
     assert robot["particles"] == 100 and json.dumps(robot)            # JSON as it is written
 
 
