@@ -5,26 +5,29 @@ plan opposes the push on an axis, the plan gives way on that axis, fully once th
 firm; motion along the push, and on axes the person does not push, is kept, so a "stop" or a "more" is
 obeyed at once and nothing else changes.
 
-One exception, opt-in (``hold_against_more``, the robot config's ``hold_pour_tilt``): while a tilt-pour
-pours, a push that tilts the cup further than the plan's pour tilt is yielded to only within
-``PUSH_BAND_RAD`` of it. Tilting further is the one irreversible direction (a stream cannot be taken
-back), a person reacting to what they saw a moment ago keeps pushing after the stream has grown (population
-0.4.3, person 25: 0.27 rad past the plan, 44 g in 1.4 s for a 10 g gap), and the push has already said
-what it means: it is read as evidence and the plan moves. "Less" and "stop" are always yielded to.
-
-A second, opt-in (``hold_lip_near``, the robot config's ``hold_lip``): a push moves the lip freely within
-``LIP_FREE_M`` of its pour point, and the part of it that carries the lip further away is cancelled in
-full ``LIP_BAND_M`` beyond that. A real hand's tilt push comes with sideways force (sim.hand); held for
-seconds it carried the lip off the bowl faster than the hold twist (0.1 m/s) brings it back, and the
-robot, which reads the contents as fill minus scale, cannot see the spill (population 0.4.2 person 33:
-98 g; 0.4.4-hold person 51: the whole cup, the person pushing "more" at a bowl that did not fill).
-
 Axis by axis, not a projection on the push's direction: removing the plan's component along the whole
 push vector subtracts ``(u_plan . u_h / |u_h|^2) u_h``, a multiple of the *entire* push, off-axis parts
 included, and that multiple is large when the plan is faster than the push. Measured before this module
 (population study 0.2.2, person 41): a "more" push (0.19 rad/s, with 0.04 m/s of incidental sideways
 force) against a stop plan (-0.6 rad/s) became 2.3 x the person's sideways motion and swung the lip
 0.7 m off the bowl.
+
+Two exceptions, each a robot config key (the cup's motion under them: the SharedControl stage in
+scenarios/command.py). ``hold_against_more`` (``hold_pour_tilt``, off by default): while a tilt-pour pours, a
+push that tilts the cup further than the plan's pour tilt is yielded to only within ``PUSH_BAND_RAD`` of it
+(only the tilt rate is cancelled, so with the push read about the grip the lip's share of the push stays: a
+held push slides the cup ~2 cm down until released; not fixed, off by default). Tilting further is the one
+irreversible direction (a stream cannot be taken back), a person reacting to what they saw a moment ago keeps
+pushing after the stream has grown (population 0.4.3, person 25: 0.27 rad past the plan, 44 g in 1.4 s for a
+10 g gap), and the push has already said what it means: it is read as evidence and the plan moves. "Less" and
+"stop" are always yielded to.
+
+``hold_lip_near`` (``hold_lip``, on by default for ours since 0.4.4): a push moves the lip freely within
+``LIP_FREE_M`` of its pour point, and the part of it that carries the lip further away is cancelled in
+full ``LIP_BAND_M`` beyond that. A real hand's tilt push comes with sideways force (sim.hand); held for
+seconds it carried the lip off the bowl faster than the hold twist (0.1 m/s) brings it back, and the
+robot, which reads the contents as fill minus scale, cannot see the spill (population 0.4.2 person 33:
+98 g; 0.4.4-hold person 51: the whole cup, the person pushing "more" at a bowl that did not fill).
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ def hold_against_more(uh: np.ndarray, tilt: float, pour_tilt: float | None) -> n
     0 at or below ``pour_tilt``, -u_h's tilt component from ``PUSH_BAND_RAD`` past it on (the cup holds
     there while the push lasts). Zero when there is no pour tilt (not pouring) or the push tilts back."""
     out = np.zeros(6)
-    if pour_tilt is None or uh[TILT] <= 0.0:
+    if pour_tilt is None or not uh[TILT] > 0.0:        # "not >": a NaN push is never held (nor passed on)
         return out
     share = min(1.0, max(0.0, (tilt - pour_tilt) / PUSH_BAND_RAD))
     out[TILT] = -share * uh[TILT]
@@ -83,7 +86,7 @@ def hold_lip_near(uh: np.ndarray, lip_pos: np.ndarray, pour_point: np.ndarray) -
         return out
     n = d / dist
     outward = float(uh[0] * n[0] + uh[1] * n[1])
-    if outward <= 0.0:
+    if not outward > 0.0:                             # "not >": a NaN push is never held (nor passed on)
         return out
     share = min(1.0, (dist - LIP_FREE_M) / LIP_BAND_M)
     out[:2] = -share * outward * n

@@ -7,6 +7,7 @@ person's own sideways motion) and ``test_yield_never_adds_motion``."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from control.shared_control import FIRM_TWIST, yield_to_push
 
@@ -123,6 +124,7 @@ def test_a_held_more_push_settles_within_the_band_past_the_pour_tilt():
 
     held, free = run(True, 2.0, 2.0), run(False, 2.0, 2.0)
     assert 1.2 + 0.5 * PUSH_BAND_RAD < held <= 1.2 + PUSH_BAND_RAD
+    assert held <= 1.2 + 0.06                                       # the documented 0.05 rad, not a wider band
     assert free > 1.2 + 0.3
     assert abs(run(True, 2.0, 5.0) - 1.2) < 0.01                    # released: back to the pour tilt
 
@@ -185,4 +187,50 @@ def test_a_long_sideways_push_no_longer_carries_the_lip_off_the_bowl():
         return float(np.hypot(*(Kin.lip_pos - home_lip)[:2]))
 
     assert run(True) <= LIP_FREE_M + LIP_BAND_M
+    assert run(True) <= 0.05                                        # the documented 5 cm, not a wider band
     assert run(False) > 0.15
+
+
+def test_the_holds_pass_a_real_hands_off_axis_push_and_a_nan_untouched():
+    """Only the tilt rate of a push past the pour tilt is cancelled (a real hand's "more" has sideways, lift
+    and roll parts: population 0.2.2 person 41's push), and only the horizontal outward part of a push that
+    carries the lip off: a lip below its pour point but over it is not held. A NaN push is never held: the
+    holds add nothing non-finite (the tick's NaN guards are upstream, in the wrench estimator).
+    (Mutations caught: cancelling the whole push or all its rotation past the pour tilt; a 3-D lip distance;
+    'uh <= 0' guards, which let a NaN through.)"""
+    uh = np.array([-0.009, -0.043, -0.008, 0.19, 0.037, 0.088])
+    out = hold_against_more(uh, 1.2 + 2 * PUSH_BAND_RAD, 1.2)
+    np.testing.assert_array_equal(np.flatnonzero(out), [TILT])
+    home = np.array([0.4, 0.0, 0.3])
+    below = home + [0.02, 0.0, -0.1]                  # 2 cm out horizontally (free), 10 cm below its pour point
+    np.testing.assert_array_equal(hold_lip_near(np.array([0.2, 0.0, -0.2, 0.0, 0.0, 0.0]), below, home), np.zeros(6))
+    nan = np.full(6, np.nan)
+    assert np.all(hold_against_more(nan, 1.5, 1.2) == 0.0)
+    assert np.all(hold_lip_near(nan, home + [0.0, 0.1, 0.0], home) == 0.0)
+
+
+@pytest.mark.parametrize("policy, hold_lip", [("belief_mpc", True), ("point_estimate", False)])
+def test_the_robots_tick_hands_its_holds_to_the_shared_control(monkeypatch, policy, hold_lip):
+    """The wiring in scenarios.robot.RobotStack.tick: the resolved hold_lip reaches SharedControl.step on
+    every tick, and a pour tilt only with hold_pour_tilt on, then the plan's (contents included).
+    (Mutations caught: hold_lip passed as a constant; pour_tilt passed with hold_pour_tilt off.)"""
+    from scenarios import command
+    from scenarios.runner import run_episode
+    from scenarios.schema import default_scenario_path, load
+
+    seen: list[tuple] = []
+    step = command.SharedControl.step
+
+    def spy(self, plan_twist, uh, kin, tilt, pour_tilt=None, hold_lip=False):
+        seen.append((pour_tilt, hold_lip))
+        return step(self, plan_twist, uh, kin, tilt, pour_tilt, hold_lip)
+
+    monkeypatch.setattr(command.SharedControl, "step", spy)
+    s = load(default_scenario_path()).replace("", duration_s=4.0).replace("robot", policy=policy, particles=100)
+    run_episode(s)
+    assert seen and {h for _, h in seen} == {hold_lip}
+    assert all(p is None for p, _ in seen)
+    seen.clear()
+    run_episode(s.replace("robot", hold_pour_tilt=True))
+    tilts = [p for p, _ in seen if p is not None]
+    assert tilts and all(0.5 < p < 2.5 for p in tilts)              # a pour tilt (rad) while a tilt-pour pours
