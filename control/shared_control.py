@@ -32,6 +32,8 @@ robot, which reads the contents as fill minus scale, cannot see the spill (popul
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # A push this fast on an axis is firm on that axis (m/s for the three linear axes, rad/s for the angular):
@@ -80,14 +82,14 @@ def hold_lip_near(uh: np.ndarray, lip_pos: np.ndarray, pour_point: np.ndarray) -
     by a share from 0 at ``LIP_FREE_M`` to 1 at ``LIP_FREE_M + LIP_BAND_M`` (horizontal distance). Motion
     towards the pour point, around it, vertical and angular motion are left as they are."""
     out = np.zeros(6)
-    d = np.asarray(lip_pos[:2], float) - np.asarray(pour_point[:2], float)
-    dist = float(np.hypot(d[0], d[1]))
+    dx, dy = float(lip_pos[0] - pour_point[0]), float(lip_pos[1] - pour_point[1])   # scalars: it runs every tick
+    dist = math.hypot(dx, dy)
     if dist <= LIP_FREE_M:
         return out
-    n = d / dist
-    outward = float(uh[0] * n[0] + uh[1] * n[1])
+    nx, ny = dx / dist, dy / dist
+    outward = float(uh[0]) * nx + float(uh[1]) * ny
     if not outward > 0.0:                             # "not >": a NaN push is never held (nor passed on)
         return out
-    share = min(1.0, (dist - LIP_FREE_M) / LIP_BAND_M)
-    out[:2] = -share * outward * n
+    cancel = min(1.0, (dist - LIP_FREE_M) / LIP_BAND_M) * outward
+    out[0], out[1] = -cancel * nx, -cancel * ny
     return out

@@ -84,10 +84,9 @@ def resolved(cfg: "RobotConfig") -> "RobotConfig":
     only where it applies (particles without resample-move); explicit values are kept as given."""
     base = POLICY_DEFAULTS.get(cfg.policy, BASELINE_DEFAULTS)
     changes: dict = {}
-    for key in ("stop_latch", "min_stream_g_s", "stop_pause_s", "push_weight", "adapt_volume",
-                "hold_pour_tilt", "hold_lip"):  # None: the policy's
-        if getattr(cfg, key) is None:
-            changes[key] = base[key]
+    for key, value in base.items():               # None: the policy's ("auto" for pace_model, below)
+        if key != "pace_model" and getattr(cfg, key) is None:
+            changes[key] = value
     if cfg.pace_model == "auto":
         joint_ok = cfg.belief == "particles" and not cfg.resample_move
         changes["pace_model"] = base["pace_model"] if joint_ok else "gap"
