@@ -39,6 +39,7 @@ class Observation:
     approach_s: float | None = None   # how long the person likes the rest of the pour to take (belief.pace)
     slowest_g_s: float | None = None  # the slowest stream this person accepts (belief.pace, joint); None: the floor
     volume_scale: float = 1.0         # volume per gram against the nominal model (planner.volume_scale)
+    watch: float | None = None        # P(the person watches and stops an overshooting pour); None: MPCParams'
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ class Planner:
         betas, weights = belief.compressed(self.mpc.K)
         betas, weights = _pad(betas, weights, self.mpc.K)
         p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights, obs.flow_gain,
-                                     obs.approach_s, obs.slowest_g_s, obs.volume_scale)
+                                     obs.approach_s, obs.slowest_g_s, obs.volume_scale, obs.watch)
         stop = self.mpc.stop_candidate(p)
         candidates: list[Candidate] = [stop]
         tilt = None if self.force_failure else self.mpc.plan_tilt_pour(p)

@@ -22,12 +22,14 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from belief.pace import PaceParams
 from planner import codegen
 from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_tilt_pour
 from planner.primitives import Shake, Tap
 from sim import flow_laws as fl
 
 SCALE_G = 100.0
+PACE_TOLERANCE = PaceParams().tolerance   # a stream this much faster than a person wants draws a "less"
 STOP_UNIT_S = 10.0     # the NLP's stop-time variable is in units of 10 s (keeps it well scaled)
 
 
@@ -121,13 +123,22 @@ class PourMPC:
         self._warm: dict[str, np.ndarray] = {}
 
     # ---------------------------------------------------------------- builders
-    def _expected_cost(self, final_g, betas, weights, rate_g_s=0.0):
+    def _expected_cost(self, final_g, betas, weights, rate_g_s=0.0, x0_g=0.0, watch=None):
         """E_b[f(x_T - beta)] + w_push E_b[P(resume | beta, x_T)], f(e) = e^2 + w_o max(e, 0)^2, in (100 g)^2.
 
-        With ``stop_share`` q > 0 the person stops a pour that passes their target: with probability q the
-        error is min(x_T - beta, rate * stop_lag_s) (the stream runs on for the lag after the bowl reaches
-        beta), else x_T - beta. A long pour is then not an overshoot of every hypothesis below its end,
-        only of the grams that fall during the person's lag at the stream the robot has there.
+        With ``stop_share`` q > 0 the person watches (probability q) and stops a pour that passes their target:
+        the error is then min(x_T - beta, rate * stop_lag_s) (the stream runs on for the lag after the bowl
+        reaches beta); else (1 - q) it is x_T - beta. A long pour is then not an overshoot of every hypothesis
+        below its end, only of the grams that fall during the person's lag at the stream the robot has there.
+        A watching person whose target the bowl has already passed would have pushed "stop": in the watching
+        branch the belief's hypotheses below the bowl's x_0 are out (weights times a step
+        s(k (beta - x_0) / beta), g's resume slope), so the plan pays no lag for targets the silence of a
+        watching person rules out, and the branch's probability is q's posterior given that silence,
+        q m / (q m + 1 - q) with m the belief's mass ahead of x_0 (1 stays 1). The belief itself is untouched (no push has likelihood 1); only the
+        planner's prediction of the outcome conditions on the person it assumes. q is a parameter of the
+        NLP (``watch``: the robot's current probability that this person watches; MPCParams.stop_share when
+        not given), and the stream at arrival ``rate_g_s`` is the caller's (the tilt-pour's: what a watching
+        person slows it to, see ``_build_tilt_pour``).
 
         The last term prices the person's effort: a robot that stops at x_T short of beta draws a "resume"
         push with g's probability P = s(k (Delta - c)), Delta = (beta - x_T) / beta (belief.observation's
@@ -139,17 +150,28 @@ class PourMPC:
         def f(e):
             return e ** 2 + self.p.overshoot_weight * fl.hinge(e, 1e-3) ** 2
 
-        q = self.p.stop_share
-        if q > 0.0:
+        push_w = weights
+        if self.p.stop_share > 0.0:
+            q = self.p.stop_share if watch is None else watch
             lag = fl.hinge(rate_g_s, 1e-3) * self.p.stop_lag_s / SCALE_G
             stopped = 0.5 * (err + lag - ca.sqrt((err - lag) ** 2 + 1e-6))      # smooth min(err, lag)
-            cost = ca.sum1(weights * ((1.0 - q) * f(err) + q * f(stopped)))
+            ahead = 0.5 * (1.0 + ca.tanh(0.5 * self.p.push_slope * (betas - x0_g) / betas))
+            kept = weights * (ahead + 1e-6)            # + 1e-6: a belief wholly below x_0 keeps its own shape
+            watched = kept / ca.sum1(kept)
+            # The silence so far says something about q itself: a watcher stays silent up to x_0 only if their
+            # target is ahead (belief mass m), one who does not watch always does. P(watch | silent) =
+            # q m / (q m + 1 - q): a person who lets the pour pass most of the belief is likely not watching
+            # (a passive person), and the plan falls back on its own stop.
+            ahead_mass = ca.sum1(weights * ahead)
+            q = q * ahead_mass / (q * ahead_mass + (1.0 - q) + 1e-9)
+            cost = (1.0 - q) * ca.sum1(weights * f(err)) + q * ca.sum1(watched * f(stopped))
+            push_w = (1.0 - q) * weights + q * watched
         else:
             cost = ca.sum1(weights * f(err))
         if self.p.push_weight > 0.0:
             gap = (betas - final_g) / betas
             resume = 0.5 * (1.0 + ca.tanh(0.5 * self.p.push_slope * (gap - self.p.push_offset)))
-            cost = cost + self.p.push_weight * ca.sum1(weights * resume)
+            cost = cost + self.p.push_weight * ca.sum1(push_w * resume)
         return cost
 
     def _build_tilt_pour(self) -> None:
@@ -160,7 +182,10 @@ class PourMPC:
         gain = ca.SX.sym("gain")                   # flow gain: the robot's online estimate (planner.flow_gain)
         arrive = ca.SX.sym("arrive", self.K)      # the stream cap the robot will have when the bowl reaches beta_i
         vscale = ca.SX.sym("vscale")               # volume per gram against nominal (planner.volume_scale)
-        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain, arrive, vscale)
+        slowest = ca.SX.sym("slowest")             # the slowest stream this person accepts (g/s; the floor)
+        watch = ca.SX.sym("watch")                 # P(this person watches and stops an overshooting pour)
+        p = ca.vertcat(x0, cup_g, tilt0, onset, rate_cap, reach, betas, weights, gain, arrive, vscale, slowest,
+                       watch)
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
         # The model runs on effective contents vscale x grams (the real volume); its masses are then / vscale.
@@ -170,7 +195,12 @@ class PourMPC:
         # When the bowl reaches beta_i the robot streams at most its cap there (it replans at 10 Hz and the cap
         # shrinks with what it believes is left): the person's lag overshoots by that stream, not this plan's.
         arrive_rate = 0.5 * (rate_g_s + arrive - ca.sqrt((rate_g_s - arrive) ** 2 + 1e-4))   # smooth min
-        cost = (self._expected_cost(final, betas, weights, arrive_rate) + self.p.time_weight * stop_s
+        # A watching person slows a stream clearly faster than they want near their target ("less") before
+        # they stop it: it arrives at most PACE_TOLERANCE x the slowest stream they accept (belief.pace's
+        # tolerance), whatever the plan's own stream.
+        watched = PACE_TOLERANCE * slowest
+        arrive_rate = 0.5 * (arrive_rate + watched - ca.sqrt((arrive_rate - watched) ** 2 + 1e-4))
+        cost = (self._expected_cost(final, betas, weights, arrive_rate, x0, watch) + self.p.time_weight * stop_s
                 + self.p.tilt_weight * z[0] ** 2)
         c = self.p.compiled
         tilt_cost = ca.Function("tilt_cost", [z, p], [cost, final])
@@ -249,13 +279,15 @@ class PourMPC:
 
     def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
                         weights: np.ndarray, flow_gain: float = 1.0, approach_s: float | None = None,
-                        slowest_g_s: float | None = None, volume_scale: float = 1.0) -> np.ndarray:
+                        slowest_g_s: float | None = None, volume_scale: float = 1.0,
+                        watch: float | None = None) -> np.ndarray:
         """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
         slows as it nears the believed target (a person can still correct it, the scale lag matters less):
         remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s), down to
         the slowest stream the person accepts (``slowest_g_s``, learnt with the joint pace) but never below
         MPCParams.min_rate_g_s nor above max_rate_g_s. ``volume_scale``: the material's volume per gram against
-        the nominal model's (planner.volume_scale; 1 = nominal)."""
+        the nominal model's (planner.volume_scale; 1 = nominal); ``watch``: the probability that the person
+        watches and stops an overshooting pour (None: MPCParams.stop_share; used only when that is > 0)."""
         onset = onset_tilt(self.model, volume_scale * cup_g / 1000.0)
         remaining = expected_left(betas, weights, x0_g)
         approach = self.p.approach_s if approach_s is None else approach_s
@@ -265,20 +297,23 @@ class PourMPC:
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
         arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
+        q = self.p.stop_share if watch is None else float(watch)
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive,
-                               [volume_scale]])
+                               [volume_scale, floor, q]])
 
     CAP_SHARES = (0.3, 0.6, 0.9)
 
-    def _cap_points(self, p: np.ndarray) -> np.ndarray:
-        """Start points at the tilts whose stream is CAP_SHARES of the cap, at a few stop times: where the cap
-        cuts the grid the streams within it can lie between two of its tilts (a granular stream grows from
-        nothing to several g/s within 0.1 rad of its onset), and a start on the flat part below them never
-        reaches them. Each tilt is the largest on a 0.005 rad line whose stream (running max) is within its
-        share, so every point is within the cap."""
+    def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None) -> np.ndarray:
+        """Start points at the tilts whose stream is CAP_SHARES of the cap (or the given ``streams``, g/s), at a
+        few stop times: where the cap cuts the grid the streams within it can lie between two of its tilts (a
+        granular stream grows from nothing to several g/s within 0.1 rad of its onset), and a start on the
+        flat part below them never reaches them. Each tilt is the largest on a 0.005 rad line whose stream
+        (running max) is within its share, so every point is within the cap."""
         rates = np.maximum.accumulate(np.asarray(self._line_rate(self._line, ca.repmat(ca.DM(p), 1,
                                                                                       self._line.shape[1]))).ravel())
-        idx = np.searchsorted(rates, np.asarray(self.CAP_SHARES) * float(p[4]), side="right") - 1
+        if streams is None:
+            streams = np.asarray(self.CAP_SHARES) * float(p[4])
+        idx = np.searchsorted(rates, np.minimum(streams, float(p[4])), side="right") - 1
         tilts = np.unique(self._line[0, idx[idx > 0]])
         return np.vstack([np.repeat(tilts, len(self._cap_times)), np.tile(self._cap_times, len(tilts))])
 
@@ -292,6 +327,12 @@ class PourMPC:
         points = self._grid[:, within]
         if not within.all():
             points = np.hstack([points, self._cap_points(p)])
+        if self.p.stop_share > 0.0:
+            # The expected-stop cost has a kink where the stream reaches what a watching person slows it to
+            # (PACE_TOLERANCE x their slowest stream, the parameter before last): a basin of slow, long pours
+            # the coarse grid's tilts can straddle.
+            watched = PACE_TOLERANCE * float(p[-2])
+            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched)])
         if points.shape[1] == 0:
             return self._grid[:, 0].tolist(), float("inf")
         c = np.asarray(self.tilt_cost(points, p)[0]).ravel()      # the cost maps itself over z's columns

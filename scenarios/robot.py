@@ -70,13 +70,17 @@ person's pace, stops and the planner."""
 # 3 / 5 cm chosen a priori): on people 0-75 no change in pushing (0.0 %, p 0.69), spills 43 -> 6 g in all
 # (runs over 1 g: 5 -> 2). hold_pour_tilt (a push to tilt further held near the pour tilt) stays off: 0.0 %
 # median but p 0.033 towards more pushing, for a lower error of delayed people (population-0.4.4-hold).
+# 0.4.5 lets a watching person stop the pour (expect_stop 0.9: the planner's prior that the person watches,
+# 1 once they have pushed; planner.mpc._expected_cost conditions the watching branch on the targets the bowl
+# has not passed and on the person slowing a fast stream before they stop it). 0.9 is the value the key was
+# built with in 0.3.0, not refitted (README "Population").
 POLICY_DEFAULTS = {"belief_mpc": {"stop_latch": True, "pace_model": "joint", "min_stream_g_s": 2.0,
                                   "stop_pause_s": 2.5, "push_weight": 4e-3, "adapt_volume": True,
-                                  "hold_pour_tilt": False, "hold_lip": True}}
+                                  "hold_pour_tilt": False, "hold_lip": True, "expect_stop": 0.9}}
 POLICY_DEFAULTS["oracle"] = POLICY_DEFAULTS["belief_mpc"]
 BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s": 8.0, "stop_pause_s": 0.0,
                      "push_weight": 0.0, "adapt_volume": False, "hold_pour_tilt": False,
-                     "hold_lip": False}
+                     "hold_lip": False, "expect_stop": 0.0}
 
 
 def resolved(cfg: "RobotConfig") -> "RobotConfig":
@@ -130,7 +134,7 @@ class RobotConfig:
     adapt_volume: bool | None = None      # learn the material's volume per gram with the gain (planner.volume_scale)
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float | None = None   # the planner's slowest stream cap (MPCParams.min_rate_g_s); None: policy's
-    expect_stop: float = 0.0              # the planner's share of people who stop an overshooting pour (MPCParams.stop_share)
+    expect_stop: float | None = None      # prior P(the person watches and stops an overshooting pour) (MPCParams.stop_share); None: policy's
     stop_pause_s: float | None = None     # the robot's own stop waits this long below the onset (MPCParams.stop_pause_s)
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
@@ -328,7 +332,15 @@ class RobotStack:
         return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                            stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
                            flow_gain=self.observer.flow_gain, approach_s=approach, slowest_g_s=slowest,
-                           volume_scale=self.observer.volume_scale)
+                           volume_scale=self.observer.volume_scale, watch=self._watch())
+
+    def _watch(self) -> float | None:
+        """P(this person watches the pour and stops it past their target), for the planner's expected-stop
+        model (``expect_stop`` > 0): its prior ``expect_stop`` until the person has pushed at all this session,
+        then 1 (a person who never watches never pushes). None: the model is off."""
+        if not self.cfg.expect_stop > 0.0:
+            return None
+        return 1.0 if self.learn.evidence else self.cfg.expect_stop
 
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan

@@ -139,9 +139,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "min_stream_g_s": Key(_NUM, None, 1.0, 25.0, doc="the slowest stream the planner asks for near the target "
                                                        "(g/s); a slower cap is raised to it (default: 2 for "
                                                        "belief_mpc, 8 for the baselines; scenarios/robot.py)"),
-        "expect_stop": Key(_NUM, 0.0, 0.0, 1.0, doc="the planner's probability that the person stops a pour that "
-                                                  "passes their target (then only the grams of their lag overshoot); "
-                                                  "0: the plan's end is the outcome"),
+        "expect_stop": Key(_NUM, None, 0.0, 1.0, doc="the planner's prior probability that the person watches and "
+                                                   "stops a pour that passes their target (then only the grams of "
+                                                   "their lag overshoot); 1 once they have pushed at all; 0: off, "
+                                                   "the plan's end is the outcome (default: 0.9 for belief_mpc "
+                                                   "since 0.4.5, 0 for the baselines)"),
         "stop_pause_s": Key(_NUM, None, 0.0, 10.0, doc="the robot's own stop first returns to just below the onset "
                                                     "and waits this long there before going upright, so a resume "
                                                     "starts near the onset (0: straight upright; default 2.5 for "

@@ -77,9 +77,9 @@ def test_summary_records_the_settings_that_ran_with_the_policys_defaults_resolve
     robot = summarise(run_episode(s))["robot"]
     assert (robot["policy"], robot["stop_latch"], robot["stop_pause_s"], robot["pace_model"]) == \
         (policy, latch, pause, pace)
-    ours = policy == "belief_mpc"                  # 0.4.3: the push price and the volume scale; 0.4.4: the lip held
-    assert (robot["push_weight"], robot["adapt_volume"], robot["hold_lip"], robot["hold_pour_tilt"]) == \
-        ((4e-3, True, True, False) if ours else (0.0, False, False, False))
+    ours = policy == "belief_mpc"     # 0.4.3: the push price and the volume scale; 0.4.4: the lip held; 0.4.5: expect_stop
+    assert (robot["push_weight"], robot["adapt_volume"], robot["hold_lip"], robot["hold_pour_tilt"],
+            robot["expect_stop"]) == ((4e-3, True, True, False, 0.9) if ours else (0.0, False, False, False, 0.0))
     assert robot["particles"] == 100 and json.dumps(robot)            # JSON as it is written
 
 

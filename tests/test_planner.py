@@ -8,7 +8,7 @@ import pytest
 
 from belief.particles import GridBelief
 from planner.api import Observation, Planner
-from planner.mpc import STOP_UNIT_S, MPCParams
+from planner.mpc import STOP_UNIT_S, MPCParams, expected_left
 from planner.pour_model import simulate_tilt_pour
 from scenarios.runner import robot_pour_model
 from scenarios.schema import default_scenario_path, load
@@ -262,3 +262,73 @@ def test_the_start_grid_is_the_best_point_within_the_cap_costed_one_by_one(model
         cand = mpc.plan_tilt_pour(p)
         z = [cand.params["extra_tilt"], (cand.params["stop_s"] - float(p[5])) / STOP_UNIT_S]
         assert float(mpc.tilt_rate(z, p)) <= cap + 0.05
+
+
+def _watch_params(mpc, betas, weights, x0=120.0, slowest=3.0, watch=1.0):
+    return mpc.tilt_parameters(x0, 400.0 - x0, 1.2, betas, weights, 1.0, 3.0, slowest, watch=watch)
+
+
+def test_a_watching_person_rules_out_the_targets_the_bowl_has_passed(model):
+    """Expected-stop model, q = 1: a watching person whose target is below the bowl would have pushed
+    "stop", so the mass the belief puts below x_0 cannot change a plan's cost: two beliefs alike above x_0
+    but with 3e-9 and 30 % of their mass below it cost the same (mutation caught: the truncation dropped,
+    i.e. the lag charged for targets already passed in silence, which slowed the streams of the 0.4.0
+    expect_stop). With q = 0 the model is the plain expected error and the passed mass counts."""
+    mpc = Planner(model, MPCParams(stop_share=0.9)).mpc
+    betas = np.r_[[40.0, 60.0, 80.0], np.linspace(140.0, 300.0, mpc.K - 3)]
+    ahead = np.full(mpc.K - 3, 1.0 / (mpc.K - 3))
+    w_a, w_b = np.r_[[1e-9] * 3, ahead], np.r_[[0.1] * 3, 0.7 * ahead]
+    z = [0.2, 0.8]
+    assert 140.0 < float(mpc.tilt_cost(z, _watch_params(mpc, betas, w_a))[1]) < 300.0   # ends among the targets
+    def cost(w, q):                      # the robot's own caps (from its whole belief) kept as w_a's
+        p = _watch_params(mpc, betas, w_a, watch=q)
+        p[6 + mpc.K:6 + 2 * mpc.K] = w
+        return float(mpc.tilt_cost(z, p)[0])
+    assert cost(w_a, 1.0) == pytest.approx(cost(w_b, 1.0), rel=1e-4)     # the step's tail: s(-4.6) at 100 g
+    assert abs(cost(w_a, 0.0) - cost(w_b, 0.0)) > 0.1 * cost(w_a, 0.0)
+    # q is the NLP's parameter, not a constant, and the silence up to x_0 lowers it: the cost is linear in the
+    # watching share, which is q's posterior q m / (q m + 1 - q), m the mass ahead of x_0 (0.7 for w_b); the
+    # step is evaluated as documented (mutation caught: the prior q used as it is)
+    m = float(np.sum(w_b * 0.5 * (1.0 + np.tanh(0.5 * 46.0 * (betas - 120.0) / betas))))
+    assert m == pytest.approx(0.7, abs=0.01)
+    for q in (0.5, 0.9):
+        q_post = q * m / (q * m + 1.0 - q)
+        assert cost(w_b, q) == pytest.approx(cost(w_b, 0.0) + q_post * (cost(w_b, 1.0) - cost(w_b, 0.0)), rel=1e-6)
+
+
+def test_a_watching_person_slows_a_fast_stream_before_stopping_it(model):
+    """q = 1: the stream at arrival is at most PACE_TOLERANCE x the person's slowest stream, whatever the
+    plan streams, so the lag error (the only error of a pour that ends past every target) stops growing with
+    the plan's stream there: a faster person trickle (a larger slowest stream) costs more lag. Mutation
+    caught: the watched arrival cap removed (the lag then grows with the plan's stream, not the person's)."""
+    mpc = Planner(model, MPCParams(stop_share=0.9, min_rate_g_s=1.0)).mpc     # the slowest stream is not floored
+    betas = np.linspace(150.0, 200.0, mpc.K)
+    w = np.full(mpc.K, 1.0 / mpc.K)
+    z = [0.3, 2.0]                                    # a long pour: it passes every target
+    lag_only = lambda slowest: float(mpc.tilt_cost(z, _watch_params(mpc, betas, w, slowest=slowest))[0])  # noqa: E731
+    p = _watch_params(mpc, betas, w)
+    assert float(mpc.tilt_cost(z, p)[1]) > 230.0 and float(mpc.tilt_rate(z, p)) > 4.5 * 1.5
+    # the robot's own cap when the bowl reaches beta_i (it slows near the top of its belief), then the person's
+    arrive = lambda s: np.clip(expected_left(betas, w, betas) / 3.0, s, mpc.p.max_rate_g_s)  # noqa: E731
+    lag = lambda s: float(np.sum(w * (np.minimum(arrive(s), 1.5 * s) * mpc.p.stop_lag_s / 100.0) ** 2)  # noqa: E731
+                          * (1.0 + mpc.p.overshoot_weight))
+    time_and_tilt = mpc.p.time_weight * float(p[5] + 10.0 * z[1]) + mpc.p.tilt_weight * z[0] ** 2
+    for slowest in (2.0, 3.0, 6.0):
+        assert lag_only(slowest) == pytest.approx(lag(slowest) + time_and_tilt, rel=0.01)
+
+
+def test_the_watch_share_starts_at_the_prior_and_is_one_once_the_person_pushed():
+    """RobotStack._watch: expect_stop's prior until the first push of the session, then 1; None when off."""
+    import types
+
+    from scenarios import robot as robot_mod
+    from scenarios.robot import RobotConfig
+    stack = types.SimpleNamespace(cfg=RobotConfig(expect_stop=0.9), learn=types.SimpleNamespace(evidence=[]))
+    watch = robot_mod.RobotStack._watch
+    assert watch(stack) == 0.9
+    stack.learn.evidence.append((1.0, "less", 40.0))
+    assert watch(stack) == 1.0
+    stack.cfg = RobotConfig(expect_stop=0.0)
+    assert watch(stack) is None
+    from scenarios.robot import resolved
+    assert resolved(RobotConfig()).expect_stop == 0.9 and resolved(RobotConfig(policy="point_estimate")).expect_stop == 0.0
