@@ -134,7 +134,10 @@ class PourMPC:
         branch the belief's hypotheses below the bowl's x_0 are out (weights times a step
         s(k (beta - x_0) / beta), g's resume slope), so the plan pays no lag for targets the silence of a
         watching person rules out, and the branch's probability is q's posterior given that silence,
-        q m / (q m + 1 - q) with m the belief's mass ahead of x_0 (1 stays 1). The belief itself is untouched (no push has likelihood 1); only the
+        q m / (q m + 1 - q) with m the belief's mass ahead of x_0 (q = 1 stays 1 while m > ~1e-9). Known
+        gap: the watched error of a passed hypothesis is min(x_T - beta, lag), not at least x_0 - beta, so
+        with q = 1 and a belief almost wholly below x_0 the step's tail prices its overshoot as a lag only
+        (a stop's cost then reads ~0 where the q = 0.9 cost is 0.05; plans chose stop in every case probed). The belief itself is untouched (no push has likelihood 1); only the
         planner's prediction of the outcome conditions on the person it assumes. q is a parameter of the
         NLP (``watch``: the robot's current probability that this person watches; MPCParams.stop_share when
         not given), and the stream at arrival ``rate_g_s`` is the caller's (the tilt-pour's: what a watching

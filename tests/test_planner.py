@@ -268,13 +268,15 @@ def _watch_params(mpc, betas, weights, x0=120.0, slowest=3.0, watch=1.0):
     return mpc.tilt_parameters(x0, 400.0 - x0, 1.2, betas, weights, 1.0, 3.0, slowest, watch=watch)
 
 
-def test_a_watching_person_rules_out_the_targets_the_bowl_has_passed(model):
+@pytest.mark.parametrize("push_weight", [0.0, 4e-3])
+def test_a_watching_person_rules_out_the_targets_the_bowl_has_passed(model, push_weight):
     """Expected-stop model, q = 1: a watching person whose target is below the bowl would have pushed
     "stop", so the mass the belief puts below x_0 cannot change a plan's cost: two beliefs alike above x_0
     but with 3e-9 and 30 % of their mass below it cost the same (mutation caught: the truncation dropped,
     i.e. the lag charged for targets already passed in silence, which slowed the streams of the 0.4.0
-    expect_stop). With q = 0 the model is the plain expected error and the passed mass counts."""
-    mpc = Planner(model, MPCParams(stop_share=0.9)).mpc
+    expect_stop). With q = 0 the model is the plain expected error and the passed mass counts. Priced, the
+    resume term is weighed by the same watched weights (mutation caught: push_w = weights)."""
+    mpc = Planner(model, MPCParams(stop_share=0.9, push_weight=push_weight)).mpc
     betas = np.r_[[40.0, 60.0, 80.0], np.linspace(140.0, 300.0, mpc.K - 3)]
     ahead = np.full(mpc.K - 3, 1.0 / (mpc.K - 3))
     w_a, w_b = np.r_[[1e-9] * 3, ahead], np.r_[[0.1] * 3, 0.7 * ahead]
@@ -332,3 +334,28 @@ def test_the_watch_share_starts_at_the_prior_and_is_one_once_the_person_pushed()
     assert watch(stack) is None
     from scenarios.robot import resolved
     assert resolved(RobotConfig()).expect_stop == 0.9 and resolved(RobotConfig(policy="point_estimate")).expect_stop == 0.0
+
+
+def test_a_belief_wholly_below_the_bowl_keeps_the_watched_cost_finite(model):
+    """Every hypothesis far below x_0 (the step is ~0 for all of them): the watched weights keep the belief's
+    own shape (the 1e-6 guard; without it 0/0 and NaN), at q = 0.9 and 1."""
+    mpc = Planner(model, MPCParams(stop_share=0.9, push_weight=4e-3)).mpc
+    betas = np.linspace(50.0, 60.0, mpc.K)
+    w = np.full(mpc.K, 1.0 / mpc.K)
+    for q in (0.9, 1.0):
+        p = mpc.tilt_parameters(150.0, 250.0, 1.2, betas, w, 1.0, 3.0, 3.0, watch=q)
+        for z in ([0.0, 0.0], [0.2, 0.8]):
+            assert np.isfinite(float(mpc.tilt_cost(z, p)[0]))
+        assert np.isfinite(mpc.stop_candidate(p).cost)
+
+
+def test_the_observations_watch_share_reaches_the_planner(model):
+    """planner.api: Observation.watch is the NLP's q (mutation caught: the planner always given None, i.e.
+    MPCParams.stop_share): a belief straddling the bowl plans at different costs for q = 0 and q = 1."""
+    costs = {}
+    for q in (0.0, 1.0):
+        planner = Planner(model, MPCParams(stop_share=0.9))
+        b = _belief("wide")
+        plan = planner.plan(b, Observation(0.0, 150.0, 250.0, 1.2, watch=q))
+        costs[q] = plan.cost
+    assert abs(costs[0.0] - costs[1.0]) > 1e-3 * max(abs(costs[0.0]), abs(costs[1.0]))
