@@ -29,6 +29,7 @@ from planner.primitives import Shake, Tap
 from sim import flow_laws as fl
 
 SCALE_G = 100.0
+SLOWEST_SLOT = -2     # where tilt_parameters puts the person's slowest stream in the NLP's p (q is last)
 PACE_TOLERANCE = PaceParams().tolerance   # a stream this much faster than a person wants draws a "less"
 STOP_UNIT_S = 10.0     # the NLP's stop-time variable is in units of 10 s (keeps it well scaled)
 
@@ -123,7 +124,7 @@ class PourMPC:
         self._warm: dict[str, np.ndarray] = {}
 
     # ---------------------------------------------------------------- builders
-    def _expected_cost(self, final_g, betas, weights, rate_g_s=0.0, x0_g=0.0, watch=None):
+    def _expected_cost(self, final_g, betas, weights, rate_g_s, x0_g, watch):
         """E_b[f(x_T - beta)] + w_push E_b[P(resume | beta, x_T)], f(e) = e^2 + w_o max(e, 0)^2, in (100 g)^2.
 
         With ``stop_share`` q > 0 the person watches (probability q) and stops a pour that passes their target:
@@ -134,14 +135,14 @@ class PourMPC:
         branch the belief's hypotheses below the bowl's x_0 are out (weights times a step
         s(k (beta - x_0) / beta), g's resume slope), so the plan pays no lag for targets the silence of a
         watching person rules out, and the branch's probability is q's posterior given that silence,
-        q m / (q m + 1 - q) with m the belief's mass ahead of x_0 (q = 1 stays 1 while m > ~1e-9). Known
-        gap: the watched error of a passed hypothesis is min(x_T - beta, lag), not at least x_0 - beta, so
-        with q = 1 and a belief almost wholly below x_0 the step's tail prices its overshoot as a lag only
-        (a stop's cost then reads ~0 where the q = 0.9 cost is 0.05; plans chose stop in every case probed). The belief itself is untouched (no push has likelihood 1); only the
-        planner's prediction of the outcome conditions on the person it assumes. q is a parameter of the
-        NLP (``watch``: the robot's current probability that this person watches; MPCParams.stop_share when
-        not given), and the stream at arrival ``rate_g_s`` is the caller's (the tilt-pour's: what a watching
-        person slows it to, see ``_build_tilt_pour``).
+        q m / (q m + 1 - q) with m the belief's mass ahead of x_0 (q = 1 stays 1 while m > ~1e-9). The
+        belief itself is untouched (no push has likelihood 1); only the planner's prediction of the outcome
+        conditions on the person it assumes. q is a parameter of the NLP (``watch``: the robot's current
+        probability that this person watches), and the stream at arrival ``rate_g_s`` is the caller's (the
+        tilt-pour's: what a watching person slows it to, see ``_build_tilt_pour``). Known gap: the watched
+        error of a passed hypothesis is min(x_T - beta, lag), not at least x_0 - beta, so with q = 1 and a
+        belief almost wholly below x_0 the step's tail prices its overshoot as a lag only (a stop's cost then
+        reads ~0 where the q = 0.9 cost is 0.05; plans chose stop in every case probed).
 
         The last term prices the person's effort: a robot that stops at x_T short of beta draws a "resume"
         push with g's probability P = s(k (Delta - c)), Delta = (beta - x_T) / beta (belief.observation's
@@ -155,7 +156,7 @@ class PourMPC:
 
         push_w = weights
         if self.p.stop_share > 0.0:
-            q = self.p.stop_share if watch is None else watch
+            q = watch
             lag = fl.hinge(rate_g_s, 1e-3) * self.p.stop_lag_s / SCALE_G
             stopped = 0.5 * (err + lag - ca.sqrt((err - lag) ** 2 + 1e-6))      # smooth min(err, lag)
             ahead = 0.5 * (1.0 + ca.tanh(0.5 * self.p.push_slope * (betas - x0_g) / betas))
@@ -201,8 +202,8 @@ class PourMPC:
         # A watching person slows a stream clearly faster than they want near their target ("less") before
         # they stop it: it arrives at most PACE_TOLERANCE x the slowest stream they accept (belief.pace's
         # tolerance), whatever the plan's own stream.
-        watched = PACE_TOLERANCE * slowest
-        arrive_rate = 0.5 * (arrive_rate + watched - ca.sqrt((arrive_rate - watched) ** 2 + 1e-4))
+        watched_rate = PACE_TOLERANCE * slowest
+        arrive_rate = 0.5 * (arrive_rate + watched_rate - ca.sqrt((arrive_rate - watched_rate) ** 2 + 1e-4))
         cost = (self._expected_cost(final, betas, weights, arrive_rate, x0, watch) + self.p.time_weight * stop_s
                 + self.p.tilt_weight * z[0] ** 2)
         c = self.p.compiled
@@ -302,7 +303,7 @@ class PourMPC:
         arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
         q = self.p.stop_share if watch is None else float(watch)
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive,
-                               [volume_scale, floor, q]])
+                               [volume_scale, floor, q]])           # floor at SLOWEST_SLOT
 
     CAP_SHARES = (0.3, 0.6, 0.9)
 
@@ -332,10 +333,10 @@ class PourMPC:
             points = np.hstack([points, self._cap_points(p)])
         if self.p.stop_share > 0.0:
             # The expected-stop cost has a kink where the stream reaches what a watching person slows it to
-            # (PACE_TOLERANCE x their slowest stream, the parameter before last): a basin of slow, long pours
-            # the coarse grid's tilts can straddle.
-            watched = PACE_TOLERANCE * float(p[-2])
-            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched)])
+            # (PACE_TOLERANCE x their slowest stream): a basin of slow, long pours the coarse grid's tilts
+            # can straddle.
+            watched_rate = PACE_TOLERANCE * float(p[SLOWEST_SLOT])
+            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate)])
         if points.shape[1] == 0:
             return self._grid[:, 0].tolist(), float("inf")
         c = np.asarray(self.tilt_cost(points, p)[0]).ravel()      # the cost maps itself over z's columns
