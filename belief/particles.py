@@ -234,6 +234,17 @@ class ParticleBelief(_WeightedSet):
             out.append(float(values[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]))
         return out[0], out[1]
 
+    def pace_sample(self, m: int) -> np.ndarray | None:
+        """``m`` particles of the joint posterior, rows (beta, tau, slowest), picked by the weights at the fixed
+        positions (j + 1/2) / m of their cumulative sum: an equal-weight, deterministic sample (no random draw,
+        so lockstep runs stay reproducible) of how beta and the pace go together, for the planner's stream cap
+        (planner.mpc.wanted_stream) without sending all N particles. None without a joint pace."""
+        if self.tau is None:
+            return None
+        cdf = np.cumsum(self._w)
+        idx = np.minimum(np.searchsorted(cdf, (np.arange(m) + 0.5) * (cdf[-1] / m)), self.n - 1)
+        return np.vstack([self.beta[idx], self.tau[idx], self.slowest[idx]])
+
     def resample(self) -> None:
         """Systematic resampling and jitter (roughening).
 

@@ -40,6 +40,10 @@ class Observation:
     slowest_g_s: float | None = None  # the slowest stream this person accepts (belief.pace, joint); None: the floor
     volume_scale: float = 1.0         # volume per gram against the nominal model (planner.volume_scale)
     watch: float | None = None        # P(the person watches and stops an overshooting pour); None: MPCParams'
+    # An equal-weight sample of the joint (beta, tau, slowest) posterior, rows in that order (belief.particles
+    # pace_sample): the stream cap is then the stream this person wants under it (planner.mpc.wanted_stream).
+    pace_sample: np.ndarray | None = field(default=None, compare=False)
+    stream_ceiling_g_s: float | None = None   # the fastest stream this person can still want (a "less" said so)
 
 
 @dataclass(frozen=True)
@@ -114,7 +118,8 @@ class Planner:
         betas, weights = belief.compressed(self.mpc.K)
         betas, weights = _pad(betas, weights, self.mpc.K)
         p = self.mpc.tilt_parameters(obs.poured_g, obs.cup_g, obs.tilt, betas, weights, obs.flow_gain,
-                                     obs.approach_s, obs.slowest_g_s, obs.volume_scale, obs.watch)
+                                     obs.approach_s, obs.slowest_g_s, obs.volume_scale, obs.watch, obs.pace_sample,
+                                     obs.stream_ceiling_g_s)
         stop = self.mpc.stop_candidate(p)
         candidates: list[Candidate] = [stop]
         tilt = None if self.force_failure else self.mpc.plan_tilt_pour(p)

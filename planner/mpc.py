@@ -92,6 +92,27 @@ def expected_left(betas: np.ndarray, weights: np.ndarray, poured_g: np.ndarray |
     return float(left) if left.ndim == 0 else left
 
 
+def wanted_stream(sample: np.ndarray, poured_g: np.ndarray | float) -> np.ndarray:
+    """The median stream the person wants once the bowl holds x, over the hypotheses of an equal-weight sample of
+    the joint posterior (rows beta, tau, slowest) whose target is still ahead (beta > x): max((beta - x) / tau,
+    slowest) (g/s; belief.pace.JointPaceParams' law), for each amount x. A hypothesis the bowl has passed wants
+    no stream at all but a stop, whatever the stream is (whether to go on is the planner's choice between
+    pouring and stopping), so it has no say in how fast to go on. With none ahead: the sample's median slowest
+    stream. Read jointly: a "less" at a fast stream leaves the hypotheses under which that stream was too fast
+    (a near target, or a slow person), and their wanted streams, not the ratio of the marginals' summaries
+    (the mean gap over the median tau), which a wide belief's far targets keep high."""
+    beta, tau, slowest = np.asarray(sample, float)
+    x = np.atleast_1d(np.asarray(poured_g, float))[:, None]
+    ahead = beta > x
+    wanted = np.sort(np.where(ahead, np.maximum((beta - x) / np.maximum(tau, 1e-9), slowest), np.inf), axis=1)
+    n = ahead.sum(axis=1)                      # the first n of each sorted row are the hypotheses ahead
+    rows = np.arange(len(n))
+    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
+    out = np.where(n > 0, 0.5 * (wanted[rows, lo] + wanted[rows, np.minimum(hi, wanted.shape[1] - 1)]),
+                   np.median(slowest))
+    return out if np.ndim(poured_g) else float(out[0])
+
+
 def _solver(name: str, nlp: dict, opts_iter: int, kind: str, compiled: bool = False) -> ca.Function:
     if kind == "ipopt":
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 100,
@@ -284,23 +305,36 @@ class PourMPC:
     def tilt_parameters(self, x0_g: float, cup_g: float, tilt: float, betas: np.ndarray,
                         weights: np.ndarray, flow_gain: float = 1.0, approach_s: float | None = None,
                         slowest_g_s: float | None = None, volume_scale: float = 1.0,
-                        watch: float | None = None) -> np.ndarray:
+                        watch: float | None = None, pace_sample: np.ndarray | None = None,
+                        ceiling_g_s: float | None = None) -> np.ndarray:
         """NLP parameters. The stream-rate cap shrinks with the expected remaining amount, so the pour
         slows as it nears the believed target (a person can still correct it, the scale lag matters less):
         remaining / ``approach_s`` (the person's learnt pace, belief.pace; else MPCParams.approach_s), down to
         the slowest stream the person accepts (``slowest_g_s``, learnt with the joint pace) but never below
         MPCParams.min_rate_g_s nor above max_rate_g_s. ``volume_scale``: the material's volume per gram against
         the nominal model's (planner.volume_scale; 1 = nominal); ``watch``: the probability that the person
-        watches and stops an overshooting pour (None: MPCParams.stop_share; used only when that is > 0)."""
+        watches and stops an overshooting pour (None: MPCParams.stop_share; used only when that is > 0).
+        ``pace_sample`` (a joint (beta, tau, slowest) posterior sample, belief.particles pace_sample): the cap
+        is instead the stream this person wants under it, ``wanted_stream`` at the bowl's amount now (and, for
+        the arrival caps, at each beta_i), within the same bounds; ``approach_s`` is then unused.
+        ``ceiling_g_s``: the fastest stream the person can still want in this pour (a "less" said so,
+        scenarios.learn): the cap and the arrival caps are at most that, but never under min_rate_g_s."""
         onset = onset_tilt(self.model, volume_scale * cup_g / 1000.0)
         remaining = expected_left(betas, weights, x0_g)
         approach = self.p.approach_s if approach_s is None else approach_s
         floor = self.p.min_rate_g_s if slowest_g_s is None else float(np.clip(slowest_g_s, self.p.min_rate_g_s,
                                                                              self.p.max_rate_g_s))
-        cap = float(np.clip(remaining / approach, floor, self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
-        # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
-        arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
+        if pace_sample is None:
+            cap = float(np.clip(remaining / approach, floor, self.p.max_rate_g_s))
+            # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
+            arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
+        else:
+            cap = float(np.clip(wanted_stream(pace_sample, x0_g), floor, self.p.max_rate_g_s))
+            arrive = np.clip(wanted_stream(pace_sample, betas), floor, self.p.max_rate_g_s)
+        if ceiling_g_s is not None and math.isfinite(ceiling_g_s):
+            cap = max(min(cap, ceiling_g_s), self.p.min_rate_g_s)
+            arrive = np.maximum(np.minimum(arrive, ceiling_g_s), self.p.min_rate_g_s)
         q = self.p.stop_share if watch is None else float(watch)
         return np.concatenate([[x0_g, cup_g, tilt, onset, cap, reach], betas, weights, [flow_gain], arrive,
                                [volume_scale, floor, q]])           # floor at SLOWEST_SLOT

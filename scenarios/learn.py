@@ -21,7 +21,7 @@ from belief.skills import SkillBelief
 from control.admittance import Admittance, shift_twist, shift_wrench
 from control.robot_model import Kinematics
 from planner.api import PourObserver
-from planner.mpc import expected_left
+from planner.mpc import PACE_TOLERANCE, expected_left
 from scenarios.less_readings import LessReadings
 from scenarios.sense import Sensed
 
@@ -64,6 +64,10 @@ class LearnStage:
         self._last_evidence_t = -math.inf
         self._onset_g = 0.0
         self._push_evidence = 0
+        # The fastest stream this person can still want in this pour (g/s; inf: no bound): a "less" at stream r
+        # says they wanted under r / a (a = belief.pace's tolerance), and under the pace law the stream a
+        # person wants only shrinks as the bowl fills; a "more" while a stream flows lifts it, a new pour too.
+        self.less_ceiling_g_s = math.inf
 
     # ------------------------------------------------------------------ push
     def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -171,12 +175,24 @@ class LearnStage:
             if rate is None:
                 return
         self.belief.update(self.obs_model, action, x_e, rate_g_s=rate)
+        self.bound_stream(action, rate)
+
+    def bound_stream(self, action: str, rate_g_s: float | None) -> None:
+        """``less_ceiling_g_s`` from a push read through the pace: a "less" at a flowing stream r lowers it to
+        r / a, a "more" at a flowing stream lifts it (the person wants faster than that bound now)."""
+        if rate_g_s is None or not rate_g_s >= 1.0:        # no stream (a resume, a stop): nothing about the pace
+            return
+        if action == "less":
+            self.less_ceiling_g_s = min(self.less_ceiling_g_s, rate_g_s / PACE_TOLERANCE)
+        elif action == "more":
+            self.less_ceiling_g_s = math.inf
 
     def apply_less(self, due: list[tuple[float, float]]) -> bool:
         """Waiting "less" readings now due: evidence at their peak stream. True if there were any (the plan
         stage should replan on them)."""
         for x_e, peak in due:
             self.belief.update(self.obs_model, "less", x_e, rate_g_s=peak)
+            self.bound_stream("less", peak)
         return bool(due)
 
     def expected_gap_g(self) -> float:
@@ -188,7 +204,9 @@ class LearnStage:
         """A new pour: the admittance starts at rest; a "less" still waiting is read now (its window ended
         with the pour). True if that taught anything (replan)."""
         self.admittance.reset()
-        return self.apply_less(self.less_readings.flush()) if self.joint_pace else False
+        taught = self.apply_less(self.less_readings.flush()) if self.joint_pace else False
+        self.less_ceiling_g_s = math.inf          # the last pour's bound was for its gap
+        return taught
 
     def brake(self) -> None:
         """The overload reflex holds the arm: nothing winds up in the admittance meanwhile."""

@@ -83,6 +83,11 @@ BASELINE_DEFAULTS = {"stop_latch": False, "pace_model": "gap", "min_stream_g_s":
                      "hold_lip": False, "expect_stop": 0.0}
 
 
+# The joint posterior's sample the planner reads the stream cap from (belief.particles pace_sample): the median
+# of 256 equal-weight draws is within ~3 % of posterior mass of the exact median (0.5 / sqrt(256)).
+PACE_SAMPLE = 256
+
+
 def resolved(cfg: "RobotConfig") -> "RobotConfig":
     """``cfg`` with its policy-default keys filled in (POLICY_DEFAULTS). pace_model "auto" is the joint pace
     only where it applies (particles without resample-move); explicit values are kept as given."""
@@ -135,6 +140,8 @@ class RobotConfig:
     resample_move: bool = False           # MH move step after resampling / on a surprising push (particles)
     min_stream_g_s: float | None = None   # the planner's slowest stream cap (MPCParams.min_rate_g_s); None: policy's
     expect_stop: float | None = None      # prior P(the person watches and stops an overshooting pour) (MPCParams.stop_share); None: policy's
+    less_ceiling: bool = False            # after a "less" at r, this pour's stream cap is at most r / a (scenarios.learn)
+    joint_stream_cap: bool = False        # the stream cap from the joint (beta, pace) posterior (planner.mpc.wanted_stream)
     stop_pause_s: float | None = None     # the robot's own stop waits this long below the onset (MPCParams.stop_pause_s)
     onset_evidence: bool = False          # a push is evidence at the amount when it began (RobotStack._evidence_amount)
     push_pivot: str = "grip"              # what a push's rotation turns the cup about: grip | lip (read_push)
@@ -325,14 +332,19 @@ class RobotStack:
 
     def _observation(self, t: float, tilt: float) -> Observation:
         """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of
-        the person's approach time and slowest stream; with the grid pace, its approach time."""
+        the person's approach time and slowest stream (and, with ``joint_stream_cap``, a sample of the joint
+        posterior for the stream cap); with the grid pace, its approach time."""
         approach, slowest = None if self.pace is None else self.pace.median_s(), None
+        sample = None
         if self._joint_pace:
             approach, slowest = self.belief.pace_quantiles(0.5)
+            if self.cfg.joint_stream_cap:
+                sample = self.belief.pace_sample(PACE_SAMPLE)
         return Observation(t=t, poured_g=self.observer.poured_g, cup_g=self.observer.cup_g, tilt=tilt,
                            stalled=self.observer.stalled, skill_prior=self.skills.posterior(),
                            flow_gain=self.observer.flow_gain, approach_s=approach, slowest_g_s=slowest,
-                           volume_scale=self.observer.volume_scale, watch=self._watch())
+                           volume_scale=self.observer.volume_scale, watch=self._watch(), pace_sample=sample,
+                           stream_ceiling_g_s=self.learn.less_ceiling_g_s if self.cfg.less_ceiling else None)
 
     def _watch(self) -> float | None:
         """P(this person watches the pour and stops it past their target), for the planner's expected-stop

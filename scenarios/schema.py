@@ -172,6 +172,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "hold_lip": Key(bool, None, doc="a push moves the lip freely within 3 cm of its pour point; the part that "
                                         "carries it further away is cancelled in full at 5 cm (default: on for "
                                         "belief_mpc since 0.4.4, off for the baselines)"),
+        "less_ceiling": Key(bool, False, doc="with the joint pace, a \"less\" read at stream r bounds this pour's "
+                                             "stream cap at r / 1.5 (the person wanted less than that, and the "
+                                             "stream a person wants only shrinks as the bowl fills); a \"more\" "
+                                             "at a flowing stream lifts the bound"),
+        "joint_stream_cap": Key(bool, False, doc="with the joint pace, the planner's stream cap is the median, over "
+                                                 "the joint (beta, pace) posterior's targets still ahead, of the "
+                                                 "stream the person wants at the bowl's amount; off (default): the "
+                                                 "belief's mean gap over the median approach time (0.4.6: 8.3 % "
+                                                 "more pushing on 35 people, README)"),
         "push_weight": Key(_NUM, None, 0.0, 0.1, doc="the planner's price of one predicted push of the person, in "
                                                    "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced "
                                                    "(default: 4e-3 for belief_mpc, 0 for the baselines)"),
