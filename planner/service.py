@@ -18,6 +18,8 @@ stop, once, and counted.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import multiprocessing as mp
 import time
@@ -129,6 +131,9 @@ def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: f
             continue
         _, epoch, obs, belief = msg
         plan = planner.plan(belief, obs)
+        if plan.observation is not None and plan.observation.pace_sample is not None:
+            # the joint sample (joint_stream_cap, ~6 kB) went one way; the robot side has the belief it came from
+            plan = dataclasses.replace(plan, observation=dataclasses.replace(plan.observation, pace_sample=None))
         m = planner.mpc.stats
         counts = (m.solves, m.failures, m.not_converged)
         conn.send((epoch, plan, planner.stats, counts, m.solve_ms[sent:]))

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from belief.actions import PushClassifier
-from belief.pace import PaceBelief
+from belief.pace import JointPaceParams, PaceBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, shift_twist, shift_wrench
 from control.robot_model import Kinematics
@@ -57,6 +57,8 @@ class LearnStage:
         self.onset_evidence = onset_evidence
         self.evidence_repeat_s = evidence_repeat_s
         self.joint_pace = getattr(belief, "pace", None) is not None     # more/less read through the pace
+        # a slower stream is no stream: a push then says nothing about the pace
+        self.min_pace_rate_g_s = (belief.pace if self.joint_pace else JointPaceParams()).min_rate_g_s
         self.less_readings = LessReadings(observer.measure_delay_s)
         self.evidence: list[tuple[float, str, float]] = []     # (t, action, poured estimate) of every update
         self.last_push_t = -math.inf
@@ -68,6 +70,7 @@ class LearnStage:
         # says they wanted under r / a (a = belief.pace's tolerance), and under the pace law the stream a
         # person wants only shrinks as the bowl fills; a "more" while a stream flows lifts it, a new pour too.
         self.less_ceiling_g_s = math.inf
+        self._lifted_t = -math.inf        # when a "more" last lifted it (a "less" pushed before that is stale)
 
     # ------------------------------------------------------------------ push
     def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -112,7 +115,7 @@ class LearnStage:
             elif event.action == "none" and self.observer.stalled:
                 self.skills.observe_stall(self.classifier.p.decision_s)
         if self.joint_pace:
-            replan = self.apply_less(self.less_readings.see(t, self.observer.rate_g_s)) or replan
+            replan = self.apply_less(self.less_readings.see(t, self.observer.rate_g_s), t) or replan
         return Learnt(uh, uh_grip, pushed, action, replan)
 
     # -------------------------------------------------------------- evidence
@@ -175,24 +178,29 @@ class LearnStage:
             if rate is None:
                 return
         self.belief.update(self.obs_model, action, x_e, rate_g_s=rate)
-        self.bound_stream(action, rate)
+        self.bound_stream(t, action, rate)
 
-    def bound_stream(self, action: str, rate_g_s: float | None) -> None:
-        """``less_ceiling_g_s`` from a push read through the pace: a "less" at a flowing stream r lowers it to
-        r / a, a "more" at a flowing stream lifts it (the person wants faster than that bound now)."""
-        if rate_g_s is None or not rate_g_s >= 1.0:        # no stream (a resume, a stop): nothing about the pace
+    def bound_stream(self, t: float, action: str, rate_g_s: float | None) -> None:
+        """``less_ceiling_g_s`` from a push read through the pace at ``t``: a "less" at a flowing stream r lowers
+        it to r / a, a "more" at a flowing stream lifts it (the person wants faster than that bound now). A
+        stream under belief.pace's min_rate_g_s (a resume, a stop) says nothing about the pace."""
+        if rate_g_s is None or not rate_g_s >= self.min_pace_rate_g_s:
             return
         if action == "less":
             self.less_ceiling_g_s = min(self.less_ceiling_g_s, rate_g_s / PACE_TOLERANCE)
         elif action == "more":
             self.less_ceiling_g_s = math.inf
+            self._lifted_t = t
 
-    def apply_less(self, due: list[tuple[float, float]]) -> bool:
-        """Waiting "less" readings now due: evidence at their peak stream. True if there were any (the plan
-        stage should replan on them)."""
+    def apply_less(self, due: list[tuple[float, float]], t: float | None = None) -> bool:
+        """Waiting "less" readings now due at ``t``: evidence at their peak stream. True if there were any (the
+        plan stage should replan on them). Each was pushed ``wait_s`` before it falls due: if a "more" lifted
+        the stream's bound since, that "less" is older than the person's last word and bounds nothing (it is
+        still evidence: the belief does not care in which order it hears). None: no bound (a new pour)."""
         for x_e, peak in due:
             self.belief.update(self.obs_model, "less", x_e, rate_g_s=peak)
-            self.bound_stream("less", peak)
+            if t is not None and self._lifted_t <= t - self.less_readings.wait_s:
+                self.bound_stream(t, "less", peak)
         return bool(due)
 
     def expected_gap_g(self) -> float:
@@ -206,6 +214,7 @@ class LearnStage:
         self.admittance.reset()
         taught = self.apply_less(self.less_readings.flush()) if self.joint_pace else False
         self.less_ceiling_g_s = math.inf          # the last pour's bound was for its gap
+        self._lifted_t = -math.inf
         return taught
 
     def brake(self) -> None:

@@ -83,6 +83,23 @@ def test_the_process_plans_what_the_same_planner_plans_in_process(service, model
     assert home.stats.plans >= 1            # the process's counts reach the robot's planner (the summary's)
 
 
+def test_the_joint_sample_goes_to_the_process_and_not_back(service, model):
+    """With joint_stream_cap the observation carries a ~6 kB sample of the joint posterior: the process plans
+    with it (the twin's plan with the same sample) and strips it from the plan's observation it answers with
+    (the robot side has the belief it came from; answers stay small)."""
+    proc, _ = service
+    proc.new_pour()
+    twin = Planner(model, MPCParams())
+    b = _belief(150.0)
+    sample = np.vstack([np.linspace(120.0, 200.0, 256), np.full(256, 6.0), np.full(256, 3.0)])
+    obs = Observation(t=4.0, poured_g=60.0, cup_g=340.0, tilt=1.3, pace_sample=sample)
+    proc.submit(obs, b)
+    got = _wait(proc, 4.05)
+    want = twin.plan(b, obs)
+    assert got is not None and got.name == want.name and got.cost == pytest.approx(want.cost, rel=1e-6)
+    assert got.observation.pace_sample is None and got.observation == obs
+
+
 def test_a_plan_made_before_a_reflex_is_dropped_when_it_arrives(service):
     proc, _ = service
     before = proc.times.dropped

@@ -1,4 +1,5 @@
-"""The planner's stream cap read from the joint (beta, pace) posterior (planner.mpc.wanted_stream, 0.4.6).
+"""The planner's stream cap read from the joint (beta, pace) posterior (planner.mpc.wanted_stream) and bounded by
+a "less" (scenarios.learn LearnStage.bound_stream); both 0.4.6, both off by default.
 
 Independent truths: the median of the person's wanted stream max((beta - x)^+ / tau, slowest) worked out by
 hand on a three-particle sample; a known target and pace, where the joint cap and the marginal formula
@@ -14,10 +15,10 @@ import pytest
 from belief.observation import SigmoidGapModel
 from belief.pace import JointPaceParams
 from belief.particles import ParticleBelief
-from planner.api import Planner
+from planner.api import Observation, Planner
 from planner.mpc import MPCParams, expected_left, wanted_stream
 from scenarios.robot import PACE_SAMPLE, RobotConfig, resolved
-from scenarios.runner import robot_pour_model
+from scenarios.runner import build, robot_pour_model
 from scenarios.schema import default_scenario_path, load
 from sim.cup import CupGeometry
 
@@ -135,19 +136,19 @@ def test_a_less_bounds_the_pours_stream_and_a_more_or_a_new_pour_lifts_it():
     robot = _learn_stage()
     learn = robot.learn
     assert learn.less_ceiling_g_s == float("inf")
-    learn.bound_stream("less", 12.0)
+    learn.bound_stream(1.0, "less", 12.0)
     assert learn.less_ceiling_g_s == pytest.approx(8.0)
-    learn.bound_stream("less", 15.0)
+    learn.bound_stream(1.0, "less", 15.0)
     assert learn.less_ceiling_g_s == pytest.approx(8.0)
-    learn.bound_stream("more", 0.5)                      # no stream: a resume, not "faster"
+    learn.bound_stream(1.0, "more", 0.5)                      # no stream: a resume, not "faster"
     assert learn.less_ceiling_g_s == pytest.approx(8.0)
-    learn.bound_stream("stop", 9.0)
+    learn.bound_stream(1.0, "stop", 9.0)
     assert learn.less_ceiling_g_s == pytest.approx(8.0)
-    learn.bound_stream("more", 6.0)
+    learn.bound_stream(1.0, "more", 6.0)
     assert learn.less_ceiling_g_s == float("inf")
-    learn.bound_stream("less", 9.0)
+    learn.bound_stream(1.0, "less", 9.0)
     # a waiting "less" read at its peak bounds too (the first reading of a less goes this way)
-    learn.apply_less([(40.0, 6.0)])
+    learn.apply_less([(40.0, 6.0)], t=5.0)
     assert learn.less_ceiling_g_s == pytest.approx(4.0)
     learn.new_pour()
     assert learn.less_ceiling_g_s == float("inf")
@@ -176,6 +177,99 @@ def test_the_ceiling_is_opt_in():
     from scenarios.runner import build
 
     _, robot, _ = build(load(default_scenario_path()))
-    robot.learn.bound_stream("less", 12.0)
+    robot.learn.bound_stream(1.0, "less", 12.0)
     assert robot._observation(0.0, 0.0).stream_ceiling_g_s is None
     robot.close()
+
+
+# ------------------------------------------------------------------- review (edges the tests above missed)
+
+
+def test_none_ahead_gives_the_median_slowest_and_a_reached_target_is_not_ahead():
+    """Mutations caught: the max or the first slowest stream when none is ahead; beta >= x counted ahead."""
+    s = np.array([[100.0, 200.0, 300.0], [2.0, 4.0, 4.0], [2.0, 5.0, 9.0]])
+    assert wanted_stream(s, 400.0) == pytest.approx(5.0)
+    assert wanted_stream(s, 100.0) == pytest.approx(37.5)          # (25 + 50) / 2: beta = x is not ahead
+
+
+def test_the_sample_sits_at_the_middles_of_equal_mass_slices():
+    """Weights (0, 1, 2), two draws: positions 0.75 and 2.25 of 3 pick particles 1 and 2 (mutations caught:
+    positions j / m or (j + 1) / m)."""
+    b = ParticleBelief(30.0, 380.0, 3, np.random.default_rng(0), pace=JointPaceParams())
+    b._w[:] = [0.0, 1.0, 2.0]
+    b._total = 3.0
+    assert list(np.searchsorted(b.beta, b.pace_sample(2)[0])) == [1, 2]
+
+
+def test_the_joint_cap_keeps_the_persons_floor_and_the_ceiling_binds_it_too(planner):
+    k = planner.mpc.K
+    arrive = slice(6 + 2 * k + 1, 6 + 3 * k + 1)
+    weights = np.full(k, 1.0 / k)
+    near = np.array([[60.0] * 4, [3.0] * 4, [2.0] * 4])
+    p = planner.mpc.tilt_parameters(57.0, 300.0, 1.5, np.full(k, 60.0), weights, 1.0, 3.0, 4.0, pace_sample=near)
+    assert p[4] == pytest.approx(4.0) and np.allclose(p[arrive], 4.0)       # the learnt slowest, not min_rate
+    wide = np.array([np.linspace(100, 300, 8), [3.0] * 8, [4.0] * 8])
+    betas = np.linspace(150.0, 300.0, k)
+    p = planner.mpc.tilt_parameters(50.0, 300.0, 1.5, betas, weights, 1.0, 3.0, 4.0, pace_sample=wide, ceiling_g_s=7.0)
+    assert p[4] == pytest.approx(7.0) and np.all(p[arrive] <= 7.0)
+    low = planner.mpc.tilt_parameters(50.0, 300.0, 1.5, betas, weights, 1.0, 3.0, 4.0, ceiling_g_s=0.5)
+    assert np.allclose(low[arrive], 2.0)                                      # min_rate_g_s, not the floor
+
+
+def test_the_planner_hands_the_sample_and_the_ceiling_to_its_parameters(planner, monkeypatch):
+    """planner.api wiring (mutation caught: Planner._plan dropping either, so the key would do nothing)."""
+    seen = {}
+    real = planner.mpc.tilt_parameters
+
+    def spy(*a, **kw):
+        seen["args"] = a
+        return real(*a, **kw)
+
+    monkeypatch.setattr(planner.mpc, "tilt_parameters", spy)
+    b = ParticleBelief(30.0, 380.0, 500, np.random.default_rng(0), pace=JointPaceParams())
+    sample = b.pace_sample(16)
+    planner.plan(b, Observation(0.0, 20.0, 380.0, 1.0, pace_sample=sample, stream_ceiling_g_s=3.0))
+    assert seen["args"][-2] is sample and seen["args"][-1] == 3.0
+
+
+@pytest.fixture
+def learn(monkeypatch):
+    _, robot, _ = build(load(default_scenario_path()).replace("robot", less_ceiling=True))
+    monkeypatch.setattr(type(robot.learn.observer), "rate_g_s", property(lambda self: 12.0))
+    yield robot.learn
+    robot.close()
+
+
+def test_the_bound_starts_at_belief_paces_slowest_flowing_stream(learn):
+    """Mutations caught: a threshold above 1 g/s (JointPaceParams.min_rate_g_s), or > instead of >=."""
+    learn.bound_stream(1.0, "less", 3.0)
+    assert learn.less_ceiling_g_s == pytest.approx(2.0)
+    learn.bound_stream(1.0, "less", 1.0)
+    assert learn.less_ceiling_g_s == pytest.approx(1.0 / 1.5)
+
+
+def test_a_held_less_bounds_through_joint_evidence(learn):
+    learn.joint_evidence(1.0, "less", 50.0, False)
+    assert learn.less_ceiling_g_s == pytest.approx(8.0)
+
+
+def test_a_new_pour_drops_the_bound_of_a_less_it_flushes(learn):
+    learn.less_readings.onset(0.0, 12.0)
+    learn.joint_evidence(0.1, "less", 50.0, True)                    # waits
+    assert learn.new_pour() and learn.less_ceiling_g_s == float("inf")
+
+
+def test_a_more_after_a_waiting_less_wins(learn):
+    """Found by review: a first "less" waits wait_s (0.45 s) to be read; a "more" pushed meanwhile lifted the
+    bound, and the older "less", falling due later, set it again (mutation caught: apply_less bounding
+    regardless of the last lift). A "less" pushed after the lift still bounds."""
+    learn.less_readings.onset(0.0, 12.0)
+    learn.joint_evidence(0.1, "less", 50.0, True)                    # waits until 0.45 s
+    learn.less_readings.onset(0.3, 12.0)
+    learn.joint_evidence(0.3, "more", 51.0, True)
+    assert learn.apply_less(learn.less_readings.see(0.5, 12.0), 0.5)
+    assert learn.less_ceiling_g_s == float("inf")
+    learn.less_readings.onset(1.0, 12.0)
+    learn.joint_evidence(1.0, "less", 52.0, True)
+    assert learn.apply_less(learn.less_readings.see(1.5, 12.0), 1.5)
+    assert learn.less_ceiling_g_s == pytest.approx(8.0)
