@@ -103,13 +103,8 @@ def wanted_stream(sample: np.ndarray, poured_g: np.ndarray | float) -> np.ndarra
     (the mean gap over the median tau), which a wide belief's far targets keep high."""
     beta, tau, slowest = np.asarray(sample, float)
     x = np.atleast_1d(np.asarray(poured_g, float))[:, None]
-    ahead = beta > x
-    wanted = np.sort(np.where(ahead, np.maximum((beta - x) / np.maximum(tau, 1e-9), slowest), np.inf), axis=1)
-    n = ahead.sum(axis=1)                      # the first n of each sorted row are the hypotheses ahead
-    rows = np.arange(len(n))
-    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
-    out = np.where(n > 0, 0.5 * (wanted[rows, lo] + wanted[rows, np.minimum(hi, wanted.shape[1] - 1)]),
-                   np.median(slowest))
+    wanted = np.ma.masked_where(beta <= x, np.maximum((beta - x) / tau, slowest))     # tau >= its prior's 0.75 s
+    out = np.ma.median(wanted, axis=1).filled(np.median(slowest))
     return out if np.ndim(poured_g) else float(out[0])
 
 
@@ -320,13 +315,12 @@ class PourMPC:
         ``ceiling_g_s``: the fastest stream the person can still want in this pour (a "less" said so,
         scenarios.learn): the cap and the arrival caps are at most that, but never under min_rate_g_s."""
         onset = onset_tilt(self.model, volume_scale * cup_g / 1000.0)
-        remaining = expected_left(betas, weights, x0_g)
-        approach = self.p.approach_s if approach_s is None else approach_s
         floor = self.p.min_rate_g_s if slowest_g_s is None else float(np.clip(slowest_g_s, self.p.min_rate_g_s,
                                                                              self.p.max_rate_g_s))
         reach = max(onset - tilt, 0.0) / self.model.tilt_rate_max
         if pace_sample is None:
-            cap = float(np.clip(remaining / approach, floor, self.p.max_rate_g_s))
+            approach = self.p.approach_s if approach_s is None else approach_s
+            cap = float(np.clip(expected_left(betas, weights, x0_g) / approach, floor, self.p.max_rate_g_s))
             # The cap when the bowl holds beta_i: what the belief leaves above beta_i, over the approach time.
             arrive = np.clip(expected_left(betas, weights, betas) / approach, floor, self.p.max_rate_g_s)
         else:

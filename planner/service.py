@@ -18,12 +18,10 @@ stop, once, and counted.
 
 from __future__ import annotations
 
-import dataclasses
-
 import math
 import multiprocessing as mp
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -133,7 +131,7 @@ def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: f
         plan = planner.plan(belief, obs)
         if plan.observation is not None and plan.observation.pace_sample is not None:
             # the joint sample (joint_stream_cap, ~6 kB) went one way; the robot side has the belief it came from
-            plan = dataclasses.replace(plan, observation=dataclasses.replace(plan.observation, pace_sample=None))
+            plan = replace(plan, observation=replace(plan.observation, pace_sample=None))
         m = planner.mpc.stats
         counts = (m.solves, m.failures, m.not_converged)
         conn.send((epoch, plan, planner.stats, counts, m.solve_ms[sent:]))

@@ -16,12 +16,12 @@ from typing import Any
 import numpy as np
 
 from belief.actions import PushClassifier
-from belief.pace import JointPaceParams, PaceBelief
+from belief.pace import PaceBelief
 from belief.skills import SkillBelief
 from control.admittance import Admittance, shift_twist, shift_wrench
 from control.robot_model import Kinematics
 from planner.api import PourObserver
-from planner.mpc import PACE_TOLERANCE, expected_left
+from planner.mpc import expected_left
 from scenarios.less_readings import LessReadings
 from scenarios.sense import Sensed
 
@@ -57,8 +57,6 @@ class LearnStage:
         self.onset_evidence = onset_evidence
         self.evidence_repeat_s = evidence_repeat_s
         self.joint_pace = getattr(belief, "pace", None) is not None     # more/less read through the pace
-        # a slower stream is no stream: a push then says nothing about the pace
-        self.min_pace_rate_g_s = (belief.pace if self.joint_pace else JointPaceParams()).min_rate_g_s
         self.less_readings = LessReadings(observer.measure_delay_s)
         self.evidence: list[tuple[float, str, float]] = []     # (t, action, poured estimate) of every update
         self.last_push_t = -math.inf
@@ -181,13 +179,15 @@ class LearnStage:
         self.bound_stream(t, action, rate)
 
     def bound_stream(self, t: float, action: str, rate_g_s: float | None) -> None:
-        """``less_ceiling_g_s`` from a push read through the pace at ``t``: a "less" at a flowing stream r lowers
-        it to r / a, a "more" at a flowing stream lifts it (the person wants faster than that bound now). A
-        stream under belief.pace's min_rate_g_s (a resume, a stop) says nothing about the pace."""
-        if rate_g_s is None or not rate_g_s >= self.min_pace_rate_g_s:
+        """``less_ceiling_g_s`` from a push read through the joint pace at ``t``: a "less" at a flowing stream r
+        lowers it to r / a (a: the pace's tolerance), a "more" at a flowing stream lifts it (the person wants
+        faster than that bound now). Any other push, or one without a stream, says nothing about the pace
+        (JointPaceParams.speaks_to)."""
+        pace = self.belief.pace
+        if not pace.speaks_to(action, rate_g_s):
             return
         if action == "less":
-            self.less_ceiling_g_s = min(self.less_ceiling_g_s, rate_g_s / PACE_TOLERANCE)
+            self.less_ceiling_g_s = min(self.less_ceiling_g_s, rate_g_s / pace.tolerance)
         elif action == "more":
             self.less_ceiling_g_s = math.inf
             self._lifted_t = t

@@ -105,8 +105,6 @@ def test_a_less_at_a_fast_stream_lowers_the_joint_cap_and_silence_does_not(plann
 def test_the_joint_cap_is_opt_in_and_reaches_the_planner():
     """Off by default (measured: more pushing, README); on, the observation carries the joint sample (mutation
     caught: the robot never passing it)."""
-    from scenarios.runner import build
-
     assert resolved(RobotConfig()).joint_stream_cap is False
     s = load(default_scenario_path())
     _, robot, _ = build(s)
@@ -120,20 +118,26 @@ def test_the_joint_cap_is_opt_in_and_reaches_the_planner():
 # ---------------------------------------------------------------------------------------------- less_ceiling
 
 
-def _learn_stage():
-    from scenarios.runner import build
+@pytest.fixture
+def ceiling_robot():
+    _, robot, _ = build(load(default_scenario_path()).replace("robot", less_ceiling=True))
+    yield robot
+    robot.close()
 
-    s = load(default_scenario_path()).replace("robot", less_ceiling=True)
-    _, robot, _ = build(s)
-    return robot
+
+@pytest.fixture
+def learn(ceiling_robot, monkeypatch):
+    """The learn stage of a robot with less_ceiling, its scale's stream held at 12 g/s."""
+    monkeypatch.setattr(type(ceiling_robot.learn.observer), "rate_g_s", property(lambda self: 12.0))
+    return ceiling_robot.learn
 
 
-def test_a_less_bounds_the_pours_stream_and_a_more_or_a_new_pour_lifts_it():
+def test_a_less_bounds_the_pours_stream_and_a_more_or_a_new_pour_lifts_it(ceiling_robot):
     """LearnStage.bound_stream: a "less" at r bounds the stream at r / a (a = 1.5, belief.pace's tolerance);
     the bound only falls within a pour (the stream a person wants shrinks as the bowl fills); a "more" at a
     flowing stream lifts it; pushes without a stream say nothing (mutations caught: the bound kept across
     pours, a later faster "less" raising it, a resume read as a "more")."""
-    robot = _learn_stage()
+    robot = ceiling_robot
     learn = robot.learn
     assert learn.less_ceiling_g_s == float("inf")
     learn.bound_stream(1.0, "less", 12.0)
@@ -153,7 +157,6 @@ def test_a_less_bounds_the_pours_stream_and_a_more_or_a_new_pour_lifts_it():
     learn.new_pour()
     assert learn.less_ceiling_g_s == float("inf")
     assert robot._observation(0.0, 0.0).stream_ceiling_g_s == float("inf")
-    robot.close()
 
 
 def test_the_ceiling_caps_the_plan_and_the_arrival_streams_but_not_under_the_floor(planner):
@@ -174,8 +177,6 @@ def test_the_ceiling_caps_the_plan_and_the_arrival_streams_but_not_under_the_flo
 
 
 def test_the_ceiling_is_opt_in():
-    from scenarios.runner import build
-
     _, robot, _ = build(load(default_scenario_path()))
     robot.learn.bound_stream(1.0, "less", 12.0)
     assert robot._observation(0.0, 0.0).stream_ceiling_g_s is None
@@ -230,14 +231,6 @@ def test_the_planner_hands_the_sample_and_the_ceiling_to_its_parameters(planner,
     sample = b.pace_sample(16)
     planner.plan(b, Observation(0.0, 20.0, 380.0, 1.0, pace_sample=sample, stream_ceiling_g_s=3.0))
     assert seen["args"][-2] is sample and seen["args"][-1] == 3.0
-
-
-@pytest.fixture
-def learn(monkeypatch):
-    _, robot, _ = build(load(default_scenario_path()).replace("robot", less_ceiling=True))
-    monkeypatch.setattr(type(robot.learn.observer), "rate_g_s", property(lambda self: 12.0))
-    yield robot.learn
-    robot.close()
 
 
 def test_the_bound_starts_at_belief_paces_slowest_flowing_stream(learn):
