@@ -38,6 +38,26 @@ class BeliefSummary:
     ess: float
 
 
+class _Memo:
+    """The belief's costlier summaries (a sort or a pass over all N hypotheses), each kept with copies of the
+    arrays it was computed from and given again while those arrays hold the same numbers. Compared by
+    content, not by a version counter, so no path that changes the belief (an update, a resample, a jitter,
+    a move) can leave a stale answer; a compare is ~1 us per 1000 hypotheses against a sort's ~25. Why: the
+    planner asks for them at 10 Hz from inside the 1 kHz tick, and between pushes the belief does not change
+    (0.4.6, ``pour run --realtime``: ~0.5 ms of a replan tick)."""
+
+    def __init__(self) -> None:
+        self._entries: dict[str, tuple[list[np.ndarray], object]] = {}
+
+    def get(self, key: str, arrays: tuple[np.ndarray, ...], compute):
+        hit = self._entries.get(key)
+        if hit is not None and all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(arrays, hit[0])):
+            return hit[1]
+        value = compute()
+        self._entries[key] = ([np.array(a, copy=True) for a in arrays], value)
+        return value
+
+
 class _WeightedSet:
     """Shared summaries of a weighted set of hypotheses ``self.beta`` (kept in ascending order, so
     quantiles and compression need no sort) with log-weights ``self.logw``."""
@@ -80,6 +100,17 @@ class _WeightedSet:
         Lipschitz-continuous derivative changes by at most ``L/2 * w_bin^2`` times the bin mass.
         """
         b, w = self.beta, self.weights
+        pts, ms = self._memo().get(f"compressed{k}", (b, w), lambda: self._compressed(b, w, k))
+        return pts.copy(), ms.copy()
+
+    def _memo(self) -> _Memo:
+        memo = self.__dict__.get("_memo_store")
+        if memo is None:
+            memo = self.__dict__["_memo_store"] = _Memo()
+        return memo
+
+    @staticmethod
+    def _compressed(b: np.ndarray, w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         cdf = np.cumsum(w)
         edges = np.unique(np.concatenate([[0], np.searchsorted(cdf, np.linspace(0.0, 1.0, k + 1)[1:-1]) + 1]))
         edges = edges[edges < len(b)]
@@ -227,12 +258,16 @@ class ParticleBelief(_WeightedSet):
         if self.tau is None:
             return None
         w = self.weights
-        out = []
-        for values in (self.tau, self.slowest):
-            order = np.argsort(values)
-            cdf = np.cumsum(w[order])
-            out.append(float(values[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]))
-        return out[0], out[1]
+
+        def compute() -> tuple[float, float]:
+            out = []
+            for values in (self.tau, self.slowest):
+                order = np.argsort(values)
+                cdf = np.cumsum(w[order])
+                out.append(float(values[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]))
+            return out[0], out[1]
+
+        return self._memo().get(f"pace{q!r}", (w, self.tau, self.slowest), compute)
 
     def pace_sample(self, m: int) -> np.ndarray | None:
         """``m`` particles of the joint posterior, rows (beta, tau, slowest), picked by the weights at the fixed

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from control import compiled_stages
 from control.vec3 import cross, norm
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -68,24 +69,32 @@ def shift_twist(twist: np.ndarray, from_point: np.ndarray, to_point: np.ndarray)
 
 
 class WrenchEstimator:
-    """External wrench at the lip, world-aligned, from a raw sensor-frame reading."""
+    """External wrench at the lip, world-aligned, from a raw sensor-frame reading.
 
-    def __init__(self, params: AdmittanceParams) -> None:
+    ``compiled`` (default): ``estimate`` runs control.compiled_stages's twin of ``estimate_reference`` (equal bit
+    for bit, tests/test_compiled_stages.py); off: the readable Python below."""
+
+    def __init__(self, params: AdmittanceParams, compiled: bool = True) -> None:
         self.p = params
+        self.compiled = compiled
         self.bias = np.zeros(6)
         self._bias_sum = np.zeros(6)
-        self._bias_n = 0
+        self._counts = np.zeros(2, np.int64)      # (ticks in the bias, samples rejected): compiled_stages's slots
         self._last_good = np.zeros(6)
-        self.rejected = 0
+
+    @property
+    def rejected(self) -> int:
+        """F/T samples rejected (NaN, infinite or spiking) and replaced by the last good one."""
+        return int(self._counts[compiled_stages.REJECTED])
 
     @property
     def calibrated(self) -> bool:
-        return self._bias_n >= self.p.bias_samples
+        return self._counts[compiled_stages.BIAS_N] >= self.p.bias_samples
 
     def rebias(self) -> None:
         """Learn the bias again over the next ``bias_samples`` ticks (call while still and untouched)."""
         self._bias_sum[:] = 0.0
-        self._bias_n = 0
+        self._counts[compiled_stages.BIAS_N] = 0
 
     def static_load(self, cup_rot: np.ndarray, payload: Payload) -> np.ndarray:
         """Wrench the payload's weight puts on the sensor, in the sensor frame (what it reads at rest)."""
@@ -97,18 +106,32 @@ class WrenchEstimator:
     def estimate(self, raw_sensor: np.ndarray, cup_rot: np.ndarray, sensor_pos: np.ndarray, lip_pos: np.ndarray,
                  payload: Payload, accel_world: np.ndarray) -> np.ndarray:
         """External wrench (person) at the lip in world axes. Never NaN."""
+        if not self.compiled:
+            return self.estimate_reference(raw_sensor, cup_rot, sensor_pos, lip_pos, payload, accel_world)
+        out = np.empty(6)
+        compiled_stages.estimate_wrench(np.asarray(raw_sensor, float), np.ascontiguousarray(cup_rot, float),
+                                      np.asarray(sensor_pos, float), np.asarray(lip_pos, float),
+                                      float(payload.mass_kg), np.asarray(payload.com_in_cup, float),
+                                      np.asarray(accel_world, float), GRAVITY, self.p.spike_force_n,
+                                      self.p.spike_torque_nm, self.p.bias_samples, self.bias, self._bias_sum,
+                                      self._counts, self._last_good, out)
+        return out
+
+    def estimate_reference(self, raw_sensor: np.ndarray, cup_rot: np.ndarray, sensor_pos: np.ndarray,
+                           lip_pos: np.ndarray, payload: Payload, accel_world: np.ndarray) -> np.ndarray:
+        """The readable definition of ``estimate`` (same state, same numbers)."""
         raw = np.asarray(raw_sensor, float)
         if (not np.all(np.isfinite(raw)) or norm(raw[:3]) > self.p.spike_force_n
                 or norm(raw[3:]) > self.p.spike_torque_nm):
-            self.rejected += 1
-            raw = self._last_good
+            self._counts[compiled_stages.REJECTED] += 1
+            raw = self._last_good.copy()
         else:
-            self._last_good = raw.copy()
+            self._last_good[:] = raw
         corrected = raw - self.static_load(cup_rot, payload)
         if not self.calibrated:
             self._bias_sum += corrected
-            self._bias_n += 1
-            self.bias = self._bias_sum / self._bias_n
+            self._counts[compiled_stages.BIAS_N] += 1
+            self.bias[:] = self._bias_sum / self._counts[compiled_stages.BIAS_N]
             return np.zeros(6)
         corrected = corrected - self.bias
         # Newton on the payload: m a = support + external + weight, and the static part is removed,
@@ -125,11 +148,15 @@ def _deadband(v: np.ndarray, width: float) -> np.ndarray:
 
 
 class Admittance:
-    """Virtual mass-damper that turns the person's wrench into a twist."""
+    """Virtual mass-damper that turns the person's wrench into a twist.
 
-    def __init__(self, params: AdmittanceParams, dt: float) -> None:
+    ``compiled`` (default): ``step`` runs control.compiled_stages's twin of ``step_reference`` (equal bit for
+    bit); off: the readable Python."""
+
+    def __init__(self, params: AdmittanceParams, dt: float, compiled: bool = True) -> None:
         self.p = params
         self.dt = dt
+        self.compiled = compiled
         self.M = np.array(params.mass)
         self.D = np.array(params.damping)
         self.K = np.array(params.stiffness)
@@ -153,6 +180,18 @@ class Admittance:
 
     def step(self, wrench: np.ndarray) -> np.ndarray:
         """One tick: filtered, dead-banded wrench -> saturated twist u_h (6,)."""
+        if not self.compiled:
+            return self.step_reference(wrench)
+        p = self.p
+        force = compiled_stages.admittance_step(np.asarray(wrench, float), self.alpha, self.M, self.D, self.K,
+                                              self._springy, p.force_deadband_n, p.torque_deadband_nm,
+                                              p.max_linear_speed, p.max_angular_speed, self.dt, self.filtered,
+                                              self.twist, self.offset)
+        self._flag_disturbance(force)
+        return self.twist.copy()
+
+    def step_reference(self, wrench: np.ndarray) -> np.ndarray:
+        """The readable definition of ``step`` (same state, same numbers)."""
         self.filtered += self.alpha * (wrench - self.filtered)
         w = np.concatenate([_deadband(self.filtered[:3], self.p.force_deadband_n),
                             _deadband(self.filtered[3:], self.p.torque_deadband_nm)])

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from control import compiled_stages
+
 
 @dataclass(frozen=True)
 class ReflexParams:
@@ -37,8 +39,10 @@ class ReflexParams:
 class OverloadReflex:
     """Brake on torque-budget overload; counts triggers, steady releases and braked ticks."""
 
-    def __init__(self, tau_max: np.ndarray, dt: float, params: ReflexParams | None = None) -> None:
+    def __init__(self, tau_max: np.ndarray, dt: float, params: ReflexParams | None = None,
+                 compiled: bool = True) -> None:
         self.p = params or ReflexParams()
+        self.compiled = compiled             # off: load() in numpy (the reference)
         self.tau_max = np.asarray(tau_max, float)
         self.dt = dt
         self.engaged = False
@@ -52,6 +56,8 @@ class OverloadReflex:
 
     def load(self, jacobian: np.ndarray, wrench: np.ndarray) -> float:
         """Largest share of a joint's torque limit the external wrench needs."""
+        if self.compiled:                 # control.compiled_stages: the same number, one call
+            return compiled_stages.joint_load(jacobian, np.asarray(wrench, float), self.tau_max)
         return float(np.max(np.abs(jacobian.T @ wrench) / self.tau_max))
 
     def update(self, jacobian: np.ndarray, wrench: np.ndarray) -> bool:

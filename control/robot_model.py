@@ -72,12 +72,16 @@ class RobotModel:
         self.model.armature[:] = armature
         self.data = self.model.createData()
 
-    def feedforward_torque(self, q: np.ndarray, ddq: np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
-        """M(q) ddq of the arm (gravity is compensated elsewhere), clamped to the joint torque limits."""
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of the arm, whole (symmetric)."""
         mass = pin.crba(self.model, self.data, q)      # Pinocchio 4 returns it symmetric, older versions
         mass[self._lower] = mass.T[self._lower]        # fill the upper triangle: mirror it in place (~1 us;
                                                        # two np.triu were ~13 us a tick)
-        return np.clip(mass @ ddq, -self.tau_max, self.tau_max)
+        return mass
+
+    def feedforward_torque(self, q: np.ndarray, ddq: np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
+        """M(q) ddq of the arm (gravity is compensated elsewhere), clamped to the joint torque limits."""
+        return np.clip(self.mass_matrix(q) @ ddq, -self.tau_max, self.tau_max)
 
     @property
     def nv(self) -> int:

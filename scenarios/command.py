@@ -14,8 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from control import compiled_stages
 from control.robot_model import Kinematics, RobotModel
-from control.shared_control import hold_against_more, hold_lip_near, yield_to_push
+from control.shared_control import (FIRM_TWIST, LIP_BAND_M, LIP_FREE_M, hold_against_more, hold_lip_near,
+                                    yield_to_push)
 from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
 from control.vec3 import norm
@@ -36,10 +38,13 @@ class HoldGains:
 
 class SharedControl:
     """u_r = slew(yield(plan twist, u_h) + hold twist [+ hold against a push past the pour tilt or carrying
-    the lip off its pour point])."""
+    the lip off its pour point]). ``compiled`` (default): without a pour-tilt hold, ``step`` runs
+    control.compiled_stages's twin (equal bit for bit, tests/test_compiled_stages.py)."""
 
-    def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float) -> None:
+    def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float,
+                 compiled: bool = True) -> None:
         self.gains = gains
+        self.compiled = compiled            # off: the readable Python below (the reference)
         self.home_lip = home_lip
         self.home_rot = home_rot
         self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
@@ -63,6 +68,15 @@ class SharedControl:
         """``pour_tilt``: the plan's pour tilt when a push to tilt further is held past it
         (control.shared_control.hold_against_more); None: every push is yielded to. ``hold_lip``: a push
         that carries the lip away from its pour point is held a few cm out (hold_lip_near)."""
+        if self.compiled and pour_tilt is None:          # control.compiled_stages: the same numbers
+            g = self.gains
+            r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
+            ur = self.ur.copy()
+            compiled_stages.shared_step(np.asarray(plan_twist, float), uh, kin.lip_pos, self.home_lip,
+                                        pin.log3(r_des @ kin.cup_rot.T), g.lin, g.rot, g.speed_max, FIRM_TWIST,
+                                        hold_lip, LIP_FREE_M, LIP_BAND_M, self._step, ur)
+            self.ur = ur
+            return self.ur
         target = yield_to_push(plan_twist, uh) + self.hold_twist(kin.lip_pos, kin.cup_rot, tilt)
         if pour_tilt is not None:
             target += hold_against_more(uh, tilt, pour_tilt)
@@ -75,6 +89,9 @@ class SharedControl:
         self.ur[:] = 0.0
 
 
+_NO_GIVE = np.zeros(6)          # the compiled guard's stand-in for "no last give" (has_last is False)
+
+
 @dataclass
 class JointCommandOut:
     dq_cmd: np.ndarray
@@ -83,10 +100,12 @@ class JointCommandOut:
 
 
 class JointCommand:
-    """The speed guard and the whole-body QP: joint velocities within every limit, q_ref, feed-forward."""
+    """The speed guard and the whole-body QP: joint velocities within every limit, q_ref, feed-forward.
+    ``compiled`` (default): the steps around the QP run control.compiled_stages's twins, the speed guard's
+    rare cases (a part over its limit) in Python; equal bit for bit (tests/test_compiled_stages.py)."""
 
     def __init__(self, model: RobotModel, qp: WholeBodyQP, speed_guard: SpeedGuard, tracking: TrackingLog,
-                 home_q: np.ndarray, tracking_band_rad: float, dt: float) -> None:
+                 home_q: np.ndarray, tracking_band_rad: float, dt: float, compiled: bool = True) -> None:
         self.model = model
         self.qp = qp
         self.speed_guard = speed_guard
@@ -97,9 +116,40 @@ class JointCommand:
         self._q_ref_lo, self._q_ref_hi = pos.lo_q, pos.hi_q     # the position limit's inner line (same arrays)
         self.q_ref = np.asarray(home_q, float).copy()
         self.dq_last = np.zeros(7)
+        self.compiled = compiled            # off: step_reference, the readable Python (the reference)
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
+        if not self.compiled:
+            return self.step_reference(q, dq, kin, ur, uh, pushed)
+        jac, guard = kin.jacobian, self.speed_guard
+        reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
+        last = guard._last_give
+        flags = compiled_stages.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last,
+                                            last is not None, ur, uh, guard.v_max, guard.w_max, reading, give, asked)
+        guard._last_give = reading if flags & 1 else None
+        u = asked if flags & 2 else guard.target(asked, give)
+        res = self.qp.solve(q, jac, u, self.dt, cup_rot=kin.cup_rot)
+        dq_cmd = res.dq
+        realised = np.empty(6)
+        if not res.fallback:               # the give must not carry the hand too fast
+            if not compiled_stages.command_within(jac, dq_cmd, give, guard.v_max, guard.w_max, realised):
+                dq_cmd = guard.limit(res.dq, jac, dq, self.dq_last, self.qp.rows(), give)
+                if dq_cmd is not res.dq:
+                    self.qp.reset(dq_cmd)
+                    realised = jac @ dq_cmd
+        if not res.fallback and not pushed:
+            self.tracking.commanded(asked, realised)
+        q_ref, tau_ff = self.q_ref.copy(), np.empty(7)
+        compiled_stages.command_post(q, dq_cmd, self.dq_last, self.dt, self.band, self._q_ref_lo, self._q_ref_hi,
+                                     self.model.mass_matrix(q), self.model.tau_max, q_ref, tau_ff)
+        self.q_ref = q_ref
+        self.dq_last = dq_cmd
+        return JointCommandOut(dq_cmd, tau_ff, res.fallback)
+
+    def step_reference(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
+                       pushed: bool) -> JointCommandOut:
+        """The readable definition of ``step`` (same state, same numbers)."""
         give = self.speed_guard.give(kin.jacobian, dq, self.dq_last)     # the servos' give under a pull
         asked = ur + uh
         u = self.speed_guard.target(asked, give)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from control import compiled_stages
 from control.admittance import Payload, WrenchEstimator
 from control.robot_model import Kinematics, RobotModel, tilt_angle
 from planner.api import PourObserver
@@ -37,8 +38,10 @@ class SenseStage:
 
     def __init__(self, model: RobotModel, pour_model: PourModelParams, observer: PourObserver,
                  wrench_estimator: WrenchEstimator, flow_gain: FlowGainEstimator, adapt_flow: bool,
-                 volume: VolumeScaleEstimator | None, cup_empty_kg: float, cup_com: np.ndarray, dt: float) -> None:
+                 volume: VolumeScaleEstimator | None, cup_empty_kg: float, cup_com: np.ndarray, dt: float,
+                 compiled: bool = True) -> None:
         self.model = model
+        self.compiled = compiled            # off: the readable numpy (the reference of control.compiled_stages)
         self.pour_model = pour_model
         self.observer = observer
         self.wrench_estimator = wrench_estimator
@@ -56,7 +59,12 @@ class SenseStage:
         contents = self.observer.cup_g / 1000.0
         geom_r = self.pour_model.cup_radius_m
         h = self.observer.volume_scale * contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
-        com_contents = np.array([0.0, 0.0, -0.5 * self.pour_model.cup_height_m + 0.5 * h])
+        com_z = -0.5 * self.pour_model.cup_height_m + 0.5 * h
+        if self.compiled:
+            com = np.empty(3)
+            total = compiled_stages.payload_com(self.cup_empty_kg, self.cup_com, contents, com_z, com)
+            return Payload(total, com)
+        com_contents = np.array([0.0, 0.0, com_z])
         total = self.cup_empty_kg + contents
         com = (self.cup_empty_kg * self.cup_com + contents * com_contents) / total
         return Payload(total, com)
@@ -70,9 +78,13 @@ class SenseStage:
             obs.volume_scale, obs.flow_gain = self.volume.update(t, obs.rate_g_s, tilt, obs.cup_g, obs.stalled)
         elif self.adapt_flow:
             obs.flow_gain = self.flow_gain.update(obs.rate_g_s, obs.expected_g_s, obs.stalled, self.dt)
-        twist = kin.jacobian @ dq
-        a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt
-        self._accel += 0.2 * (a_raw - self._accel)       # 5 ms low-pass: little lag at shake frequencies
+        if self.compiled:                    # control.compiled_stages: the same numbers
+            twist = np.empty(6)
+            compiled_stages.hand_motion(kin.jacobian, dq, self._prev_twist, self._accel, self.dt, twist)
+        else:
+            twist = kin.jacobian @ dq
+            a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt
+            self._accel += 0.2 * (a_raw - self._accel)       # 5 ms low-pass: little lag at shake frequencies
         self._prev_twist = twist
         wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
                                                 self._accel)

@@ -1,0 +1,333 @@
+"""The 1 kHz tick's small stages as compiled code (numba); the QP's is control/compiled.py.
+
+The compiled twins of readable definitions that are kept and used as the reference:
+- ``estimate_wrench``: ``WrenchEstimator.estimate`` (control/admittance.py), F/T reading to the wrench at the lip;
+- ``shift_to_grip``, ``admittance_step``, ``twist_at``: the push read about the grip (scenarios/learn.py
+  ``read_push``) through ``Admittance.step``;
+- ``shared_step``: ``SharedControl.step`` (scenarios/command.py) without the pour-tilt hold, after the two
+  Pinocchio calls of its hold twist.
+Tested equal to them bit for bit (tests/test_compiled_stages.py): the same operations in the same
+order, and every dot and matrix-vector product through ``np.dot``, which numba hands to BLAS as numpy does
+(a hand-written sum would round differently from OpenBLAS's fused multiply-adds and change every run in its
+last bits). One file, no calls into other files' compiled functions: numba's disk cache checks only the
+timestamp of the file a function is defined in (the same rule as control/compiled.py).
+
+Why: in Python they were ~100 us of a ~310 us robot tick (`pour bench tick`, 0.4.6), almost all of it the
+interpreter's overhead on 3- and 6-vectors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# counts[] slots of the wrench estimator's integer state
+BIAS_N, REJECTED = 0, 1
+
+
+@njit(cache=True)
+def _cross(a, b, out):
+    """out = a x b (3-vectors), in the order of control.vec3.cross."""
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True)
+def _norm(v) -> float:
+    return math.sqrt(np.dot(v, v))
+
+
+@njit(cache=True)
+def estimate_wrench(raw, cup_rot, sensor_pos, lip_pos, mass, com, accel, gravity, spike_force, spike_torque,
+                    bias_samples, bias, bias_sum, counts, last_good, out) -> None:
+    """``WrenchEstimator.estimate`` into ``out`` (6,), its state (bias, bias_sum, counts, last_good) in place."""
+    finite = True
+    for i in range(6):
+        if not np.isfinite(raw[i]):
+            finite = False
+    r = np.empty(6)
+    if not finite or _norm(raw[:3]) > spike_force or _norm(raw[3:]) > spike_torque:
+        counts[REJECTED] += 1
+        r[:] = last_good
+    else:
+        r[:] = raw
+        last_good[:] = raw
+    # static load (WrenchEstimator.static_load): the sensor reads minus the load's wrench about it
+    f_world = mass * gravity
+    r_world = np.dot(cup_rot, com)
+    moment = np.empty(3)
+    _cross(r_world, f_world, moment)
+    rot_t = cup_rot.T
+    f_sensor = np.dot(rot_t, f_world)
+    m_sensor = np.dot(rot_t, moment)
+    corrected = np.empty(6)
+    for i in range(3):
+        corrected[i] = r[i] - (-f_sensor[i])
+        corrected[3 + i] = r[3 + i] - (-m_sensor[i])
+    if counts[BIAS_N] < bias_samples:
+        for i in range(6):
+            bias_sum[i] += corrected[i]
+        counts[BIAS_N] += 1
+        for i in range(6):
+            bias[i] = bias_sum[i] / counts[BIAS_N]
+        out[:] = 0.0
+        return
+    for i in range(6):
+        corrected[i] = corrected[i] - bias[i]
+    rot_f = np.dot(cup_rot, corrected[:3])
+    rot_m = np.dot(cup_rot, corrected[3:])
+    f_ext = np.empty(3)
+    for i in range(3):
+        f_ext[i] = mass * accel[i] - rot_f[i]
+    arm = np.empty(3)
+    for i in range(3):
+        arm[i] = sensor_pos[i] - lip_pos[i]
+    shift = np.empty(3)
+    _cross(arm, f_ext, shift)
+    for i in range(3):
+        out[i] = f_ext[i]
+        out[3 + i] = -rot_m[i] + shift[i]
+
+
+@njit(cache=True)
+def _deadband(v, width, out) -> None:
+    n = _norm(v)
+    if n > width:
+        k = max(n - width, 0.0) / n
+        for i in range(3):
+            out[i] = v[i] * k
+    else:
+        out[:] = 0.0
+
+
+@njit(cache=True)
+def _saturate(v, limit) -> None:
+    n = _norm(v)
+    if n > limit:
+        k = limit / n
+        for i in range(3):
+            v[i] = v[i] * k
+
+
+@njit(cache=True)
+def admittance_step(wrench, alpha, mass, damping, stiffness, springy, force_db, torque_db, max_lin, max_ang,
+                    dt, filtered, twist, offset) -> float:
+    """``Admittance.step`` (state: filtered, twist, offset, in place; the new twist in ``twist``). Returns the
+    filtered force's norm (what the bump flag reads, in Python)."""
+    for i in range(6):
+        filtered[i] += alpha * (wrench[i] - filtered[i])
+    w = np.empty(6)
+    _deadband(filtered[:3], force_db, w[:3])
+    _deadband(filtered[3:], torque_db, w[3:])
+    force = _norm(filtered[:3])
+    if springy:
+        for i in range(6):
+            w[i] = w[i] - stiffness[i] * offset[i]
+    for i in range(6):
+        twist[i] += dt / mass[i] * (w[i] - damping[i] * twist[i])
+    _saturate(twist[:3], max_lin)
+    _saturate(twist[3:], max_ang)
+    if springy:
+        for i in range(6):
+            offset[i] += twist[i] * dt
+    else:
+        rest = True
+        for i in range(6):
+            if w[i] != 0.0 or not abs(twist[i]) < 1e-5:
+                rest = False
+        if rest:
+            twist[:] = 0.0
+    return force
+
+
+@njit(cache=True)
+def shift_to_grip(wrench_at_lip, sensor_pos, cup_rot, cup_com, lip_pos, wrench_out, grip_out) -> None:
+    """The grip (sensor + R com) into ``grip_out`` and the lip's wrench about it (``shift_wrench``)."""
+    rc = np.dot(cup_rot, cup_com)
+    for i in range(3):
+        grip_out[i] = sensor_pos[i] + rc[i]
+    arm = np.empty(3)
+    for i in range(3):
+        arm[i] = lip_pos[i] - grip_out[i]
+    shift = np.empty(3)
+    _cross(arm, wrench_at_lip[:3], shift)
+    for i in range(3):
+        wrench_out[i] = wrench_at_lip[i]
+        wrench_out[3 + i] = wrench_at_lip[3 + i] + shift[i]
+
+
+@njit(cache=True)
+def twist_at(twist, from_point, to_point, out) -> None:
+    """``shift_twist``: the rigid-body twist seen at another point, v' = v + w x (p_to - p_from)."""
+    arm = np.empty(3)
+    for i in range(3):
+        arm[i] = to_point[i] - from_point[i]
+    turn = np.empty(3)
+    _cross(twist[3:], arm, turn)
+    for i in range(3):
+        out[i] = twist[i] + turn[i]
+        out[3 + i] = twist[3 + i]
+
+
+@njit(cache=True)
+def _clip(x, lo, hi) -> float:
+    """np.clip of one number (NaN passes through, as there)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@njit(cache=True)
+def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, speed_max, firm_twist, hold_lip,
+                lip_free, lip_band, step, ur) -> None:
+    """``SharedControl.step`` with no pour-tilt hold, ``ur`` in place: yield_to_push(plan, u_h) + the hold twist
+    (``rot_err`` = log3(R_des R^T), the two Pinocchio calls made before) [+ hold_lip_near], slew-limited."""
+    target = np.empty(6)
+    oppose = False
+    for i in range(6):
+        if plan_twist[i] * uh[i] < 0.0:
+            oppose = True
+    for i in range(6):                      # yield_to_push
+        if oppose and plan_twist[i] * uh[i] < 0.0:
+            r = abs(uh[i]) / firm_twist[i]
+            firm = r if (r < 1.0 or r != r) else 1.0       # np.minimum(1, r): a NaN stays NaN
+            target[i] = plan_twist[i] * (1.0 - firm)
+        else:
+            target[i] = plan_twist[i]
+    v = np.empty(3)                          # hold_twist
+    for i in range(3):
+        v[i] = lin_gain * (home_lip[i] - lip_pos[i])
+    n = _norm(v)
+    if n > speed_max:
+        k = speed_max / n
+        for i in range(3):
+            v[i] *= k
+    for i in range(3):
+        target[i] = target[i] + v[i]
+    target[3] = target[3] + rot_gain * 0.0
+    target[4] = target[4] + rot_gain * rot_err[1]
+    target[5] = target[5] + rot_gain * rot_err[2]
+    if hold_lip:                             # hold_lip_near
+        dx, dy = lip_pos[0] - home_lip[0], lip_pos[1] - home_lip[1]
+        dist = math.hypot(dx, dy)
+        if dist > lip_free:
+            nx, ny = dx / dist, dy / dist
+            outward = uh[0] * nx + uh[1] * ny
+            if outward > 0.0:
+                cancel = min(1.0, (dist - lip_free) / lip_band) * outward
+                target[0] += -cancel * nx
+                target[1] += -cancel * ny
+                for i in range(2, 6):
+                    target[i] += 0.0
+            else:
+                for i in range(6):
+                    target[i] += 0.0
+        else:
+            for i in range(6):
+                target[i] += 0.0
+    for i in range(6):
+        ur[i] = ur[i] + _clip(target[i] - ur[i], -step[i], step[i])
+
+
+@njit(cache=True)
+def _finite_sum(v) -> bool:
+    """math.isfinite(v.sum()) for a short vector (numpy sums fewer than 8 numbers in order)."""
+    s = 0.0
+    for i in range(v.shape[0]):
+        s += v[i]
+    return np.isfinite(s)
+
+
+@njit(cache=True)
+def command_pre(jacobian, dq, dq_last, last_give, has_last, ur, uh, v_max, w_max, reading, give, asked) -> int:
+    """The joint command's first steps (scenarios.command ``JointCommand.step``): the servos' give
+    J (dq - dq_last) into ``reading``, extrapolated (``SpeedGuard.predicted_give``) into ``give``, and
+    ``asked`` = u_r + u_h. Returns bit 0: the reading is finite (it becomes the last give); bit 1: the speed
+    guard's ``target`` leaves ``asked`` as it is (the give is not finite, or each part plus the give is
+    within its limit), else the caller asks ``SpeedGuard.target``."""
+    diff = np.empty(dq.shape[0])
+    for j in range(dq.shape[0]):
+        diff[j] = dq[j] - dq_last[j]
+    reading[:] = np.dot(jacobian, diff)
+    flags = 1 if _finite_sum(reading) else 0
+    for i in range(6):
+        give[i] = reading[i] if not has_last else 2.0 * reading[i] - last_give[i]
+        asked[i] = ur[i] + uh[i]
+    if not _finite_sum(give):
+        return flags | 2
+    both = np.empty(6)
+    for i in range(6):
+        both[i] = asked[i] + give[i]
+    if _norm(both[:3]) <= v_max and _norm(both[3:]) <= w_max:
+        flags |= 2
+    return flags
+
+
+@njit(cache=True)
+def command_within(jacobian, dq_cmd, give, v_max, w_max, realised) -> bool:
+    """``SpeedGuard.limit``'s common case: J dq_cmd into ``realised``; True if the command is sent as it is
+    (the twist ahead, J dq_cmd + give, is not finite or within both limits), else the caller asks
+    ``SpeedGuard.limit``."""
+    realised[:] = np.dot(jacobian, dq_cmd)
+    ahead = np.empty(6)
+    for i in range(6):
+        ahead[i] = realised[i] + give[i]
+    if not _finite_sum(ahead):
+        return True
+    return _norm(ahead[:3]) <= v_max and _norm(ahead[3:]) <= w_max
+
+
+@njit(cache=True)
+def command_post(q, dq_cmd, dq_last, dt, band, q_lo, q_hi, mass, tau_max, q_ref, tau_ff) -> None:
+    """The joint command's last steps: q_ref follows q within the band and the position limit's inner line
+    (in place), and the feed-forward M(q) (dq_cmd - dq_last) / dt clamped to the torque limits into ``tau_ff``
+    (``mass``: the mirrored mass matrix, ``RobotModel.feedforward_torque``)."""
+    n = q.shape[0]
+    ddq = np.empty(n)
+    for j in range(n):
+        x = q_ref[j] + dq_cmd[j] * dt
+        x = _clip(x, q[j] - band, q[j] + band)
+        q_ref[j] = _clip(x, q_lo[j], q_hi[j])
+        ddq[j] = (dq_cmd[j] - dq_last[j]) / dt
+    tau = np.dot(mass, ddq)
+    for j in range(n):
+        tau_ff[j] = _clip(tau[j], -tau_max[j], tau_max[j])
+
+
+@njit(cache=True)
+def joint_load(jacobian, wrench, tau_max) -> float:
+    """``OverloadReflex.load``: max_j |J^T w|_j / tau_max_j (a NaN propagates, as np.max's does)."""
+    tau = np.dot(jacobian.T, wrench)
+    out = abs(tau[0]) / tau_max[0]
+    for j in range(1, tau.shape[0]):
+        x = abs(tau[j]) / tau_max[j]
+        if x > out or x != x:
+            out = x
+        if out != out:
+            return out
+    return out
+
+
+@njit(cache=True)
+def hand_motion(jacobian, dq, prev_twist, accel, dt, twist) -> None:
+    """``SenseStage.step``'s measured twist J dq into ``twist`` and the hand's low-passed acceleration
+    (``accel``, in place) from the last tick's twist."""
+    twist[:] = np.dot(jacobian, dq)
+    for i in range(3):
+        a_raw = (twist[i] - prev_twist[i]) / dt
+        accel[i] += 0.2 * (a_raw - accel[i])
+
+
+@njit(cache=True)
+def payload_com(cup_kg, cup_com, contents_kg, contents_com_z, com) -> float:
+    """``SenseStage.payload``'s joint centre of mass of cup and contents into ``com``; returns the total mass."""
+    total = cup_kg + contents_kg
+    for i in range(3):
+        c = contents_com_z if i == 2 else 0.0
+        com[i] = (cup_kg * cup_com[i] + contents_kg * c) / total
+    return total
