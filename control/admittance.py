@@ -71,12 +71,13 @@ def shift_twist(twist: np.ndarray, from_point: np.ndarray, to_point: np.ndarray)
 class WrenchEstimator:
     """External wrench at the lip, world-aligned, from a raw sensor-frame reading.
 
-    ``compiled`` (default): ``estimate`` runs control.compiled_stages's twin of ``estimate_reference`` (equal bit
-    for bit, tests/test_compiled_stages.py); off: the readable Python below."""
+    ``compiled`` (default: where the twins are exact, control.compiled_stages.agrees_with_numpy): ``estimate``
+    runs control.compiled_stages's twin of ``estimate_reference`` (equal bit for bit,
+    tests/test_compiled_stages.py); off: the readable Python below."""
 
-    def __init__(self, params: AdmittanceParams, compiled: bool = True) -> None:
+    def __init__(self, params: AdmittanceParams, compiled: bool | None = None) -> None:
         self.p = params
-        self.compiled = compiled
+        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
         self.bias = np.zeros(6)
         self._bias_sum = np.zeros(6)
         self._counts = np.zeros(2, np.int64)      # (ticks in the bias, samples rejected): compiled_stages's slots
@@ -150,13 +151,13 @@ def _deadband(v: np.ndarray, width: float) -> np.ndarray:
 class Admittance:
     """Virtual mass-damper that turns the person's wrench into a twist.
 
-    ``compiled`` (default): ``step`` runs control.compiled_stages's twin of ``step_reference`` (equal bit for
-    bit); off: the readable Python."""
+    ``compiled`` (default: where the twins are exact, control.compiled_stages.agrees_with_numpy): ``step``
+    runs control.compiled_stages's twin of ``step_reference`` (equal bit for bit); off: the readable Python."""
 
-    def __init__(self, params: AdmittanceParams, dt: float, compiled: bool = True) -> None:
+    def __init__(self, params: AdmittanceParams, dt: float, compiled: bool | None = None) -> None:
         self.p = params
         self.dt = dt
-        self.compiled = compiled
+        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
         self.M = np.array(params.mass)
         self.D = np.array(params.damping)
         self.K = np.array(params.stiffness)

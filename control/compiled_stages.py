@@ -331,3 +331,41 @@ def payload_com(cup_kg, cup_com, contents_kg, contents_com_z, com) -> float:
         c = contents_com_z if i == 2 else 0.0
         com[i] = (cup_kg * cup_com[i] + contents_kg * c) / total
     return total
+
+
+@njit(cache=True)
+def _blas_probe(rot, v3, jac, v7, v6, mass, out) -> None:
+    """The products the twins take from BLAS, on one draw (see ``agrees_with_numpy``)."""
+    out[0:3] = np.dot(rot, v3)
+    out[3:6] = np.dot(rot.T, v3)
+    out[6:12] = np.dot(jac, v7)
+    out[12:19] = np.dot(jac.T, v6)
+    out[19:26] = np.dot(mass, v7)
+    out[26] = np.dot(v3, v3)
+    out[27] = np.dot(v6[:3], v6[:3])
+
+
+_AGREES: bool | None = None
+
+
+def agrees_with_numpy(draws: int = 50) -> bool:
+    """Whether numba's np.dot (SciPy's OpenBLAS) rounds as numpy's matmul (numpy's OpenBLAS) on this machine:
+    the twins are equal to their Python bit for bit only then. Two OpenBLAS builds pick their kernels for the
+    CPU at run time and agree on this VM (an Intel Xeon, 2026-12-22), but nothing promises it elsewhere; where
+    they do not, every stage keeps its readable Python (the default ``compiled`` is this). Checked once per
+    process on fixed random draws laid out as the tick's are (a rotation viewed in a 4x4 pose)."""
+    global _AGREES
+    if _AGREES is None:
+        rng = np.random.default_rng(20261222)
+        out = np.empty(28)
+        ok = True
+        for _ in range(draws):
+            pose = rng.normal(size=(4, 4))
+            rot = pose[:3, :3]                         # strided, as Pinocchio's pose hands it over
+            v3, v7, v6 = rng.normal(size=3), rng.normal(size=7), rng.normal(size=6)
+            jac, mass = rng.normal(size=(6, 7)), rng.normal(size=(7, 7))
+            _blas_probe(np.ascontiguousarray(rot), v3, jac, v7, v6, mass, out)
+            ref = np.concatenate([rot @ v3, rot.T @ v3, jac @ v7, jac.T @ v6, mass @ v7, [v3 @ v3, v6[:3] @ v6[:3]]])
+            ok &= bool(np.array_equal(out, ref))
+        _AGREES = ok
+    return _AGREES

@@ -40,9 +40,10 @@ class OverloadReflex:
     """Brake on torque-budget overload; counts triggers, steady releases and braked ticks."""
 
     def __init__(self, tau_max: np.ndarray, dt: float, params: ReflexParams | None = None,
-                 compiled: bool = True) -> None:
+                 compiled: bool | None = None) -> None:
         self.p = params or ReflexParams()
-        self.compiled = compiled             # off: load() in numpy (the reference)
+        # off: load() in numpy (the reference); None: on where the twins are exact (compiled_stages)
+        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
         self.tau_max = np.asarray(tau_max, float)
         self.dt = dt
         self.engaged = False

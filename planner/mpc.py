@@ -335,14 +335,20 @@ class PourMPC:
 
     CAP_SHARES = (0.3, 0.6, 0.9)
 
-    def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None) -> np.ndarray:
+    def _line_rates(self, p: np.ndarray) -> np.ndarray:
+        """The stream (g/s, running max) along the fine line of tilts, for these parameters."""
+        return np.maximum.accumulate(np.asarray(self._line_rate(self._line, ca.repmat(ca.DM(p), 1,
+                                                                                     self._line.shape[1]))).ravel())
+
+    def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None,
+                    rates: np.ndarray | None = None) -> np.ndarray:
         """Start points at the tilts whose stream is CAP_SHARES of the cap (or the given ``streams``, g/s), at a
         few stop times: where the cap cuts the grid the streams within it can lie between two of its tilts (a
         granular stream grows from nothing to several g/s within 0.1 rad of its onset), and a start on the
         flat part below them never reaches them. Each tilt is the largest on a 0.005 rad line whose stream
-        (running max) is within its share, so every point is within the cap."""
-        rates = np.maximum.accumulate(np.asarray(self._line_rate(self._line, ca.repmat(ca.DM(p), 1,
-                                                                                      self._line.shape[1]))).ravel())
+        (running max) is within its share, so every point is within the cap. ``rates``: ``_line_rates(p)``, if
+        the caller has it already."""
+        rates = self._line_rates(p) if rates is None else rates
         if streams is None:
             streams = np.asarray(self.CAP_SHARES) * float(p[4])
         idx = np.searchsorted(rates, np.minimum(streams, float(p[4])), side="right") - 1
@@ -357,14 +363,16 @@ class PourMPC:
         n = self._grid.shape[1]
         within = ~(np.asarray(self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, n))).ravel() > float(p[4]))
         points = self._grid[:, within]
+        rates = None                     # the line's streams, computed once for both uses below
         if not within.all():
-            points = np.hstack([points, self._cap_points(p)])
+            rates = self._line_rates(p)
+            points = np.hstack([points, self._cap_points(p, rates=rates)])
         if self.p.stop_share > 0.0:
             # The expected-stop cost has a kink where the stream reaches what a watching person slows it to
             # (PACE_TOLERANCE x their slowest stream): a basin of slow, long pours the coarse grid's tilts
             # can straddle.
             watched_rate = PACE_TOLERANCE * float(p[SLOWEST_SLOT])
-            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate)])
+            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates)])
         if points.shape[1] == 0:
             return self._grid[:, 0].tolist(), float("inf")
         c = np.asarray(self.tilt_cost(points, p)[0]).ravel()      # the cost maps itself over z's columns
@@ -376,22 +384,26 @@ class PourMPC:
         of a coarse grid (a different basin), solve again cold from that grid point. The grid point itself
         is a candidate too, so the answer is never worse than the grid. None only if nothing is feasible."""
         start, grid_cost = self._grid_start(p)
-        cost = lambda z: float(self.tilt_cost(z, p)[0])  # noqa: E731
-        found = [z for z in [self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p,
-                                         lbg=-np.inf, ubg=0.0)] if z is not None]
-        if not found or cost(found[0]) > grid_cost + 1e-9:
+
+        def costed(z: np.ndarray) -> tuple[np.ndarray, float, float]:        # (z, cost, predicted final), once each
+            c, final = self.tilt_cost(z, p)
+            return z, float(c), float(final)
+
+        found = [costed(z) for z in [self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p,
+                                                 lbg=-np.inf, ubg=0.0)] if z is not None]
+        if not found or found[0][1] > grid_cost + 1e-9:
             z = self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p, lbg=-np.inf, ubg=0.0,
                             warm=False)
-            found += [] if z is None else [z]
+            found += [] if z is None else [costed(z)]
         if np.isfinite(grid_cost):
-            found.append(np.asarray(start))
+            found.append(costed(np.asarray(start)))
         if not found:
             return None
-        z = min(found, key=cost)
+        z, cost, final = min(found, key=lambda f: f[1])
         self._warm["tilt"] = z
         reach = float(p[5])
         return Candidate("tilt_pour", {"extra_tilt": float(z[0]), "stop_s": reach + STOP_UNIT_S * float(z[1])},
-                         cost(z), float(self.tilt_cost(z, p)[1]))
+                         cost, final)
 
     def stop_candidate(self, p: np.ndarray) -> Candidate:
         """Return upright now: the tilt-pour model with zero stop time."""

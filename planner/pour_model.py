@@ -10,9 +10,12 @@ CasADi symbols (inside the MPC's NLP).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
-from planner import cup_model
+import numpy as np
+
+from planner import compiled_flow, cup_model
 from sim import flow_laws as fl
 
 
@@ -43,9 +46,27 @@ class PourModelParams:
     head_model: str = "side_wall"    # side_wall | exact (planner.cup_model)
 
 
+_FLOATS = (float, int, np.float64)
+
+
 def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None, gain: Any = 1.0) -> Any:
     """Outflow (kg/s) for contents ``cup_kg`` at ``tilt`` under the nominal parameters, times ``gain`` (the
-    robot's online estimate of how much faster the real material flows than its nominal law; 1 = nominal)."""
+    robot's online estimate of how much faster the real material flows than its nominal law; 1 = nominal).
+    On plain numbers with the exact head model: planner.compiled_flow's twin (the same number, ~1 us)."""
+    if (type(cup_kg) in _FLOATS and type(tilt) in _FLOATS and type(gain) in _FLOATS
+            and compiled_flow.FloatPourModel.supports(p)):
+        return _float_model(p).mass_rate(cup_kg, tilt, smooth, gain)
+    return mass_rate_reference(p, cup_kg, tilt, smooth, gain)
+
+
+@lru_cache(maxsize=32)
+def _float_model(p: PourModelParams) -> compiled_flow.FloatPourModel:
+    return compiled_flow.FloatPourModel(p)
+
+
+def mass_rate_reference(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None,
+                        gain: Any = 1.0) -> Any:
+    """The readable definition of ``mass_rate`` (floats, numpy arrays or CasADi symbols)."""
     s = p.smooth_m if smooth is None else smooth
     volume = cup_kg / p.density_kg_m3
     head = cup_model.head_over_lip(p.head_model, volume, tilt, p.cup_radius_m, p.cup_height_m, p.repose_rad)

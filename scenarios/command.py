@@ -38,13 +38,14 @@ class HoldGains:
 
 class SharedControl:
     """u_r = slew(yield(plan twist, u_h) + hold twist [+ hold against a push past the pour tilt or carrying
-    the lip off its pour point]). ``compiled`` (default): without a pour-tilt hold, ``step`` runs
-    control.compiled_stages's twin (equal bit for bit, tests/test_compiled_stages.py)."""
+    the lip off its pour point]). ``compiled`` (default where the twins are exact): without a pour-tilt hold,
+    ``step`` runs control.compiled_stages's twin (equal bit for bit, tests/test_compiled_stages.py)."""
 
     def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float,
-                 compiled: bool = True) -> None:
+                 compiled: bool | None = None) -> None:
         self.gains = gains
-        self.compiled = compiled            # off: the readable Python below (the reference)
+        # off: the readable Python below (the reference); None: on where the twins are exact (compiled_stages)
+        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
         self.home_lip = home_lip
         self.home_rot = home_rot
         self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
@@ -101,11 +102,11 @@ class JointCommandOut:
 
 class JointCommand:
     """The speed guard and the whole-body QP: joint velocities within every limit, q_ref, feed-forward.
-    ``compiled`` (default): the steps around the QP run control.compiled_stages's twins, the speed guard's
-    rare cases (a part over its limit) in Python; equal bit for bit (tests/test_compiled_stages.py)."""
+    ``compiled`` (default where the twins are exact): the steps around the QP run compiled_stages's twins,
+    the guard's rare cases (a part over its limit) in Python; equal bit for bit (tests/test_compiled_stages.py)."""
 
     def __init__(self, model: RobotModel, qp: WholeBodyQP, speed_guard: SpeedGuard, tracking: TrackingLog,
-                 home_q: np.ndarray, tracking_band_rad: float, dt: float, compiled: bool = True) -> None:
+                 home_q: np.ndarray, tracking_band_rad: float, dt: float, compiled: bool | None = None) -> None:
         self.model = model
         self.qp = qp
         self.speed_guard = speed_guard
@@ -116,7 +117,8 @@ class JointCommand:
         self._q_ref_lo, self._q_ref_hi = pos.lo_q, pos.hi_q     # the position limit's inner line (same arrays)
         self.q_ref = np.asarray(home_q, float).copy()
         self.dq_last = np.zeros(7)
-        self.compiled = compiled            # off: step_reference, the readable Python (the reference)
+        # off: step_reference, the readable Python (the reference); None: on where the twins are exact
+        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:

@@ -39,9 +39,10 @@ class SenseStage:
     def __init__(self, model: RobotModel, pour_model: PourModelParams, observer: PourObserver,
                  wrench_estimator: WrenchEstimator, flow_gain: FlowGainEstimator, adapt_flow: bool,
                  volume: VolumeScaleEstimator | None, cup_empty_kg: float, cup_com: np.ndarray, dt: float,
-                 compiled: bool = True) -> None:
+                 compiled: bool | None = None) -> None:
         self.model = model
-        self.compiled = compiled            # off: the readable numpy (the reference of control.compiled_stages)
+        # off: the readable numpy (the reference of control.compiled_stages); None: on where the twins are exact
+        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
         self.pour_model = pour_model
         self.observer = observer
         self.wrench_estimator = wrench_estimator

@@ -16,7 +16,7 @@ ALLOWED = {
     "control": {"numpy", "numba",
                 "llvmlite", "pinocchio", "osqp", "qpsolvers", "scipy", "example_robot_data", "control"},
     "belief": {"numpy", "belief"},
-    "planner": {"numpy", "casadi", "belief", "planner", "sim.flow_laws", "sim.tilted_cylinder"},
+    "planner": {"numpy", "numba", "casadi", "belief", "planner", "sim.flow_laws", "sim.tilted_cylinder"},
 }
 
 

@@ -18,11 +18,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from control import compiled_stages
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.reflex import OverloadReflex
 from scenarios.command import HoldGains, SharedControl
 from scenarios.runner import EpisodeHooks, build, run_episode
 from scenarios.schema import default_scenario_path, load
+
+# The twins are exact only where SciPy's OpenBLAS (numba's np.dot) rounds as numpy's; elsewhere they are off by
+# default (test_the_twins_are_off_where_blas_disagrees) and these comparisons would test nothing that runs.
+exact_here = pytest.mark.skipif(not compiled_stages.agrees_with_numpy(),
+                                reason="this machine's SciPy and numpy BLAS round differently: the twins are off")
 
 
 def _pose(rng: np.random.Generator) -> np.ndarray:
@@ -33,9 +39,10 @@ def _pose(rng: np.random.Generator) -> np.ndarray:
     return h
 
 
+@exact_here
 def test_wrench_estimator_is_its_reference_bit_for_bit(rng):
-    fast, slow = WrenchEstimator(AdmittanceParams(bias_samples=40)), WrenchEstimator(AdmittanceParams(bias_samples=40),
-                                                                                    compiled=False)
+    fast = WrenchEstimator(AdmittanceParams(bias_samples=40), compiled=True)
+    slow = WrenchEstimator(AdmittanceParams(bias_samples=40), compiled=False)
     for k in range(1500):
         h = _pose(rng)
         raw = rng.normal(size=6) * np.array([8, 8, 8, 1, 1, 1])
@@ -56,14 +63,16 @@ def test_wrench_estimator_is_its_reference_bit_for_bit(rng):
     assert np.array_equal(fast.bias, slow.bias) and np.array_equal(fast._last_good, slow._last_good)
 
 
+@exact_here
 @pytest.mark.parametrize("stiffness", [(0.0,) * 6, (200.0, 200.0, 200.0, 5.0, 5.0, 5.0)])
 def test_admittance_is_its_reference_bit_for_bit(rng, stiffness):
     params = AdmittanceParams(stiffness=stiffness)
-    fast, slow = Admittance(params, 0.001), Admittance(params, 0.001, compiled=False)
+    fast, slow = Admittance(params, 0.001, compiled=True), Admittance(params, 0.001, compiled=False)
     pushed = rested = 0
-    for k in range(6000):
-        phase = (k // 400) % 3
-        scale = (0.0, 3.0, 60.0)[phase]           # rest (the exact-zero snap), a push near the deadband, a bump
+    for k in range(8000):
+        phase = k % 2000
+        # a push near the deadband, a bump, then 1.2 s of rest: long enough for the exact-zero snap after them
+        scale = 3.0 if phase < 400 else 60.0 if phase < 800 else 0.0
         w = rng.normal(size=6) * scale
         a, b = fast.step(w), slow.step(w)
         assert np.array_equal(a, b), k
@@ -74,9 +83,10 @@ def test_admittance_is_its_reference_bit_for_bit(rng, stiffness):
     assert pushed > 1000 and (rested > 100 or any(stiffness))     # the push and the rest snap both ran
 
 
+@exact_here
 def test_reflex_load_is_its_reference(rng):
     tau_max = np.array([87, 87, 87, 87, 12, 12, 12.0])
-    fast, slow = OverloadReflex(tau_max, 0.001), OverloadReflex(tau_max, 0.001, compiled=False)
+    fast, slow = OverloadReflex(tau_max, 0.001, compiled=True), OverloadReflex(tau_max, 0.001, compiled=False)
     for _ in range(500):
         jac, wrench = rng.normal(size=(6, 7)), rng.normal(size=6) * 20
         assert fast.load(jac, wrench) == slow.load(jac, wrench)
@@ -84,11 +94,12 @@ def test_reflex_load_is_its_reference(rng):
     assert np.isnan(fast.load(jac, wrench)) and np.isnan(slow.load(jac, wrench))
 
 
+@exact_here
 @pytest.mark.parametrize("hold_lip", [False, True])
 def test_shared_control_is_its_reference_bit_for_bit(rng, hold_lip):
     gains = HoldGains(lin=2.0, rot=2.0, speed_max=0.1, slew_lin=2.0, slew_rot=4.0)
     home = _pose(rng)
-    fast = SharedControl(gains, home[:3, 3].copy(), home[:3, :3].copy(), 0.001)
+    fast = SharedControl(gains, home[:3, 3].copy(), home[:3, :3].copy(), 0.001, compiled=True)
     slow = SharedControl(gains, home[:3, 3].copy(), home[:3, :3].copy(), 0.001, compiled=False)
     for k in range(2000):
         h = home.copy()
@@ -109,6 +120,7 @@ def _kin(h: np.ndarray):
     return Kinematics(lip_pos=h[:3, 3], cup_rot=h[:3, :3], sensor_pos=h[:3, 3] + 0.01, jacobian=np.zeros((6, 7)))
 
 
+@exact_here
 def test_joint_command_is_its_reference_bit_for_bit(rng):
     """Two stacks, one with the compiled command and one without, driven alike: the same joint commands,
     feed-forward, q_ref and speed-guard counters, through twists that the guard must scale (a part over its
@@ -116,7 +128,7 @@ def test_joint_command_is_its_reference_bit_for_bit(rng):
     scenario = load(default_scenario_path()).replace("robot", policy="admittance_only")
     _, fast, _ = build(scenario)
     _, slow, _ = build(scenario)
-    slow.command.compiled = False
+    fast.command.compiled, slow.command.compiled = True, False
     q = fast.command.q_ref.copy()
     dq = np.zeros(7)
     for k in range(1500):
@@ -142,6 +154,7 @@ def _all_python(world, robot, person) -> None:
         stage.compiled = False
 
 
+@exact_here
 def test_a_closed_loop_run_is_the_same_with_every_twin_off():
     """The default scenario with a low target (pushes from ~5 s on), its first 7 s, compiled against
     all-Python: the same trace, every column, every tick."""
@@ -152,3 +165,13 @@ def test_a_closed_loop_run_is_the_same_with_every_twin_off():
     a, b = fast.trace.data[:fast.trace.n], slow.trace.data[:slow.trace.n]
     assert np.any(a[:, 22:28] != 0.0)                     # the person pushed (u_h), so every stage ran
     assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_the_twins_are_off_where_blas_disagrees(monkeypatch):
+    """A machine whose two BLAS builds round differently keeps every stage's readable Python by default."""
+    monkeypatch.setattr(compiled_stages, "_AGREES", False)
+    assert not Admittance(AdmittanceParams(), 0.001).compiled and not WrenchEstimator(AdmittanceParams()).compiled
+    assert not OverloadReflex(np.ones(7), 0.001).compiled
+    _, robot, _ = build(load(default_scenario_path()).replace("robot", policy="admittance_only"))
+    assert not (robot.sense.compiled or robot.shared.compiled or robot.command.compiled)
+    robot.close()
