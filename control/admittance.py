@@ -110,7 +110,7 @@ class WrenchEstimator:
         if not self.compiled:
             return self.estimate_reference(raw_sensor, cup_rot, sensor_pos, lip_pos, payload, accel_world)
         out = np.empty(6)
-        compiled_stages.estimate_wrench(np.asarray(raw_sensor, float), np.ascontiguousarray(cup_rot, float),
+        compiled_stages.estimate_wrench(np.asarray(raw_sensor, float), compiled_stages.blas_layout(cup_rot),
                                       np.asarray(sensor_pos, float), np.asarray(lip_pos, float),
                                       float(payload.mass_kg), np.asarray(payload.com_in_cup, float),
                                       np.asarray(accel_world, float), GRAVITY, self.p.spike_force_n,

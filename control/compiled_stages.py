@@ -27,7 +27,7 @@ from numba import njit
 BIAS_N, REJECTED = 0, 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cross(a, b, out):
     """out = a x b (3-vectors), in the order of control.vec3.cross."""
     out[0] = a[1] * b[2] - a[2] * b[1]
@@ -35,12 +35,12 @@ def _cross(a, b, out):
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _norm(v) -> float:
     return math.sqrt(np.dot(v, v))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def estimate_wrench(raw, cup_rot, sensor_pos, lip_pos, mass, com, accel, gravity, spike_force, spike_torque,
                     bias_samples, bias, bias_sum, counts, last_good, out) -> None:
     """``WrenchEstimator.estimate`` into ``out`` (6,), its state (bias, bias_sum, counts, last_good) in place."""
@@ -92,7 +92,7 @@ def estimate_wrench(raw, cup_rot, sensor_pos, lip_pos, mass, com, accel, gravity
         out[3 + i] = -rot_m[i] + shift[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _deadband(v, width, out) -> None:
     n = _norm(v)
     if n > width:
@@ -103,7 +103,7 @@ def _deadband(v, width, out) -> None:
         out[:] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _saturate(v, limit) -> None:
     n = _norm(v)
     if n > limit:
@@ -112,7 +112,7 @@ def _saturate(v, limit) -> None:
             v[i] = v[i] * k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def admittance_step(wrench, alpha, mass, damping, stiffness, springy, force_db, torque_db, max_lin, max_ang,
                     dt, filtered, twist, offset) -> float:
     """``Admittance.step`` (state: filtered, twist, offset, in place; the new twist in ``twist``). Returns the
@@ -143,7 +143,7 @@ def admittance_step(wrench, alpha, mass, damping, stiffness, springy, force_db, 
     return force
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shift_to_grip(wrench_at_lip, sensor_pos, cup_rot, cup_com, lip_pos, wrench_out, grip_out) -> None:
     """The grip (sensor + R com) into ``grip_out`` and the lip's wrench about it (``shift_wrench``)."""
     rc = np.dot(cup_rot, cup_com)
@@ -159,7 +159,7 @@ def shift_to_grip(wrench_at_lip, sensor_pos, cup_rot, cup_com, lip_pos, wrench_o
         wrench_out[3 + i] = wrench_at_lip[3 + i] + shift[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def twist_at(twist, from_point, to_point, out) -> None:
     """``shift_twist``: the rigid-body twist seen at another point, v' = v + w x (p_to - p_from)."""
     arm = np.empty(3)
@@ -172,17 +172,18 @@ def twist_at(twist, from_point, to_point, out) -> None:
         out[3 + i] = twist[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clip(x, lo, hi) -> float:
-    """np.clip of one number (NaN passes through, as there)."""
-    if x < lo:
-        return lo
-    if x > hi:
-        return hi
-    return x
+    """np.clip of one array element, special values included (checked against numpy 2.4 on every
+    combination of +-inf, +-1, +-0 and NaN): a NaN anywhere gives NaN, and a tie keeps the bound
+    (np.clip(-0.0, 0.0, 1.0) on an array is +0.0)."""
+    if x != x or lo != lo or hi != hi:
+        return math.nan
+    m = x if x > lo else lo
+    return m if m < hi else hi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, speed_max, firm_twist, hold_lip,
                 lip_free, lip_band, step, ur) -> None:
     """``SharedControl.step`` with no pour-tilt hold, ``ur`` in place: yield_to_push(plan, u_h) + the hold twist
@@ -234,7 +235,7 @@ def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, 
         ur[i] = ur[i] + _clip(target[i] - ur[i], -step[i], step[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _finite_sum(v) -> bool:
     """math.isfinite(v.sum()) for a short vector (numpy sums fewer than 8 numbers in order)."""
     s = 0.0
@@ -243,7 +244,7 @@ def _finite_sum(v) -> bool:
     return np.isfinite(s)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def command_pre(jacobian, dq, dq_last, last_give, has_last, ur, uh, v_max, w_max, reading, give, asked) -> int:
     """The joint command's first steps (scenarios.command ``JointCommand.step``): the servos' give
     J (dq - dq_last) into ``reading``, extrapolated (``SpeedGuard.predicted_give``) into ``give``, and
@@ -268,7 +269,7 @@ def command_pre(jacobian, dq, dq_last, last_give, has_last, ur, uh, v_max, w_max
     return flags
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def command_within(jacobian, dq_cmd, give, v_max, w_max, realised) -> bool:
     """``SpeedGuard.limit``'s common case: J dq_cmd into ``realised``; True if the command is sent as it is
     (the twist ahead, J dq_cmd + give, is not finite or within both limits), else the caller asks
@@ -282,7 +283,7 @@ def command_within(jacobian, dq_cmd, give, v_max, w_max, realised) -> bool:
     return _norm(ahead[:3]) <= v_max and _norm(ahead[3:]) <= w_max
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def command_post(q, dq_cmd, dq_last, dt, band, q_lo, q_hi, mass, tau_max, q_ref, tau_ff) -> None:
     """The joint command's last steps: q_ref follows q within the band and the position limit's inner line
     (in place), and the feed-forward M(q) (dq_cmd - dq_last) / dt clamped to the torque limits into ``tau_ff``
@@ -299,7 +300,7 @@ def command_post(q, dq_cmd, dq_last, dt, band, q_lo, q_hi, mass, tau_max, q_ref,
         tau_ff[j] = _clip(tau[j], -tau_max[j], tau_max[j])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def joint_load(jacobian, wrench, tau_max) -> float:
     """``OverloadReflex.load``: max_j |J^T w|_j / tau_max_j (a NaN propagates, as np.max's does)."""
     tau = np.dot(jacobian.T, wrench)
@@ -313,7 +314,7 @@ def joint_load(jacobian, wrench, tau_max) -> float:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hand_motion(jacobian, dq, prev_twist, accel, dt, twist) -> None:
     """``SenseStage.step``'s measured twist J dq into ``twist`` and the hand's low-passed acceleration
     (``accel``, in place) from the last tick's twist."""
@@ -323,7 +324,7 @@ def hand_motion(jacobian, dq, prev_twist, accel, dt, twist) -> None:
         accel[i] += 0.2 * (a_raw - accel[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def payload_com(cup_kg, cup_com, contents_kg, contents_com_z, com) -> float:
     """``SenseStage.payload``'s joint centre of mass of cup and contents into ``com``; returns the total mass."""
     total = cup_kg + contents_kg
@@ -333,16 +334,28 @@ def payload_com(cup_kg, cup_com, contents_kg, contents_com_z, com) -> float:
     return total
 
 
-@njit(cache=True)
-def _blas_probe(rot, v3, jac, v7, v6, mass, out) -> None:
+@njit(cache=True, error_model="numpy")
+def _blas_probe(rot, rot_f, v3, jac, v7, v6, mass, out) -> None:
     """The products the twins take from BLAS, on one draw (see ``agrees_with_numpy``)."""
     out[0:3] = np.dot(rot, v3)
     out[3:6] = np.dot(rot.T, v3)
+    out[28:31] = np.dot(rot_f, v3)
     out[6:12] = np.dot(jac, v7)
     out[12:19] = np.dot(jac.T, v6)
     out[19:26] = np.dot(mass, v7)
     out[26] = np.dot(v3, v3)
     out[27] = np.dot(v6[:3], v6[:3])
+
+
+def blas_layout(a: np.ndarray) -> np.ndarray:
+    """``a`` as float64 in the memory order numpy's matmul would hand BLAS for it: itself if it is C- or
+    F-contiguous, else a copy in the order its strides follow (a row-ordered view of a 4x4 pose -> C, a
+    transposed one -> F). np.dot in numba then takes the same BLAS routine as numpy (a column-ordered
+    rotation copied to C order rounds differently: review of 0.4.7)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.flags.c_contiguous or a.flags.f_contiguous:
+        return a
+    return np.asfortranarray(a) if a.strides[0] < a.strides[1] else np.ascontiguousarray(a)
 
 
 _AGREES: bool | None = None
@@ -357,15 +370,17 @@ def agrees_with_numpy(draws: int = 50) -> bool:
     global _AGREES
     if _AGREES is None:
         rng = np.random.default_rng(20261222)
-        out = np.empty(28)
+        out = np.empty(31)
         ok = True
         for _ in range(draws):
             pose = rng.normal(size=(4, 4))
             rot = pose[:3, :3]                         # strided, as Pinocchio's pose hands it over
             v3, v7, v6 = rng.normal(size=3), rng.normal(size=7), rng.normal(size=6)
             jac, mass = rng.normal(size=(6, 7)), rng.normal(size=(7, 7))
-            _blas_probe(np.ascontiguousarray(rot), v3, jac, v7, v6, mass, out)
-            ref = np.concatenate([rot @ v3, rot.T @ v3, jac @ v7, jac.T @ v6, mass @ v7, [v3 @ v3, v6[:3] @ v6[:3]]])
+            rot_f = np.asfortranarray(pose[:3, :3])    # column-ordered, as Pinocchio's SE3.rotation
+            _blas_probe(blas_layout(rot), blas_layout(rot_f), v3, jac, v7, v6, mass, out)
+            ref = np.concatenate([rot @ v3, rot.T @ v3, jac @ v7, jac.T @ v6, mass @ v7, [v3 @ v3, v6[:3] @ v6[:3]],
+                                  rot_f @ v3])
             ok &= bool(np.array_equal(out, ref))
         _AGREES = ok
     return _AGREES

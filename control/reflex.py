@@ -58,7 +58,8 @@ class OverloadReflex:
     def load(self, jacobian: np.ndarray, wrench: np.ndarray) -> float:
         """Largest share of a joint's torque limit the external wrench needs."""
         if self.compiled:                 # control.compiled_stages: the same number, one call
-            return compiled_stages.joint_load(jacobian, np.asarray(wrench, float), self.tau_max)
+            return compiled_stages.joint_load(compiled_stages.blas_layout(jacobian), np.asarray(wrench, float),
+                                              self.tau_max)
         return float(np.max(np.abs(jacobian.T @ wrench) / self.tau_max))
 
     def update(self, jacobian: np.ndarray, wrench: np.ndarray) -> bool:

@@ -29,8 +29,9 @@ def _py_clamp(x, lo, hi) -> float:
 
 @njit(cache=True)
 def _maximum0(x) -> float:
-    """numpy's maximum(x, 0.0): a NaN passes through, -0.0 stays -0.0."""
-    return x if (x >= 0.0 or x != x) else 0.0
+    """numpy's maximum(x, 0.0) on a float: a NaN passes through, and a tie gives the second operand
+    (np.maximum(-0.0, 0.0) is +0.0 on numpy 2.4)."""
+    return x if (x > 0.0 or x != x) else 0.0
 
 
 @njit(cache=True)
@@ -85,6 +86,10 @@ class FloatPourModel:
     def supports(p) -> bool:
         return p.head_model == "exact"
 
-    def mass_rate(self, cup_kg: float, tilt: float, smooth: float | None = None, gain: float = 1.0) -> float:
+    def mass_rate(self, cup_kg: float, tilt: float, smooth: float | None = None, gain: float = 1.0) -> float | None:
+        """The law's stream (kg/s); None for a non-finite mass or tilt (the caller's reference path then does
+        what it does with them: the head table's int() of a NaN raises there)."""
+        if not (math.isfinite(cup_kg) and math.isfinite(tilt)):
+            return None
         return mass_rate_exact(*self._args, float(cup_kg), float(tilt), self.smooth if smooth is None else
                                float(smooth), float(gain))

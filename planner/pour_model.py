@@ -55,7 +55,9 @@ def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None =
     On plain numbers with the exact head model: planner.compiled_flow's twin (the same number, ~1 us)."""
     if (type(cup_kg) in _FLOATS and type(tilt) in _FLOATS and type(gain) in _FLOATS
             and compiled_flow.FloatPourModel.supports(p)):
-        return _float_model(p).mass_rate(cup_kg, tilt, smooth, gain)
+        rate = _float_model(p).mass_rate(cup_kg, tilt, smooth, gain)
+        if rate is not None:
+            return rate
     return mass_rate_reference(p, cup_kg, tilt, smooth, gain)
 
 

@@ -122,9 +122,12 @@ class JointCommand:
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
+        if not np.isfinite(np.sum(q)):
+            return self._blind(q, dq, kin)
         if not self.compiled:
             return self.step_reference(q, dq, kin, ur, uh, pushed)
-        jac, guard = kin.jacobian, self.speed_guard
+        jac, guard = compiled_stages.blas_layout(kin.jacobian), self.speed_guard
+        q, dq = np.asarray(q, float), np.asarray(dq, float)
         reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
         last = guard._last_give
         flags = compiled_stages.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last,
@@ -144,7 +147,8 @@ class JointCommand:
             self.tracking.commanded(asked, realised)
         q_ref, tau_ff = self.q_ref.copy(), np.empty(7)
         compiled_stages.command_post(q, dq_cmd, self.dq_last, self.dt, self.band, self._q_ref_lo, self._q_ref_hi,
-                                     self.model.mass_matrix(q), self.model.tau_max, q_ref, tau_ff)
+                                     compiled_stages.blas_layout(self.model.mass_matrix(q)), self.model.tau_max,
+                                     q_ref, tau_ff)
         self.q_ref = q_ref
         self.dq_last = dq_cmd
         return JointCommandOut(dq_cmd, tau_ff, res.fallback)
@@ -171,6 +175,15 @@ class JointCommand:
         tau_ff = self.model.feedforward_torque(q, (dq_cmd - self.dq_last) / self.dt)
         self.dq_last = dq_cmd
         return JointCommandOut(dq_cmd, tau_ff, res.fallback)
+
+    def _blind(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics) -> JointCommandOut:
+        """A non-finite joint reading: the QP's counted safe fallback (brake at the acceleration limit), q_ref
+        held where it was and no feed-forward. Without this, np.clip carried the NaN into q_ref for good and
+        M(q) into the torque (review of 0.4.7), and the robot would have sent both."""
+        res = self.qp.solve(q, kin.jacobian, np.zeros(6), self.dt, cup_rot=kin.cup_rot)
+        self.speed_guard.reset()
+        self.dq_last = res.dq
+        return JointCommandOut(res.dq, np.zeros(7), True)
 
     def reset(self, q: np.ndarray | None = None) -> None:
         """Start the motion state afresh (at ``q``, if given): QP, speed guard, last command."""

@@ -85,7 +85,8 @@ class LearnStage:
         if self.admittance.compiled:         # control.compiled_stages: the same numbers, one call each
             grip, at_grip = np.empty(3), np.empty(6)
             compiled_stages.shift_to_grip(np.asarray(wrench_at_lip, float), kin.sensor_pos,
-                                        np.ascontiguousarray(kin.cup_rot), self.cup_com, kin.lip_pos, at_grip, grip)
+                                        compiled_stages.blas_layout(kin.cup_rot), self.cup_com, kin.lip_pos, at_grip,
+                                        grip)
             uh_grip = self.admittance.step(at_grip)
             if self.push_pivot == "lip":
                 return uh_grip, uh_grip

@@ -81,7 +81,8 @@ class SenseStage:
             obs.flow_gain = self.flow_gain.update(obs.rate_g_s, obs.expected_g_s, obs.stalled, self.dt)
         if self.compiled:                    # control.compiled_stages: the same numbers
             twist = np.empty(6)
-            compiled_stages.hand_motion(kin.jacobian, dq, self._prev_twist, self._accel, self.dt, twist)
+            compiled_stages.hand_motion(compiled_stages.blas_layout(kin.jacobian), np.asarray(dq, float),
+                                        self._prev_twist, self._accel, self.dt, twist)
         else:
             twist = kin.jacobian @ dq
             a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt

@@ -2,8 +2,9 @@
 
 Mutations these tests catch (tried): the weir's product in another order (same factors, other rounding);
 Beverloo's free opening without the grain term; the gain applied twice. Not caught, and equivalent on every
-input the law takes (tried): the head table's clamps in the other order, numpy's maximum(x, 0) as a plain
-max (they differ only on a NaN or a -0.0 head, which a finite fill and tilt do not give).
+finite input (tried): the head table's clamps in the other order. A NaN mass or tilt never reaches the
+twin (``FloatPourModel.mass_rate`` hands it back to the reference, which raises as before: review of 0.4.7,
+where the twin read past the table instead).
 """
 
 from __future__ import annotations
@@ -56,3 +57,18 @@ def test_only_plain_numbers_with_the_exact_head_take_the_compiled_path(monkeypat
     mass_rate(dataclasses.replace(p, head_model="side_wall"), 0.2, 1.2)
     out = mass_rate(p, ca.SX.sym("cup_kg"), 1.2)                    # the NLP's symbolic path
     assert len(calls) == 1 and isinstance(out, ca.SX)
+
+
+def test_a_non_finite_input_does_what_the_readable_law_does():
+    """The same exception, or the same number (a NaN tilt raises in the head table's int(); an infinite
+    mass is a full cup)."""
+    p = _model("rice")
+
+    def outcome(fn, *args):
+        try:
+            return ("value", np.float64(fn(p, *args)).tobytes())
+        except Exception as e:          # noqa: BLE001 - the kind of failure is what is compared
+            return ("raises", type(e))
+
+    for args in ((np.nan, 1.0), (0.2, np.nan), (np.inf, 1.0), (-np.inf, 1.0), (0.2, np.inf)):
+        assert outcome(mass_rate, *args) == outcome(mass_rate_reference, *args), args

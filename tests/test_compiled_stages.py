@@ -2,12 +2,16 @@
 
 Each twin must give the same numbers as the Python it replaces, not close ones: a closed loop amplifies a
 last-bit difference into a different run, and every shipped figure and study ledger was made with the
-Python. Mutations these tests catch (tried): a hand-written 3-term dot product in place of np.dot (rounds
-differently from BLAS's fused multiply-adds: test_wrench_estimator..., test_admittance...); the bias not
-subtracted, or learnt over one sample too many; the deadband's shrink left out; the rest snap (|u| < 1e-5)
-dropped; the yield applied on every axis, not only the opposing ones; the lip hold's sign flipped; the slew
-clip's bounds swapped; q_ref's band clip before the step instead of after; the speed guard's common case
-taken when a part is over its limit (test_joint_command...).
+Python. Mutations these tests catch (tried, 21): a hand-written 3-term dot product in place of np.dot (rounds
+differently from BLAS's fused multiply-adds); the bias not subtracted, learnt over one sample too many, or
+divided by the sample target instead of the count; the torque spike check dropped; the deadband's shrink
+left out; the rest snap dropped or made -0.0; the yield applied on every axis; the lip hold's sign flipped;
+the slew clip's bounds swapped; q_ref's band clip before the step; q_ref's position limit or the
+feed-forward's torque clamp dropped; the reading's finiteness flag always set; the speed guard's common case
+taken when a part is over its limit, or the post-QP check always passing; no acceleration filter; the
+payload's contents at the cup's centre; the reflex's load without abs or blind to a NaN joint. Outputs are
+compared with ``same_bits`` (the sign of a zero counts), rotations in the three layouts the tick can be
+handed (review of 0.4.7: a column-ordered rotation copied to C order rounded differently).
 """
 
 from __future__ import annotations
@@ -31,6 +35,14 @@ exact_here = pytest.mark.skipif(not compiled_stages.agrees_with_numpy(),
                                 reason="this machine's SciPy and numpy BLAS round differently: the twins are off")
 
 
+def same_bits(a, b) -> bool:
+    """Equal bit for bit (the sign of a zero included); NaNs only need to be NaN in both (their payload bits
+    are not the arithmetic's)."""
+    a, b = np.atleast_1d(np.asarray(a, float)), np.atleast_1d(np.asarray(b, float))
+    nan = np.isnan(a)
+    return a.shape == b.shape and np.array_equal(nan, np.isnan(b)) and a[~nan].tobytes() == b[~nan].tobytes()
+
+
 def _pose(rng: np.random.Generator) -> np.ndarray:
     """A 4x4 pose as Pinocchio hands it over: rotation and position are strided views, not copies."""
     h = np.eye(4)
@@ -51,14 +63,20 @@ def test_wrench_estimator_is_its_reference_bit_for_bit(rng):
         if k % 71 == 0:
             raw[1] = np.inf
         if k % 61 == 0:
-            raw[0] = 900.0            # a spike
+            raw[0] = 900.0            # a force spike
+        if k % 67 == 0:
+            raw[4] = 90.0             # a torque spike
         if k == 700:
             fast.rebias(), slow.rebias()
         payload = Payload(0.3 + rng.random(), rng.normal(size=3) * 0.03)
         accel, lip = rng.normal(size=3), rng.normal(size=3)
-        a = fast.estimate(raw, h[:3, :3], h[:3, 3], lip, payload, accel)
-        b = slow.estimate(raw, h[:3, :3], h[:3, 3], lip, payload, accel)
-        assert np.array_equal(a, b), k
+        # the rotation as the tick hands it over (a row-ordered view of a pose), column-ordered (Pinocchio's
+        # SE3.rotation) and as a transposed view
+        rot = (h[:3, :3], np.asfortranarray(h[:3, :3]), h.T[:3, :3].T)[k % 3]
+        a = fast.estimate(raw, rot, h[:3, 3], lip, payload, accel)
+        b = slow.estimate(raw, rot, h[:3, 3], lip, payload, accel)
+        assert same_bits(a, b), k
+        assert same_bits(fast.bias, slow.bias), k                     # during the calibration too
     assert fast.rejected == slow.rejected > 0
     assert np.array_equal(fast.bias, slow.bias) and np.array_equal(fast._last_good, slow._last_good)
 
@@ -74,12 +92,14 @@ def test_admittance_is_its_reference_bit_for_bit(rng, stiffness):
         # a push near the deadband, a bump, then 1.2 s of rest: long enough for the exact-zero snap after them
         scale = 3.0 if phase < 400 else 60.0 if phase < 800 else 0.0
         w = rng.normal(size=6) * scale
+        if k == 7990:
+            w[2] = np.nan                              # a non-finite wrench (the estimator never gives one)
         a, b = fast.step(w), slow.step(w)
-        assert np.array_equal(a, b), k
+        assert same_bits(a, b), k
         assert fast.disturbance == slow.disturbance
         pushed += bool(np.any(a))
         rested += not np.any(a)
-    assert np.array_equal(fast.offset, slow.offset) and np.array_equal(fast.filtered, slow.filtered)
+    assert same_bits(fast.offset, slow.offset) and same_bits(fast.filtered, slow.filtered)
     assert pushed > 1000 and (rested > 100 or any(stiffness))     # the push and the rest snap both ran
 
 
@@ -87,9 +107,13 @@ def test_admittance_is_its_reference_bit_for_bit(rng, stiffness):
 def test_reflex_load_is_its_reference(rng):
     tau_max = np.array([87, 87, 87, 87, 12, 12, 12.0])
     fast, slow = OverloadReflex(tau_max, 0.001, compiled=True), OverloadReflex(tau_max, 0.001, compiled=False)
-    for _ in range(500):
-        jac, wrench = rng.normal(size=(6, 7)), rng.normal(size=6) * 20
-        assert fast.load(jac, wrench) == slow.load(jac, wrench)
+    for k in range(500):
+        wide, wrench = rng.normal(size=(6, 9)), rng.normal(size=6) * 20
+        jac = (wide[:, :7].copy(), wide[:, :7], np.asfortranarray(wide[:, :7]))[k % 3]   # sliced: not contiguous
+        assert same_bits(fast.load(jac, wrench), slow.load(jac, wrench)), k
+    jac = jac.copy()
+    jac[:, 5] = np.nan                                   # NaN on one joint only
+    assert np.isnan(fast.load(jac, wrench)) and np.isnan(slow.load(jac, wrench))
     wrench[2] = np.nan
     assert np.isnan(fast.load(jac, wrench)) and np.isnan(slow.load(jac, wrench))
 
@@ -111,7 +135,7 @@ def test_shared_control_is_its_reference_bit_for_bit(rng, hold_lip):
         tilt = float(rng.uniform(0.0, 1.5))
         a = fast.step(plan, uh, kin, tilt, None, hold_lip).copy()
         b = slow.step(plan, uh, kin, tilt, None, hold_lip).copy()
-        assert np.array_equal(a, b), k
+        assert same_bits(a, b), k
 
 
 def _kin(h: np.ndarray):
@@ -138,8 +162,8 @@ def test_joint_command_is_its_reference_bit_for_bit(rng):
         a = fast.command.step(q, dq, kin, ur, uh, bool(k % 2))
         kin_slow = slow.model.kinematics(q)
         b = slow.command.step(q, dq, kin_slow, ur, uh, bool(k % 2))
-        assert np.array_equal(a.dq_cmd, b.dq_cmd) and np.array_equal(a.tau_ff, b.tau_ff), k
-        assert a.fallback == b.fallback and np.array_equal(fast.command.q_ref, slow.command.q_ref)
+        assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.tau_ff, b.tau_ff), k
+        assert a.fallback == b.fallback and same_bits(fast.command.q_ref, slow.command.q_ref)
         dq = a.dq_cmd + rng.normal(size=7) * 0.4 * big                    # the servos' give (a pull)
         q = q + dq * 0.001
     assert dataclasses.asdict(fast.speed_guard.stats) == dataclasses.asdict(slow.speed_guard.stats)
@@ -164,7 +188,7 @@ def test_a_closed_loop_run_is_the_same_with_every_twin_off():
     slow = run_episode(scenario, hooks=EpisodeHooks(on_build=_all_python))
     a, b = fast.trace.data[:fast.trace.n], slow.trace.data[:slow.trace.n]
     assert np.any(a[:, 22:28] != 0.0)                     # the person pushed (u_h), so every stage ran
-    assert a.shape == b.shape and np.array_equal(a, b)
+    assert a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
 def test_the_twins_are_off_where_blas_disagrees(monkeypatch):
@@ -174,4 +198,89 @@ def test_the_twins_are_off_where_blas_disagrees(monkeypatch):
     assert not OverloadReflex(np.ones(7), 0.001).compiled
     _, robot, _ = build(load(default_scenario_path()).replace("robot", policy="admittance_only"))
     assert not (robot.sense.compiled or robot.shared.compiled or robot.command.compiled)
+    robot.close()
+
+
+@exact_here
+def test_the_grip_shift_is_the_readable_one_for_any_rotation_layout(rng):
+    from control.admittance import shift_twist, shift_wrench
+
+    for k in range(600):
+        h = _pose(rng)
+        rot = (h[:3, :3], np.asfortranarray(h[:3, :3]), h.T[:3, :3].T)[k % 3]
+        wrench, com, lip = rng.normal(size=6) * 10, rng.normal(size=3) * 0.05, h[:3, 3] + rng.normal(size=3) * 0.1
+        grip_ref = h[:3, 3] + rot @ com
+        grip, at_grip = np.empty(3), np.empty(6)
+        compiled_stages.shift_to_grip(wrench, h[:3, 3], compiled_stages.blas_layout(rot), com, lip, at_grip, grip)
+        assert same_bits(grip, grip_ref) and same_bits(at_grip, shift_wrench(wrench, lip, grip_ref)), k
+        twist, out = rng.normal(size=6), np.empty(6)
+        compiled_stages.twist_at(twist, grip, lip, out)
+        assert same_bits(out, shift_twist(twist, grip_ref, lip)), k
+
+
+@exact_here
+def test_the_commands_ends_are_the_readable_ones_on_any_numbers(rng):
+    """command_post (q_ref within its band and the position limit, the clamped feed-forward) and command_pre
+    against the lines of JointCommand.step_reference, with commands far over the limits, q outside them,
+    a NaN joint reading and a NaN velocity."""
+    lo, hi, tau_max, band, dt = -np.ones(7), np.ones(7), np.array([87, 87, 87, 87, 12, 12, 12.0]), 0.02, 0.001
+    clamped = limited = 0
+    for k in range(800):
+        q, q_ref, dq_cmd, dq_last = (rng.normal(size=7) * 1.5 for _ in range(4))
+        mass = rng.normal(size=(7, 7))
+        mass = mass @ mass.T
+        if k % 50 == 0:
+            q[k % 7] = np.nan
+        ref_q = np.clip(np.clip(q_ref + dq_cmd * dt, q - band, q + band), lo, hi)
+        ref_tau = np.clip(mass @ ((dq_cmd - dq_last) / dt), -tau_max, tau_max)
+        out_q, out_tau = q_ref.copy(), np.empty(7)
+        compiled_stages.command_post(q, dq_cmd, dq_last, dt, band, lo, hi, mass, tau_max, out_q, out_tau)
+        assert same_bits(out_q, ref_q) and same_bits(out_tau, ref_tau), k
+        clamped += bool(np.any(np.abs(ref_tau) == tau_max))
+        limited += bool(np.any((ref_q == lo) | (ref_q == hi)))
+        jac, dq = rng.normal(size=(6, 7)), rng.normal(size=7)
+        if k % 40 == 0:
+            dq[3] = np.nan
+        reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
+        ur, uh, last = rng.normal(size=6) * 0.2, rng.normal(size=6) * 0.2, rng.normal(size=6) * 0.01
+        flags = compiled_stages.command_pre(jac, dq, dq_last, last, k % 2 == 1, ur, uh, 0.25, 1.0, reading, give,
+                                            asked)
+        ref_reading = jac @ (dq - dq_last)
+        ref_give = ref_reading if k % 2 == 0 else 2.0 * ref_reading - last
+        assert same_bits(reading, ref_reading) and same_bits(give, ref_give) and same_bits(asked, ur + uh), k
+        assert bool(flags & 1) == bool(np.isfinite(ref_reading.sum())), k
+    assert clamped > 100 and limited > 100            # the torque clamp and the position limit both acted
+
+
+def test_the_blas_check_fails_when_the_products_differ(monkeypatch):
+    """agrees_with_numpy compares, it does not assume: a probe that rounds differently makes it False."""
+    real = compiled_stages._blas_probe
+
+    def off_by_one_bit(*args):
+        real(*args)
+        out = args[-1]
+        out[4] = np.nextafter(out[4], np.inf)
+
+    monkeypatch.setattr(compiled_stages, "_blas_probe", off_by_one_bit)
+    monkeypatch.setattr(compiled_stages, "_AGREES", None)
+    assert compiled_stages.agrees_with_numpy() is False
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_nan_joint_reading_sends_no_nan(compiled):
+    """A non-finite q: the brake fallback, q_ref held, no feed-forward, in both paths. Mutation caught
+    (tried): JointCommand.step without its finiteness check (q_ref and the torque become NaN)."""
+    if compiled and not compiled_stages.agrees_with_numpy():
+        pytest.skip("the twins are off on this machine")
+    _, robot, _ = build(load(default_scenario_path()).replace("robot", policy="admittance_only"))
+    cmd = robot.command
+    cmd.compiled = compiled
+    q = cmd.q_ref.copy()
+    cmd.step(q, np.zeros(7), robot.model.kinematics(q), np.zeros(6), np.zeros(6), False)
+    held = cmd.q_ref.copy()
+    bad = q.copy()
+    bad[2] = np.nan
+    out = cmd.step(bad, np.zeros(7), robot.model.kinematics(bad), np.zeros(6), np.zeros(6), False)
+    assert out.fallback and np.all(np.isfinite(out.dq_cmd)) and np.array_equal(out.tau_ff, np.zeros(7))
+    assert np.array_equal(cmd.q_ref, held)
     robot.close()
