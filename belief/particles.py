@@ -15,6 +15,7 @@ and jitter spreads the survivors (both tested against the exact grid).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -100,14 +101,12 @@ class _WeightedSet:
         Lipschitz-continuous derivative changes by at most ``L/2 * w_bin^2`` times the bin mass.
         """
         b, w = self.beta, self.weights
-        pts, ms = self._memo().get(f"compressed{k}", (b, w), lambda: self._compressed(b, w, k))
+        pts, ms = self._memo.get(f"compressed{k}", (b, w), lambda: self._compressed(b, w, k))
         return pts.copy(), ms.copy()
 
+    @cached_property
     def _memo(self) -> _Memo:
-        memo = self.__dict__.get("_memo_store")
-        if memo is None:
-            memo = self.__dict__["_memo_store"] = _Memo()
-        return memo
+        return _Memo()
 
     @staticmethod
     def _compressed(b: np.ndarray, w: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +266,7 @@ class ParticleBelief(_WeightedSet):
                 out.append(float(values[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]))
             return out[0], out[1]
 
-        return self._memo().get(f"pace{q!r}", (w, self.tau, self.slowest), compute)
+        return self._memo.get(f"pace{q!r}", (w, self.tau, self.slowest), compute)
 
     def pace_sample(self, m: int) -> np.ndarray | None:
         """``m`` particles of the joint posterior, rows (beta, tau, slowest), picked by the weights at the fixed

@@ -77,7 +77,7 @@ class WrenchEstimator:
 
     def __init__(self, params: AdmittanceParams, compiled: bool | None = None) -> None:
         self.p = params
-        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
+        self.compiled = compiled_stages.use_twins(compiled)
         self.bias = np.zeros(6)
         self._bias_sum = np.zeros(6)
         self._counts = np.zeros(2, np.int64)      # (ticks in the bias, samples rejected): compiled_stages's slots
@@ -125,7 +125,7 @@ class WrenchEstimator:
         if (not np.all(np.isfinite(raw)) or norm(raw[:3]) > self.p.spike_force_n
                 or norm(raw[3:]) > self.p.spike_torque_nm):
             self._counts[compiled_stages.REJECTED] += 1
-            raw = self._last_good.copy()
+            raw = self._last_good
         else:
             self._last_good[:] = raw
         corrected = raw - self.static_load(cup_rot, payload)
@@ -157,7 +157,7 @@ class Admittance:
     def __init__(self, params: AdmittanceParams, dt: float, compiled: bool | None = None) -> None:
         self.p = params
         self.dt = dt
-        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
+        self.compiled = compiled_stages.use_twins(compiled)
         self.M = np.array(params.mass)
         self.D = np.array(params.damping)
         self.K = np.array(params.stiffness)

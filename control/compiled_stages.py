@@ -213,7 +213,8 @@ def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, 
     target[3] = target[3] + rot_gain * 0.0
     target[4] = target[4] + rot_gain * rot_err[1]
     target[5] = target[5] + rot_gain * rot_err[2]
-    if hold_lip:                             # hold_lip_near
+    cancel_x = cancel_y = 0.0                # hold_lip_near's twist: only its x and y are ever non-zero
+    if hold_lip:
         dx, dy = lip_pos[0] - home_lip[0], lip_pos[1] - home_lip[1]
         dist = math.hypot(dx, dy)
         if dist > lip_free:
@@ -221,16 +222,12 @@ def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, 
             outward = uh[0] * nx + uh[1] * ny
             if outward > 0.0:
                 cancel = min(1.0, (dist - lip_free) / lip_band) * outward
-                target[0] += -cancel * nx
-                target[1] += -cancel * ny
-                for i in range(2, 6):
-                    target[i] += 0.0
-            else:
-                for i in range(6):
-                    target[i] += 0.0
-        else:
-            for i in range(6):
-                target[i] += 0.0
+                cancel_x, cancel_y = -cancel * nx, -cancel * ny
+        # added as numpy adds the whole twist: + 0.0 too (it turns a -0.0 into +0.0)
+        target[0] += cancel_x
+        target[1] += cancel_y
+        for i in range(2, 6):
+            target[i] += 0.0
     for i in range(6):
         ur[i] = ur[i] + _clip(target[i] - ur[i], -step[i], step[i])
 
@@ -339,12 +336,12 @@ def _blas_probe(rot, rot_f, v3, jac, v7, v6, mass, out) -> None:
     """The products the twins take from BLAS, on one draw (see ``agrees_with_numpy``)."""
     out[0:3] = np.dot(rot, v3)
     out[3:6] = np.dot(rot.T, v3)
-    out[28:31] = np.dot(rot_f, v3)
     out[6:12] = np.dot(jac, v7)
     out[12:19] = np.dot(jac.T, v6)
     out[19:26] = np.dot(mass, v7)
     out[26] = np.dot(v3, v3)
     out[27] = np.dot(v6[:3], v6[:3])
+    out[28:31] = np.dot(rot_f, v3)
 
 
 def blas_layout(a: np.ndarray) -> np.ndarray:
@@ -359,6 +356,11 @@ def blas_layout(a: np.ndarray) -> np.ndarray:
 
 
 _AGREES: bool | None = None
+
+
+def use_twins(compiled: bool | None) -> bool:
+    """A stage's ``compiled`` setting: as given, or (None) on where the twins are exact (``agrees_with_numpy``)."""
+    return agrees_with_numpy() if compiled is None else compiled
 
 
 def agrees_with_numpy(draws: int = 50) -> bool:

@@ -43,7 +43,7 @@ class OverloadReflex:
                  compiled: bool | None = None) -> None:
         self.p = params or ReflexParams()
         # off: load() in numpy (the reference); None: on where the twins are exact (compiled_stages)
-        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
+        self.compiled = compiled_stages.use_twins(compiled)
         self.tau_max = np.asarray(tau_max, float)
         self.dt = dt
         self.engaged = False

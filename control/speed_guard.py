@@ -67,6 +67,16 @@ class SpeedGuard:
         """Forget the last give (a new pour, or the brakes were on: the next give is not its continuation)."""
         self._last_give = None
 
+    @property
+    def last_give(self) -> np.ndarray | None:
+        """The last finite give reading (``predicted_give`` extrapolates from it); None after a reset."""
+        return self._last_give
+
+    def keep_give(self, reading: np.ndarray | None) -> None:
+        """Remember this tick's reading as ``predicted_give`` does (the compiled joint command extrapolates
+        itself, control.compiled_stages.command_pre); None: it was not finite."""
+        self._last_give = reading
+
     def predicted_give(self, give: np.ndarray) -> np.ndarray:
         """Next tick's give, extrapolated linearly from the last two: a pull that is still building adds
         more each tick (fuzz 0.3.4: a 70 N shove's give rose 0.004 m/s per tick). Extrapolating further

@@ -44,7 +44,7 @@ def _hinge(x, smooth) -> float:
 @njit(cache=True)
 def _table_head(values, t0, t1, capacity, d_fill, d_tilt, volume, eff_tilt) -> float:
     """sim.tilted_cylinder.HeadTable.__call__ (repose 0: the caller passes the effective tilt)."""
-    eff = _py_clamp(eff_tilt - 0.0, t0, t1)
+    eff = _py_clamp(eff_tilt, t0, t1)               # HeadTable's tilt - repose with repose 0 (x - 0.0 is x)
     f = _py_clamp(volume / capacity, 0.0, 1.0)
     u = f / d_fill
     w = (eff - t0) / d_tilt

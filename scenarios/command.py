@@ -45,7 +45,7 @@ class SharedControl:
                  compiled: bool | None = None) -> None:
         self.gains = gains
         # off: the readable Python below (the reference); None: on where the twins are exact (compiled_stages)
-        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
+        self.compiled = compiled_stages.use_twins(compiled)
         self.home_lip = home_lip
         self.home_rot = home_rot
         self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
@@ -118,7 +118,7 @@ class JointCommand:
         self.q_ref = np.asarray(home_q, float).copy()
         self.dq_last = np.zeros(7)
         # off: step_reference, the readable Python (the reference); None: on where the twins are exact
-        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
+        self.compiled = compiled_stages.use_twins(compiled)
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
@@ -129,10 +129,10 @@ class JointCommand:
         jac, guard = compiled_stages.blas_layout(kin.jacobian), self.speed_guard
         q, dq = np.asarray(q, float), np.asarray(dq, float)
         reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
-        last = guard._last_give
+        last = guard.last_give
         flags = compiled_stages.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last,
                                             last is not None, ur, uh, guard.v_max, guard.w_max, reading, give, asked)
-        guard._last_give = reading if flags & 1 else None
+        guard.keep_give(reading if flags & 1 else None)
         u = asked if flags & 2 else guard.target(asked, give)
         res = self.qp.solve(q, jac, u, self.dt, cup_rot=kin.cup_rot)
         dq_cmd = res.dq

@@ -42,7 +42,7 @@ class SenseStage:
                  compiled: bool | None = None) -> None:
         self.model = model
         # off: the readable numpy (the reference of control.compiled_stages); None: on where the twins are exact
-        self.compiled = compiled_stages.agrees_with_numpy() if compiled is None else compiled
+        self.compiled = compiled_stages.use_twins(compiled)
         self.pour_model = pour_model
         self.observer = observer
         self.wrench_estimator = wrench_estimator
