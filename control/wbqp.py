@@ -235,6 +235,12 @@ class WholeBodyQP:
         self._tick = compiled.qp_tick
         self._fused = compiled.FusedQP(*self._fast_consts, *self._fast_limits, *self._fast_band, self._Px, self._c,
                                        self._Ax, self._A, self._l, self._u, *self.osqp.compiled_state())
+        # Load the fused tick from numba's cache now (~35 ms), not in the next tick: a NaN twist makes it return
+        # NOT_FINITE before it writes anything (the problem, OSQP's state and dq_prev are untouched; a finite
+        # twist here moves OSQP's warm start: test_osqp_path's tick-by-tick comparison with DAQP fails).
+        code, _ = self._tick(np.zeros((6, self.n)), np.full(6, np.nan), np.zeros(self.n), self._dq_prev.copy(), 1e-3,
+                             _EYE3, False, self._fused, np.empty(self.n), self.v_cmd_max, self.w_cmd_max)
+        assert code == compiled.NOT_FINITE
 
     def _solve_fused(self, q, jacobian, twist, dt, cup_rot, t0) -> QPResult:
         """The fused tick: the same steps and numbers as the step-by-step OSQP path, one compiled call."""

@@ -49,6 +49,7 @@ class BeliefSnapshot:
 class PlanSource(Protocol):
     busy: bool
     times: "PlanTimes"
+    deferred: bool          # submit() may wait until the tick's command is out (it only sends)
 
     @property
     def lost(self) -> bool: ...
@@ -71,6 +72,8 @@ class PlanTimes:
 
 class LockstepPlanner:
     """Solve in the calling tick; the plan takes over ``latency_s`` later, to the nearest tick."""
+
+    deferred = False          # the solve is the tick's own: it happens where the tick asks for it
 
     def __init__(self, planner: Planner, latency_s: float, dt: float) -> None:
         self.planner = planner
@@ -140,7 +143,11 @@ def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: f
 
 class ProcessPlanner:
     """The planner in its own process. ``stats_into``: the robot's Planner, whose stats are kept current
-    with the process's (the summary reads them there); it never solves."""
+    with the process's (the summary reads them there); it never solves. ``deferred``: a request only
+    sends (compression, pickling, the pipe: ~0.3 ms here), so the robot stack makes it after the tick's
+    command is out (scenarios.robot ``RobotStack.after_tick``), off the 1 kHz deadline."""
+
+    deferred = True
 
     def __init__(self, model: PourModelParams, params: MPCParams, skill_weight: float, k: int,
                  stats_into: Planner) -> None:

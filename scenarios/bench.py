@@ -220,7 +220,8 @@ def bench_tick(steps: int) -> list[dict]:
     belief update on a push, plan swap, QP, feed-forward torque) in the default scenario's closed loop,
     with the world stepped between ticks but not timed, for both planners. Lockstep: a replan runs inside
     its tick (reported apart). Async: the planner is in its own process; every tick is reported, and the
-    ticks that sent an observation or swapped a plan in apart (see benchmarks/README.md)."""
+    ticks that asked for a plan or swapped a plan in apart; the request itself is sent after the tick's
+    command (``RobotStack.after_tick``, off the deadline) and timed apart (see benchmarks/README.md)."""
     rows = _tick_rows("lockstep", steps)
     rows += _tick_rows("async", steps)
     return rows
@@ -233,16 +234,20 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
     world, robot, _ = build(load(default_scenario_path()).replace("robot", planner=planner))
     try:
         q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
-        plain, replan, arrived, every = [], [], [], []
+        plain, replan, arrived, every, sent = [], [], [], [], []
         for i in range(steps):
             rd = world.step(q_ref, dq_ref, tau_ff, brake)
             before, plan = robot.counters.replans, robot.plan
             t0 = time.perf_counter()
             info = robot.tick((i + 1) * world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
-            dt = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            robot.after_tick()
+            dt = t1 - t0
             every.append(dt)
             if robot.counters.replans > before:
                 replan.append(dt)
+                if planner == "async":
+                    sent.append(time.perf_counter() - t1)
             elif robot.plan is not plan:
                 arrived.append(dt)
             else:
@@ -259,9 +264,35 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
     rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:])]
     if replan:
         rows.append(_stats("robot_tick_async_sends", replan))
+        rows.append(_stats("robot_after_tick_async_sends", sent))
     if arrived:
         rows.append(_stats("robot_tick_async_swaps", arrived))
     return rows
+
+
+def bench_realtime(runs: int) -> list[dict]:
+    """``runs`` paced real-time runs of the default scenario (``pour run --realtime``: 1 kHz against the wall
+    clock, the planner in its own process), one after the other. One row: the time from each tick's start
+    to its command (pooled over the runs), with each run's deadline misses, its miss share, the largest
+    lateness, the loop's median, and what the person pushed and the pour's error."""
+    from scenarios.runner import run_episode
+    from scenarios.schema import default_scenario_path, load
+
+    s = load(default_scenario_path()).replace("robot", planner="async")
+    per_run, command_s = [], []
+    for _ in range(runs):
+        res = run_episode(s, realtime=True)
+        rt = res.extra["realtime"]
+        pour = res.pours[0]
+        per_run.append({"ticks": rt["ticks"], "misses": rt["deadline_misses"], "miss_share": rt["miss_share"],
+                        "max_late_ms": rt["max_late_ms"], "loop_median_us": rt["loop_median_us"],
+                        "robot_tick_median_us": rt["robot_tick_median_us"],
+                        "interaction_s": round(pour.interaction_s, 3),
+                        "rel_error": round(abs(pour.poured_g - pour.target_g) / pour.target_g, 5)})
+        command_s += res.extra["realtime_command_s"]
+    shares = [r["miss_share"] for r in per_run]
+    return [_stats("realtime_command", command_s, runs=per_run, miss_share_max=max(shares),
+                   miss_share_median=float(np.median(shares)))]
 
 
 BENCH_STUDY = """
@@ -312,12 +343,12 @@ def bench_study(people: int) -> list[dict]:
 
 
 BENCHES = {"qp": (bench_qp, 3000), "tick": (bench_tick, 15000), "belief": (bench_belief, 500), "mpc": (bench_mpc, 200),
-           "granular": (bench_granular, 200), "study": (bench_study, 4)}
+           "granular": (bench_granular, 200), "study": (bench_study, 4), "realtime": (bench_realtime, 3)}
 
 
 def run(which: str, steps: int | None = None) -> list[dict]:
-    """One benchmark, or all of them except the minute-long granular check."""
-    names = [b for b in BENCHES if b not in ("granular", "study")] if which == "all" else [which]
+    """One benchmark, or all of them except the minute-long ones (granular, study, realtime)."""
+    names = [b for b in BENCHES if b not in ("granular", "study", "realtime")] if which == "all" else [which]
     rows = []
     for name in names:
         fn, default = BENCHES[name]
@@ -340,6 +371,10 @@ def print_table(rows: list[dict]) -> None:
         table.add_row(*cells)
     Console().print(table)
     for r in rows:
+        for k, run in enumerate(r.get("runs", []) if r["name"] == "realtime_command" else []):
+            print(f"paced run {k + 1}: {run['misses']} of {run['ticks']} commands late ({100 * run['miss_share']:.3f} %), "
+                  f"largest {run['max_late_ms']} ms, loop {run['loop_median_us']} us median, pushed "
+                  f"{run['interaction_s']} s, error {100 * run['rel_error']:.2f} %")
         if "sim_s_per_wall_s_per_worker" in r:
             extra = f", speed-up 1 -> 2 workers x{r['speedup_1_to_2_workers']}" if "speedup_1_to_2_workers" in r else ""
             print(f"{r['name']}: {r['runs']} runs in {r['study_wall_s']} s, "

@@ -12,6 +12,8 @@ and pouring on after it draws another stop.
 from __future__ import annotations
 
 import math
+from typing import Callable
+
 from planner.api import Belief, Observation, Plan, hold_plan
 from planner.pour_model import PourModelParams
 from planner.primitives import Stop
@@ -28,6 +30,7 @@ class PlanClient:
         self.plan: Plan = hold_plan(0.0)
         self.next_t = 0.0
         self.stopped_by_person = False
+        self._request: tuple[Callable[[], Observation], Belief] | None = None     # asked, not yet sent
 
     def _stop(self, t: float, poured_g: float, fallback: bool = False) -> Plan:
         return Plan(Stop(self.pour_model), t, math.nan, poured_g, fallback=fallback)
@@ -54,11 +57,25 @@ class PlanClient:
     def due(self, t: float, ready: bool) -> bool:
         """A plan should be asked for now (the caller then builds the observation and calls ``submit``)."""
         return (self.source is not None and ready and t >= self.next_t and not self.source.busy
-                and not self.stopped_by_person)
+                and self._request is None and not self.stopped_by_person)
 
-    def submit(self, t: float, obs: Observation, belief: Belief) -> None:
+    def submit(self, t: float, observe: Callable[[], Observation], belief: Belief) -> None:
+        """Ask for a plan from the observation ``observe()`` builds. A source that only sends (a planner
+        process) is asked in ``send_request``, after the tick's command is out; a lockstep source solves
+        here (its plan may take over at this very tick)."""
         self.next_t = t + self.period_s
-        self.source.submit(obs, belief)
+        if self.source.deferred:
+            self._request = (observe, belief)
+        else:
+            self.source.submit(observe(), belief)
+
+    def send_request(self) -> None:
+        """Send the request this tick made, if any: work off the tick's deadline (``RobotStack.after_tick``).
+        Made before anything changes the robot's state, it observes what the tick saw."""
+        if self._request is not None:
+            observe, belief = self._request
+            self._request = None
+            self.source.submit(observe(), belief)
 
     def swap(self, t: float) -> None:
         """Follow the newest finished plan, if one has arrived (never waits; time-stamped at the tick it was
@@ -73,6 +90,7 @@ class PlanClient:
         self.plan = hold_plan(t)
         self.next_t = t
         self.stopped_by_person = False
+        self._request = None                 # asked for the pour that ended: void
         if self.source is not None:
             self.source.new_pour()
             if self.source.lost:           # no planner left: this pour is a stop, not a hold for ever
@@ -83,6 +101,7 @@ class PlanClient:
         moving (dropped); replan on release."""
         if self.source is not None:
             self.source.drop_pending()
+        self._request = None
         self.next_t = t
 
     def close(self) -> None:

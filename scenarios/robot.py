@@ -309,6 +309,9 @@ class RobotStack:
 
     # ------------------------------------------------------------------- tick
     def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
+        """One 1 kHz tick: sense, reflex, learn, plan swap, shared control, joint command. Call ``after_tick``
+        once the command is out (else the next tick does its work first)."""
+        self.plan_client.send_request()          # the last tick's, if its driver did not call after_tick
         sensed = self.sense.step(t, q, dq, ft, scale_g)
         kin, tilt = sensed.kin, sensed.tilt
         self.tracking.measured(sensed.twist)
@@ -319,7 +322,7 @@ class RobotStack:
             self.counters.disturbances += 1
         self._take_learnt(t, learnt)
         if self.plan_client.due(t, self.wrench_estimator.calibrated):
-            self.plan_client.submit(t, self._observation(t, tilt), self.belief)
+            self.plan_client.submit(t, lambda: self._observation(t, tilt), self.belief)
             self.counters.replans += 1
         self.plan_client.swap(t)
         cup_kg = self.observer.effective_cup_kg
@@ -329,6 +332,13 @@ class RobotStack:
         return TickInfo(uh=learnt.uh, ur=ur.copy(), dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=out.fallback,
                         pushing_action=learnt.action, disturbance=self.admittance.disturbance)
+
+    def after_tick(self) -> None:
+        """Work that has no deadline, done once the tick's command is out and before anything changes the
+        robot's state: the request to a planner process that the tick made (building the observation,
+        compressing the belief, pickling, the pipe: ~0.3 ms of a 1 ms period). A lockstep planner has none:
+        its solve is part of the tick that asks."""
+        self.plan_client.send_request()
 
     def _observation(self, t: float, tilt: float) -> Observation:
         """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of

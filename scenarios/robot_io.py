@@ -6,7 +6,9 @@ reading), ``write()`` takes one ``Command`` (the joint position and velocity ref
 torque, the brakes). Behind it:
 
 - ``SimIO``: the MuJoCo world. ``read()`` steps the world with the last command written and keeps the
-  world's full readout (truth for the metrics, never given to the robot) in ``truth``.
+  world's full readout (truth for the metrics, never given to the robot) in ``truth``; ``advance()`` takes
+  that step as soon as the command is written (a paced run steps its world off the controller's
+  deadline, as a real arm moves while its controller waits), the next ``read()`` then returns its frame.
 - ``RecordingIO``: wraps another IO and records every frame and command (``Recording``, saved as .npz).
 - ``ReplayIO``: feeds a recording's frames back and compares each command written with the recorded one,
   bit for bit: the robot stack is a deterministic function of its sensor stream (a replayed run that
@@ -69,16 +71,28 @@ class SimIO:
         """A new pour at ``start_t``: the world was refilled at its start pose; nothing held, nothing moving."""
         self.command = Command(self.world.q, np.zeros(7), np.zeros(7), False)
         self._start, self._n = start_t, 0
+        self._ahead = None                     # the readout of a step advance() took, not yet read
 
     def read(self) -> SensorFrame:
-        c = self.command
-        rd = self.world.step(c.q_ref, c.dq_ref, c.tau_ff, c.brake)
+        rd = self._step() if self._ahead is None else self._ahead
+        self._ahead = None
         self.truth = rd
         self._n += 1
         return SensorFrame(self._start + self._n * self.world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
 
     def write(self, command: Command) -> None:
         self.command = command
+
+    def advance(self) -> None:
+        """Step the world with the command written now instead of in the next ``read()``: the same steps in
+        the same order, so the same frames, but taken while the controller has nothing to send. Only when
+        another tick of this pour follows (a step taken here is the next read's)."""
+        if self._ahead is None:
+            self._ahead = self._step()
+
+    def _step(self):
+        c = self.command
+        return self.world.step(c.q_ref, c.dq_ref, c.tau_ff, c.brake)
 
 
 @dataclass

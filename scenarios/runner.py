@@ -160,10 +160,13 @@ def run_episode(s: Scenario, policy: str | None = None,
     sensor stream and commands, for a replay; ``realtime``: pace every tick to the wall clock (with the
     planner in its own process: set ``[robot] planner = "async"``) and count deadline misses."""
     world, robot, person = build(s, policy)
+    pacer = Pacer(world.dt) if realtime else None
     try:
-        return _run(s, world, robot, person, progress, hooks, recording, Pacer(world.dt) if realtime else None)
+        return _run(s, world, robot, person, progress, hooks, recording, pacer)
     finally:
         robot.close()
+        if pacer is not None:
+            pacer.release()
 
 
 def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress, hooks: EpisodeHooks | None,
@@ -215,6 +218,9 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 info = robot.tick(t_global, frame.q, frame.dq, frame.ft, frame.scale_g)
                 pacer.robot_took(time.perf_counter() - began)
             io.write(command_of(robot, info))
+            if pacer is not None:
+                pacer.commanded()               # the deadline is the command's; the rest of the tick has none
+            robot.after_tick()
             w = rd.person_wrench
             touching = np.linalg.norm(w[:3]) > CONTACT_FORCE_N or np.linalg.norm(w[3:]) > CONTACT_TORQUE_NM
             if touching:
@@ -234,6 +240,8 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 if progress is not None:
                     progress(k * duration + (i + 1) * dt, pours_n * duration)
                 finished = robot.pour_finished(t_global, quiet)
+            if not finished and i + 1 < ticks:
+                sim_io.advance()                # the world moves on while the controller waits
             if pacer is not None:
                 pacer.end()
             if finished:
@@ -250,7 +258,8 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
     return EpisodeResult(scenario=s, pours=results, trace=trace, belief_times=np.array(b_times),
                          belief_hist=np.array(b_hist), belief_edges=edges, robot=robot, world=world,
                          wall_s=time.perf_counter() - wall0,
-                         extra={"stalls": stalls.episodes, "realtime": None if pacer is None else pacer.summary()})
+                         extra={"stalls": stalls.episodes, "realtime": None if pacer is None else pacer.summary(),
+                                "realtime_command_s": None if pacer is None else list(pacer.command_s)})
 
 
 def _histogram(belief, edges: np.ndarray) -> np.ndarray:

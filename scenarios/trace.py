@@ -28,6 +28,9 @@ class Trace:
 
     def __init__(self, capacity: int, summary_every: int = 10) -> None:
         self.data = np.zeros((capacity, len(COLUMNS)))
+        # Written once now: np.zeros' pages are mapped on first touch, and a first touch of a 2 MB huge page in
+        # the middle of a paced run stalled one tick by ~2 ms here (what a real-time controller's mlockall does).
+        self.data.fill(0.0)
         self.n = 0
         self.summary_every = summary_every
         self._summary = np.zeros(4)

@@ -2,8 +2,10 @@
 answers with the plan the same planner computes in-process (independent truth: a second Planner on the
 same observation and belief), a plan made for a state that is gone is dropped, a dead or hung planner
 process leaves the robot a counted stop (never an exception) for this pour and the next, the pacer counts
-exactly the ticks that end past their deadline (a scripted clock), and a paced run with the planner in its
-own process takes plans and reports its deadlines. Mutations caught (each tried): the epoch check removed
+exactly the ticks that end past their deadline (a scripted clock), the deadline is the command's (work after
+it counts only where it makes the next command late), the collector is held during a paced pour and given
+back, a request to a planner process goes out after the tick with the tick's observation, and a paced run
+with the planner in its own process takes plans and reports its deadlines. Mutations caught (each tried): the epoch check removed
 (the dropped plan is taken); EOF on the pipe not caught (take() raises after the process died mid-solve);
 a broken pipe on send not caught (submit raises); no reply deadline (a stopped process is waited on for
 ever); the pacer's deadline counted from the tick's start instead of the pour's (misses 1, not 3)."""
@@ -163,12 +165,7 @@ def test_a_robot_whose_planner_died_stops_this_pour_and_the_next():
         robot.close()
 
 
-def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
-    """Scripted clock, dt = 1. The run's first tick is start-up (7.0 of set-up): no deadline, reported apart,
-    the clock starts at its end (7). Then tick k is due by 7 + k: every tick computes 0.5 except the fourth
-    (2.4). Tick 4 ends at 12.4 > 11, tick 5 at 12.9 > 12, tick 6 at 13.4 > 13; tick 7 ends at 13.9 < 14:
-    caught up, it waits. Mutation caught: counting the start-up tick as a deadline makes all 10 ticks late
-    (the first by 6 s, the rest catching up)."""
+def _scripted_pacer(dt: float = 1.0) -> tuple[Pacer, list[float]]:
     now = [0.0]
 
     def clock() -> float:                 # a spinning wait reads the clock: each read moves it on 1 us
@@ -178,7 +175,16 @@ def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
     def sleep(seconds: float) -> None:
         now[0] += seconds
 
-    pacer = Pacer(1.0, clock=clock, sleep=sleep)
+    return Pacer(dt, clock=clock, sleep=sleep, hold_gc=False), now
+
+
+def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
+    """Scripted clock, dt = 1. The run's first tick is start-up (7.0 of set-up): no deadline, reported apart,
+    the clock starts at its end (7). Then tick k is due by 7 + k: every tick computes 0.5 except the fourth
+    (2.4). Tick 4 ends at 12.4 > 11, tick 5 at 12.9 > 12, tick 6 at 13.4 > 13; tick 7 ends at 13.9 < 14:
+    caught up, it waits. Mutation caught: counting the start-up tick as a deadline makes all 10 ticks late
+    (the first by 6 s, the rest catching up)."""
+    pacer, now = _scripted_pacer()
     for work in [7.0, 0.5, 0.5, 0.5, 2.4, 0.5, 0.5, 0.5, 0.5, 0.5]:
         pacer.begin()
         now[0] += work
@@ -209,3 +215,140 @@ def test_a_paced_run_with_the_planner_in_its_own_process_takes_plans_and_reports
     assert res.wall_s >= 2.5 * 0.99          # paced: never faster than the wall clock
     assert res.robot.counters.replans > 3 and len(res.robot.plans.times.waits_s) >= 1
     assert res.robot.plans._proc.exitcode is not None       # closed with the run
+
+
+def test_the_deadline_is_the_command_and_work_after_it_counts_only_when_it_delays_the_next_command():
+    """Scripted clock, dt = 1, start-up 2.0 (the clock starts at 2). Tick k's command is due by 2 + k + 1.
+    Tick 0 commands at 0.3 and ends at 1.6 (its bookkeeping ran 0.6 past the deadline 3): no miss, one late
+    loop end. Tick 1 starts at once (3.6), commands at 3.9 < 4: no miss, ends at 3.95 and waits. Tick 2
+    (starts 4) commands at 4.3, then ends at 6.2 (late loop end); tick 3 starts at 6.2 and commands at
+    6.5 > 6: a miss, 0.5 late, and ends late too. Mutations caught: counting at the loop end (3 misses, tick
+    0's among them); the command's deadline one period later (no miss)."""
+    pacer, now = _scripted_pacer()
+    for command_at, end_at in [(1.0, 2.0), (0.3, 1.6), (0.3, 0.35), (0.3, 2.2), (0.3, 0.35)]:
+        pacer.begin()
+        now[0] += command_at
+        pacer.commanded()
+        now[0] += end_at - command_at
+        pacer.end()
+    assert pacer.misses == 1 and pacer.late_loop_ends == 3
+    assert pacer.max_late_s == pytest.approx(0.5, abs=1e-4)
+    assert len(pacer.command_s) == 4 and max(pacer.command_s) == pytest.approx(0.3, abs=1e-4)
+    s = pacer.summary()
+    assert s["deadline_misses"] == 1 and s["late_loop_ends"] == 3 and s["miss_share"] == pytest.approx(1 / 4)
+
+
+def test_the_collector_is_held_while_a_pour_is_paced_and_given_back():
+    """During a paced pour gc is disabled (a full collection took ~50 ms here); cyclic garbage made then is
+    collected between pours and counted; release() gives the collector back. Mutations caught: no
+    release (the collector stays off after the run); no collection between pours (the cycle survives)."""
+    import gc
+    import weakref
+
+    class Node:
+        pass
+
+    assert gc.isenabled()
+    pacer = Pacer(1e-3)
+    try:
+        pacer.begin()
+        pacer.end()                           # start-up: the collector is held from here
+        assert not gc.isenabled() and pacer.summary()["gc"] == "held"
+        a, b = Node(), Node()
+        a.other, b.other = b, a               # a cycle: only the collector frees it
+        alive = weakref.ref(a)
+        del a, b
+        pacer.begin()
+        pacer.end()
+        assert alive() is not None            # not collected during the pour
+        before = pacer.gc_collected
+        pacer.new_pour()                      # between pours: collected
+        assert alive() is None and pacer.gc_collected >= before + 2
+    finally:
+        pacer.release()
+    assert gc.isenabled()
+
+
+class _SendingSource:
+    """A planner source that only sends (as the planner process): records what it was asked, never answers."""
+
+    deferred = True
+
+    def __init__(self) -> None:
+        self.sent: list[Observation] = []
+        self.times = service_mod.PlanTimes()
+        self.lost = False
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.sent)
+
+    def submit(self, obs, belief) -> None:
+        self.sent.append(obs)
+
+    def take(self, t):
+        return None
+
+    def drop_pending(self) -> None: ...
+    def new_pour(self) -> None: ...
+    def close(self) -> None: ...
+
+
+def _observation_fields(obs: Observation) -> dict:
+    return {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(obs).items()}
+
+
+@pytest.mark.parametrize("driver_calls_after_tick", [True, False])
+def test_a_request_to_a_planner_process_is_sent_after_the_tick_with_what_the_tick_saw(driver_calls_after_tick):
+    """A tick that asks a sending source for a plan does not send in the tick (its command goes first): the
+    request goes out in after_tick, or first thing in the next tick if the driver never calls after_tick,
+    and carries the observation of the tick that asked (independent truth: the stack's own observation built
+    right after that tick). Mutations caught: sending inside the tick (sent before after_tick); the next
+    tick not sending a forgotten request (never sent); the observation built from the next tick's state."""
+    s = load(default_scenario_path())
+    world, robot, _ = build(s)
+    source = _SendingSource()
+    robot.plan_client.source = source
+    q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
+    try:
+        for i in range(3000):
+            rd = world.step(q_ref, dq_ref, tau_ff, brake)
+            t = (i + 1) * world.dt
+            before = robot.counters.replans
+            info = robot.tick(t, rd.q, rd.dq, rd.ft, rd.scale_g)
+            q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+            if robot.counters.replans > before:
+                break
+        else:
+            pytest.fail("the stack never asked for a plan")
+        assert source.sent == []                        # not in the tick
+        want = _observation_fields(robot._observation(t, info.tilt))
+        if driver_calls_after_tick:
+            robot.after_tick()
+        else:
+            rd = world.step(q_ref, dq_ref, tau_ff, brake)
+            robot.tick(t + world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
+        assert len(source.sent) == 1
+        assert _observation_fields(source.sent[0]) == want and source.sent[0].t == t
+    finally:
+        robot.close()
+
+
+@pytest.mark.parametrize("spin", [True, False])
+def test_the_wait_spins_with_a_cpu_to_spare_and_sleeps_on_one(spin):
+    """A 1 kHz tick that leaves 0.6 ms to its deadline: spinning, the wait never sleeps (a VM's sleep woke up
+    to 2-5 ms late); on one CPU (spin off, so the planner process is not starved) it sleeps to within 0.2 ms.
+    Scripted clock. Mutations caught: the spin flag ignored (a sleep while spinning); no sleep on one CPU."""
+    pacer, now = _scripted_pacer(1e-3)
+    pacer.spin = spin
+    slept = []
+    pacer.sleep = lambda s: (slept.append(s), now.__setitem__(0, now[0] + s))
+    for _ in range(3):                        # start-up, then two paced ticks of 0.4 ms
+        pacer.begin()
+        now[0] += 4e-4
+        pacer.end()
+    assert pacer.misses == 0 and pacer.summary()["wait"] == ("spin" if spin else "sleep")
+    if spin:
+        assert slept == []
+    else:
+        assert len(slept) == 2 and all(s == pytest.approx(4e-4, abs=2e-5) for s in slept)

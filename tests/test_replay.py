@@ -148,3 +148,27 @@ def test_pour_replay_refuses_a_recording_made_with_the_planner_process(tmp_path)
               dq_ref=[np.zeros(7)], tau_ff=[np.zeros(7)], brake=[False]).save(tmp_path / "sensors.npz")
     r = subprocess.run([sys.executable, "-m", "scenarios.cli", "replay", str(tmp_path)], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "[robot] planner" in r.stderr, r.stderr
+
+
+def test_the_world_stepped_after_the_command_gives_the_frames_it_gives_stepped_in_the_read(recorded):
+    """The runner steps its world as soon as a command is written (SimIO.advance, off the paced loop's
+    deadline). Independent truth: a fresh world fed the recorded commands through a SimIO that steps in
+    read(), as before advance existed (and every 100th tick by advance(), called twice); its frames must be
+    the recording's, bit for bit, over the first pour.
+    Mutations caught: advance() stepping even when a step is already ahead (every second frame skipped);
+    read() stepping again after an advance (one tick ahead from the first advance on)."""
+    from scenarios.robot_io import Command, SimIO
+
+    rec, _ = recorded
+    world, _, _ = build(_short())
+    io = SimIO(world)
+    first_pour = rec.pour_starts[0][0]
+    for k in range(first_pour):
+        f = io.read()
+        for name in Recording.FRAME:
+            assert np.array_equal(np.asarray(getattr(f, name)), np.asarray(getattr(rec, name)[k]),
+                                  equal_nan=True), (k, name)
+        io.write(Command(rec.q_ref[k], rec.dq_ref[k], rec.tau_ff[k], rec.brake[k]))
+        if k % 100 == 99:                        # now and then stepped ahead, twice asked: still one step
+            io.advance()
+            io.advance()
