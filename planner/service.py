@@ -55,7 +55,8 @@ class PlanSource(Protocol):
     def lost(self) -> bool: ...
 
     def submit(self, obs: Observation, belief: Belief) -> None: ...
-    def take(self, t: float) -> Plan | None: ...
+    def poll(self) -> None: ...
+    def take(self, t: float, receive: bool = True) -> Plan | None: ...
     def drop_pending(self) -> None: ...
     def new_pour(self) -> None: ...
     def close(self) -> None: ...
@@ -92,7 +93,10 @@ class LockstepPlanner:
         self._asked_t = obs.t
         self._pending = (obs.t + self.latency_s, self.planner.plan(belief, obs))
 
-    def take(self, t: float) -> Plan | None:
+    def poll(self) -> None:
+        """Nothing to receive: the plan is made in the tick that asks."""
+
+    def take(self, t: float, receive: bool = True) -> Plan | None:
         if self._pending is None or t < self._pending[0] - 0.5 * self.dt:
             return None
         plan = self._pending[1]
@@ -174,6 +178,7 @@ class ProcessPlanner:
         self._broken = False
         self._asked_t = 0.0
         self._asked_wall = 0.0
+        self._answer = None                    # an answer received by poll(), not yet taken
 
     def submit(self, obs: Observation, belief: Belief) -> None:
         if self.busy or self.lost:
@@ -187,22 +192,33 @@ class ProcessPlanner:
         except (OSError, ValueError):          # the process is gone: the next take() stops the pour
             self._broken = True
 
-    def take(self, t: float) -> Plan | None:
+    def poll(self) -> None:
+        """Receive an answer that has arrived, if any (never waits): the unpickling (~0.1 ms) then happens
+        here, off the tick's deadline (``RobotStack.after_tick``), and the next ``take`` hands it over."""
+        if not self.busy or self._broken or self._answer is not None or not self._conn.poll():
+            return
+        try:
+            self._answer = self._conn.recv()
+        except (EOFError, OSError):            # the process died: the next take() stops the pour
+            self._broken = True
+
+    def take(self, t: float, receive: bool = True) -> Plan | None:
         """The newest plan if one has arrived (never waits); stop, once, if the process has died (its end of
-        the pipe reads as EOF) or has not answered for ``HUNG_AFTER_S`` (it is then terminated)."""
+        the pipe reads as EOF) or has not answered for ``HUNG_AFTER_S`` (it is then terminated).
+        ``receive``: also receive an answer now; False takes only what ``poll`` received."""
         if not self.busy:
             return None
-        if self._broken:
-            return self._give_up(t)
-        if not self._conn.poll():
+        if receive:
+            self.poll()
+        if self._answer is None:
+            if self._broken:
+                return self._give_up(t)
             if time.perf_counter() - self._asked_wall > HUNG_AFTER_S:
                 self._proc.kill()              # hung (or stopped): SIGTERM would wait for it
                 return self._give_up(t)
             return None
-        try:
-            epoch, plan, stats, counts, solve_ms = self._conn.recv()
-        except (EOFError, OSError):
-            return self._give_up(t)
+        epoch, plan, stats, counts, solve_ms = self._answer
+        self._answer = None
         self.busy = False
         self.stats_into.stats = stats
         mpc = self.stats_into.mpc.stats

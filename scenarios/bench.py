@@ -220,8 +220,9 @@ def bench_tick(steps: int) -> list[dict]:
     belief update on a push, plan swap, QP, feed-forward torque) in the default scenario's closed loop,
     with the world stepped between ticks but not timed, for both planners. Lockstep: a replan runs inside
     its tick (reported apart). Async: the planner is in its own process; every tick is reported, and the
-    ticks that asked for a plan or swapped a plan in apart; the request itself is sent after the tick's
-    command (``RobotStack.after_tick``, off the deadline) and timed apart (see benchmarks/README.md)."""
+    ticks that asked for a plan or swapped a plan in apart; the request is sent and the answer received
+    after the tick's command (``RobotStack.after_tick``, off the deadline), timed apart (see
+    benchmarks/README.md)."""
     rows = _tick_rows("lockstep", steps)
     rows += _tick_rows("async", steps)
     return rows
@@ -234,7 +235,7 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
     world, robot, _ = build(load(default_scenario_path()).replace("robot", planner=planner))
     try:
         q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
-        plain, replan, arrived, every, sent = [], [], [], [], []
+        plain, replan, arrived, every, sent, after = [], [], [], [], [], []
         for i in range(steps):
             rd = world.step(q_ref, dq_ref, tau_ff, brake)
             before, plan = robot.counters.replans, robot.plan
@@ -242,6 +243,7 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
             info = robot.tick((i + 1) * world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
             t1 = time.perf_counter()
             robot.after_tick()
+            after.append(time.perf_counter() - t1)
             dt = t1 - t0
             every.append(dt)
             if robot.counters.replans > before:
@@ -261,7 +263,8 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
         if len(replan) > 1:                      # the first replan builds and warms the NLPs
             rows.append(_stats("robot_tick_with_replan", replan[1:]))
         return rows
-    rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:])]
+    rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:]),
+            _stats("robot_after_tick_async_all", after[skip:])]
     if replan:
         rows.append(_stats("robot_tick_async_sends", replan))
         rows.append(_stats("robot_after_tick_async_sends", sent))

@@ -57,11 +57,11 @@ class PlanClient:
     def due(self, t: float, ready: bool) -> bool:
         """A plan should be asked for now (the caller then builds the observation and calls ``submit``)."""
         return (self.source is not None and ready and t >= self.next_t and not self.source.busy
-                and self._request is None and not self.stopped_by_person)
+                and not self.stopped_by_person)
 
     def submit(self, t: float, observe: Callable[[], Observation], belief: Belief) -> None:
         """Ask for a plan from the observation ``observe()`` builds. A source that only sends (a planner
-        process) is asked in ``send_request``, after the tick's command is out; a lockstep source solves
+        process) is asked in ``background``, after the tick's command is out; a lockstep source solves
         here (its plan may take over at this very tick)."""
         self.next_t = t + self.period_s
         if self.source.deferred:
@@ -69,20 +69,23 @@ class PlanClient:
         else:
             self.source.submit(observe(), belief)
 
-    def send_request(self) -> None:
-        """Send the request this tick made, if any: work off the tick's deadline (``RobotStack.after_tick``).
-        Made before anything changes the robot's state, it observes what the tick saw."""
+    def background(self) -> None:
+        """Work off the tick's deadline (``RobotStack.after_tick``): send the request this tick made, if any
+        (made before anything changes the robot's state, it observes what the tick saw), and receive an
+        answer that has arrived (the next ``swap`` takes it)."""
         if self._request is not None:
             observe, belief = self._request
             self._request = None
             self.source.submit(observe(), belief)
+        if self.source is not None:
+            self.source.poll()
 
     def swap(self, t: float) -> None:
         """Follow the newest finished plan, if one has arrived (never waits; time-stamped at the tick it was
         computed from)."""
         if self.source is None:
             return
-        plan = self.source.take(t)
+        plan = self.source.take(t, receive=False)         # background() received it
         if plan is not None and not self.stopped_by_person:
             self.plan = plan
 
@@ -101,7 +104,6 @@ class PlanClient:
         moving (dropped); replan on release."""
         if self.source is not None:
             self.source.drop_pending()
-        self._request = None
         self.next_t = t
 
     def close(self) -> None:

@@ -253,6 +253,8 @@ class RobotStack:
             source = (ProcessPlanner(pour_model, mpc, cfg.skill_weight, self.planner.mpc.K, self.planner)
                       if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
         self.plan_client = PlanClient(source, cfg.mpc_hz, pour_model, cfg.stop_latch)
+        self._background_done = True             # after_tick's work is done for the last tick (none yet)
+        self.late_background = 0                 # ticks that did it for a driver that had not called after_tick
 
     @property
     def q_ref(self) -> np.ndarray:
@@ -310,8 +312,11 @@ class RobotStack:
     # ------------------------------------------------------------------- tick
     def tick(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> TickInfo:
         """One 1 kHz tick: sense, reflex, learn, plan swap, shared control, joint command. Call ``after_tick``
-        once the command is out (else the next tick does its work first)."""
-        self.plan_client.send_request()          # the last tick's, if its driver did not call after_tick
+        once the command is out (else the next tick does its work first, counted in ``late_background``)."""
+        if not self._background_done:            # the last tick's driver did not call after_tick
+            self.late_background += 1
+            self.plan_client.background()
+        self._background_done = False
         sensed = self.sense.step(t, q, dq, ft, scale_g)
         kin, tilt = sensed.kin, sensed.tilt
         self.tracking.measured(sensed.twist)
@@ -336,9 +341,11 @@ class RobotStack:
     def after_tick(self) -> None:
         """Work that has no deadline, done once the tick's command is out and before anything changes the
         robot's state: the request to a planner process that the tick made (building the observation,
-        compressing the belief, pickling, the pipe: ~0.3 ms of a 1 ms period). A lockstep planner has none:
+        compressing the belief, pickling, the pipe: ~0.3 ms of a 1 ms period) and the receipt of an answer
+        that has arrived (unpickling, ~0.1 ms; the next tick swaps it in). A lockstep planner has neither:
         its solve is part of the tick that asks."""
-        self.plan_client.send_request()
+        self.plan_client.background()
+        self._background_done = True
 
     def _observation(self, t: float, tilt: float) -> Observation:
         """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of

@@ -164,9 +164,11 @@ def run_episode(s: Scenario, policy: str | None = None,
     try:
         return _run(s, world, robot, person, progress, hooks, recording, pacer)
     finally:
-        robot.close()
-        if pacer is not None:
-            pacer.release()
+        try:
+            robot.close()
+        finally:                               # the collector comes back even if the close is interrupted
+            if pacer is not None:
+                pacer.release()
 
 
 def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress, hooks: EpisodeHooks | None,

@@ -77,6 +77,17 @@ def test_reference_twist_has_no_jumps_across_replans(episodes):
     assert ours.robot.counters.replans > 100          # it did replan, many times
 
 
+def test_the_world_takes_one_step_per_robot_tick(episodes):
+    """The runner steps its world right after each command (SimIO.advance) and never after a pour's last
+    tick: the world's step count is the trace's tick count. The default run's pour ends by the robot's own
+    finish (the guard's first half); tests/test_replay.py's pours end at their time limit (its second).
+    Mutation caught: advance() after a finished pour's last tick (one step too many)."""
+    ours = episodes[0]
+    assert ours.pours[0].finished
+    for e in episodes:
+        assert e.world.tick == e.trace.n
+
+
 def test_mass_is_conserved_in_the_full_loop(episodes):
     for e in episodes:
         p = e.world.pour

@@ -212,6 +212,10 @@ def test_a_paced_run_with_the_planner_in_its_own_process_takes_plans_and_reports
     rt = res.extra["realtime"]
     assert rt["paced"] and rt["ticks"] == res.trace.n
     assert rt["robot_tick_median_us"] <= rt["loop_median_us"]     # the robot's share of the loop
+    # the deadline is read when the command is out, before the trace and the world's step (not at the loop's
+    # end), and the request to the planner goes out after every tick's command, never in the next tick
+    assert rt["command_median_us"] < 0.9 * rt["loop_median_us"] and len(res.extra["realtime_command_s"]) == rt["ticks"] - 1
+    assert res.robot.late_background == 0
     assert res.wall_s >= 2.5 * 0.99          # paced: never faster than the wall clock
     assert res.robot.counters.replans > 3 and len(res.robot.plans.times.waits_s) >= 1
     assert res.robot.plans._proc.exitcode is not None       # closed with the run
@@ -240,8 +244,9 @@ def test_the_deadline_is_the_command_and_work_after_it_counts_only_when_it_delay
 
 def test_the_collector_is_held_while_a_pour_is_paced_and_given_back():
     """During a paced pour gc is disabled (a full collection took ~50 ms here); cyclic garbage made then is
-    collected between pours and counted; release() gives the collector back. Mutations caught: no
-    release (the collector stays off after the run); no collection between pours (the cycle survives)."""
+    collected between pours and counted; release() gives the collector back, unfreezes and collects.
+    Mutations caught: no release (the collector stays off after the run); no collection between pours (the
+    cycle survives); no unfreeze in release; no collection in release."""
     import gc
     import weakref
 
@@ -264,9 +269,14 @@ def test_the_collector_is_held_while_a_pour_is_paced_and_given_back():
         before = pacer.gc_collected
         pacer.new_pour()                      # between pours: collected
         assert alive() is None and pacer.gc_collected >= before + 2
+        c, d = Node(), Node()
+        c.other, d.other = d, c
+        alive = weakref.ref(c)
+        del c, d
     finally:
         pacer.release()
-    assert gc.isenabled()
+    assert gc.isenabled() and gc.get_freeze_count() == 0     # given back, start-up's objects unfrozen
+    assert alive() is None                                    # and the end of the run collected
 
 
 class _SendingSource:
@@ -286,7 +296,9 @@ class _SendingSource:
     def submit(self, obs, belief) -> None:
         self.sent.append(obs)
 
-    def take(self, t):
+    def poll(self) -> None: ...
+
+    def take(self, t, receive=True):
         return None
 
     def drop_pending(self) -> None: ...
@@ -301,14 +313,23 @@ def _observation_fields(obs: Observation) -> dict:
 @pytest.mark.parametrize("driver_calls_after_tick", [True, False])
 def test_a_request_to_a_planner_process_is_sent_after_the_tick_with_what_the_tick_saw(driver_calls_after_tick):
     """A tick that asks a sending source for a plan does not send in the tick (its command goes first): the
-    request goes out in after_tick, or first thing in the next tick if the driver never calls after_tick,
-    and carries the observation of the tick that asked (independent truth: the stack's own observation built
-    right after that tick). Mutations caught: sending inside the tick (sent before after_tick); the next
-    tick not sending a forgotten request (never sent); the observation built from the next tick's state."""
+    request goes out in after_tick, or first thing in the next tick if the driver never calls after_tick
+    (counted in late_background), and carries the observation of the tick that asked. Independent truth:
+    the observation built at once where the tick asks (PlanClient.submit wrapped to call it eagerly).
+    Mutations caught: sending inside the tick (sent before after_tick); the next tick not sending a
+    forgotten request (never sent); the observation built from the next tick's state."""
     s = load(default_scenario_path())
     world, robot, _ = build(s)
     source = _SendingSource()
     robot.plan_client.source = source
+    eager = []
+    submit = robot.plan_client.submit
+
+    def eager_submit(t, observe, belief):
+        eager.append(_observation_fields(observe()))
+        submit(t, observe, belief)
+
+    robot.plan_client.submit = eager_submit
     q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
     try:
         for i in range(3000):
@@ -321,15 +342,15 @@ def test_a_request_to_a_planner_process_is_sent_after_the_tick_with_what_the_tic
                 break
         else:
             pytest.fail("the stack never asked for a plan")
-        assert source.sent == []                        # not in the tick
-        want = _observation_fields(robot._observation(t, info.tilt))
+        assert source.sent == [] and len(eager) == 1    # not in the tick
+        late = robot.late_background
         if driver_calls_after_tick:
             robot.after_tick()
         else:
             rd = world.step(q_ref, dq_ref, tau_ff, brake)
             robot.tick(t + world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
-        assert len(source.sent) == 1
-        assert _observation_fields(source.sent[0]) == want and source.sent[0].t == t
+        assert len(source.sent) == 1 and robot.late_background == late + (not driver_calls_after_tick)
+        assert _observation_fields(source.sent[0]) == eager[0] and source.sent[0].t == t
     finally:
         robot.close()
 

@@ -35,6 +35,7 @@ def recorded():
 def test_a_recorded_run_replays_bit_for_bit(recorded):
     rec, result = recorded
     assert rec.ticks == result.trace.n == 2400 and len(rec.pour_starts) == 1
+    assert result.world.tick == 2400           # one world step per tick: none after a pour's last tick
     assert np.abs(np.array(rec.dq_ref)).max() > 1e-3          # the robot moved: not a trivial stream
     _, robot, _ = build(_short())
     io = replay(robot, rec)

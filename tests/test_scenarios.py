@@ -163,10 +163,10 @@ def test_bench_qp_and_tick_write_their_rows(tmp_path):
     assert rows["qp_step_osqp"]["fallbacks"] == 0 and "x_faster_than_pink" in rows["qp_step_osqp"]
     assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
     names = [r["name"] for r in json.loads(out.read_text())["rows"]]
-    assert names[:4] == ["robot_tick_no_replan", "robot_tick_with_replan", "robot_tick_async_all",
-                         "robot_tick_async_plain"]
+    assert names[:5] == ["robot_tick_no_replan", "robot_tick_with_replan", "robot_tick_async_all",
+                         "robot_tick_async_plain", "robot_after_tick_async_all"]
     # whether the planner process answered within 400 unpaced ticks depends on the machine's load
-    assert set(names[4:]) <= {"robot_tick_async_sends", "robot_after_tick_async_sends", "robot_tick_async_swaps"}
+    assert set(names[5:]) <= {"robot_tick_async_sends", "robot_after_tick_async_sends", "robot_tick_async_swaps"}
 
 
 def test_a_run_that_mostly_falls_back_exits_nonzero_with_one_line(tmp_path, capsys, monkeypatch):
