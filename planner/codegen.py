@@ -1,4 +1,4 @@
-"""CasADi functions and NLP solvers compiled to C, cached on disk (opt-in: ``MPCParams.compiled``).
+"""CasADi functions and NLP solvers compiled to C, cached on disk (``MPCParams.compiled``; the robot's default).
 
 CasADi's SX virtual machine interprets each NLP's expression graph; the same graph generated as C and
 compiled with ``-O1`` evaluates the exact Hessian of the tilt-pour Lagrangian about 2x and the start grid's
@@ -7,6 +7,10 @@ plans are bit-identical to the interpreted ones (tests/test_codegen.py). Compili
 ~20 s per pour model, so the library is cached under ``$PHRI_POUR_CASADI_CACHE`` (default
 ``~/.cache/phri-pour/casadi``), named by the SHA-256 of its C source, the compiler and its flags; a build
 is written to a temporary name and renamed into place, so concurrent workers never load half a file.
+``-ffp-contract=off``: no fused multiply-adds where the interpreter rounds twice (gcc contracts by default
+where the target has FMA, as aarch64 always does). Where there is no C compiler, or with
+``PHRI_POUR_MPC_COMPILE=0`` (the test suite's setting: every test's model and config would be compiled),
+``enabled()`` is False and the MPC runs the interpreter: the same plans.
 """
 
 from __future__ import annotations
@@ -22,13 +26,25 @@ from pathlib import Path
 import casadi as ca
 
 CC = os.environ.get("CC", "gcc")
-CFLAGS = ("-O1", "-fPIC", "-shared")     # no -ffast-math: the compiled arithmetic stays the interpreter's
+CFLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")   # no -ffast-math: the arithmetic stays the interpreter's
+ENV_SWITCH = "PHRI_POUR_MPC_COMPILE"
 
 
 def cache_dir() -> Path:
     d = Path(os.environ.get("PHRI_POUR_CASADI_CACHE", Path.home() / ".cache" / "phri-pour" / "casadi"))
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+def enabled() -> bool:
+    """Compile the MPC's NLPs here: a C compiler runs, and ``PHRI_POUR_MPC_COMPILE`` is not "0"."""
+    if os.environ.get(ENV_SWITCH, "1") == "0":
+        return False
+    try:
+        _compiler_id()
+    except RuntimeError:
+        return False
+    return True
 
 
 @lru_cache(maxsize=1)

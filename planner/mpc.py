@@ -16,6 +16,7 @@ counted and the caller falls back to the last good plan or to stop.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -66,7 +67,8 @@ class MPCParams:
     pause_margin_rad: float = 0.15
     solver: str = "sqpmethod"          # or "ipopt"
     max_iter: int = 40
-    compiled: bool = False             # the NLPs as compiled C, cached on disk (planner.codegen): same plans, faster
+    # The NLPs as compiled C, cached on disk (planner.codegen), where codegen.enabled(): the same plans, ~2x faster.
+    compiled: bool = False
 
 
 @dataclass
@@ -119,11 +121,29 @@ def _solver(name: str, nlp: dict, opts_iter: int, kind: str, compiled: bool = Fa
                                   "error_on_fail": False},
                 "error_on_fail": False, "tol_du": 1e-7, "tol_pr": 1e-8, "max_iter_ls": 10}
     solver = ca.nlpsol(name, kind, nlp, {"expand": True, **opts})
-    return codegen.compiled_nlpsol(solver, kind, opts) if compiled else solver
+    return _or_interpreted(lambda: codegen.compiled_nlpsol(solver, kind, opts), solver) if compiled else solver
 
 
 def _compiled(fn: ca.Function, compiled: bool) -> ca.Function:
-    return codegen.compiled_function(fn) if compiled else fn
+    return _or_interpreted(lambda: codegen.compiled_function(fn), fn) if compiled else fn
+
+
+def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
+    """The compiled twin where codegen is enabled and the build succeeds, else the interpreted function (the
+    same plans either way; a failed build is said once on stderr)."""
+    if not codegen.enabled():
+        return interpreted
+    try:
+        return build()
+    except RuntimeError as e:
+        if not _or_interpreted.warned:
+            print(f"pour: warning: the MPC runs interpreted (compiling it failed: {str(e).splitlines()[0]})",
+                  file=sys.stderr)
+            _or_interpreted.warned = True
+        return interpreted
+
+
+_or_interpreted.warned = False
 
 
 class PourMPC:

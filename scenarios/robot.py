@@ -154,7 +154,7 @@ class RobotConfig:
     planner: str = "lockstep"             # lockstep: solved in the tick, released after plan_latency_s; async: own process
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
     solver: str = "sqpmethod"
-    mpc_compiled: bool = False            # the NLPs as compiled C (planner.codegen): same plans, faster
+    mpc_compiled: bool = True             # the NLPs as compiled C where a compiler runs (planner.codegen): same plans
     qp_backend: str = "osqp"
     skill_prior_shake: float = 0.5        # prior pseudo-counts of the un-jamming skills
     skill_prior_tap: float = 0.5

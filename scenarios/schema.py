@@ -185,9 +185,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                                    "(100 g)^2 (4e-3: like a 6.3 g error); 0: pushes unpriced "
                                                    "(default: 4e-3 for belief_mpc, 0 for the baselines)"),
         "solver": Key(str, "sqpmethod", choices=("sqpmethod", "ipopt")),
-        "mpc_compiled": Key(bool, False, doc="the MPC's NLPs as compiled C (planner/codegen.py; needs a C compiler, "
-                                             "~25 s per pour model the first time, then cached): the same plans, "
-                                             "about twice as fast"),
+        "mpc_compiled": Key(bool, True, doc="the MPC's NLPs as compiled C (planner/codegen.py; where a C compiler "
+                                            "runs, ~8 s per material and config the first time, then cached on "
+                                            "disk; PHRI_POUR_MPC_COMPILE=0 turns it off): the same plans, about "
+                                            "twice as fast"),
         "qp_backend": Key(str, "osqp", choices=("osqp", "daqp", "proxqp")),
         "skill_prior_shake": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the shake skill"),
         "skill_prior_tap": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the tap skill"),

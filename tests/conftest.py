@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")      # offscreen rendering (tests/test_render.py): chosen before mujoco loads
+# The MPC interpreted: compiling every test's pour model and config to C would take minutes; the compiled NLPs
+# plan bit for bit as the interpreted ones (tests/test_codegen.py, which turns this back on).
+os.environ.setdefault("PHRI_POUR_MPC_COMPILE", "0")
 
 import numpy as np
 import pytest

@@ -33,13 +33,22 @@ def _key(plan) -> str:
                  [(k.name, sorted(k.params.items()), k.cost, k.predicted_final_g) for k in plan.candidates]))
 
 
-def test_compiled_plans_are_the_interpreted_plans_bit_for_bit(tmp_path, monkeypatch):
+@pytest.mark.parametrize("config", ["library defaults", "the robot's"])
+def test_compiled_plans_are_the_interpreted_plans_bit_for_bit(tmp_path, monkeypatch, config):
     """Rice (granular: the tilt-pour, shake and tap NLPs), beliefs wide, narrow and low, a stall among the
-    observations, each planner warm-starting from its own previous solutions."""
+    observations, each planner warm-starting from its own previous solutions; with MPCParams' defaults and
+    with the robot's (push price, expected stop, pause: other graphs), which compile by default."""
+    import dataclasses
+
+    from scenarios.robot import RobotConfig, mpc_params
+
     monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
+    monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
     model = robot_pour_model(load(default_scenario_path()), CupGeometry())
-    vm = Planner(model, MPCParams())
-    cc = Planner(model, MPCParams(compiled=True))
+    params = MPCParams() if config == "library defaults" else mpc_params(RobotConfig())
+    assert params.compiled == (config != "library defaults")          # the robot compiles by default
+    vm = Planner(model, dataclasses.replace(params, compiled=False))
+    cc = Planner(model, dataclasses.replace(params, compiled=True))
     assert any(tmp_path.glob("tilt_pour-*.so"))          # the compiled path was really taken
     for mean, sd in ((200.0, 60.0), (160.0, 5.0), (60.0, 10.0)):
         b = _belief(mean, sd)
@@ -49,3 +58,38 @@ def test_compiled_plans_are_the_interpreted_plans_bit_for_bit(tmp_path, monkeypa
             a, c = vm.plan(b, obs), cc.plan(b, obs)
             assert _key(a) == _key(c)
     assert vm.mpc.stats.failures == cc.mpc.stats.failures == 0
+
+
+def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_path, monkeypatch, capsys):
+    """compiled=True where nothing can be compiled is the interpreter, never an error: the switch off
+    (PHRI_POUR_MPC_COMPILE=0), no C compiler, a build that fails (said once on stderr). Mutations caught:
+    the switch ignored (a library appears in the cache); a failed build raised instead of falling back."""
+    from planner import codegen, mpc
+
+    monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
+    model = robot_pour_model(load(default_scenario_path()), CupGeometry())
+    monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "0")
+    assert not codegen.enabled()
+    Planner(model, MPCParams(compiled=True))
+    assert not any(tmp_path.iterdir())
+    monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
+    monkeypatch.setattr(codegen, "CC", str(tmp_path / "no-such-cc"))
+    codegen._compiler_id.cache_clear()
+    try:
+        assert not codegen.enabled()
+    finally:
+        codegen._compiler_id.cache_clear()
+    monkeypatch.undo()
+    monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
+    monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
+
+    def broken(source, stem):
+        raise RuntimeError(f"compiling {stem} failed: scripted")
+
+    monkeypatch.setattr(codegen, "_library", broken)
+    monkeypatch.setattr(mpc._or_interpreted, "warned", False)
+    planner = Planner(model, MPCParams(compiled=True))
+    obs = Observation(0.0, 0.0, 400.0, 0.0)
+    assert _key(planner.plan(_belief(150.0, 20.0), obs)) == _key(Planner(model, MPCParams()).plan(_belief(150.0, 20.0), obs))
+    err = capsys.readouterr().err
+    assert err.count("the MPC runs interpreted") == 1 and "scripted" in err
