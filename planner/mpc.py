@@ -135,7 +135,7 @@ def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
         return interpreted
     try:
         return build()
-    except RuntimeError as e:
+    except (RuntimeError, OSError) as e:         # the compiler failed, or the cache cannot be written or read
         if not _or_interpreted.warned:
             print(f"pour: warning: the MPC runs interpreted (compiling it failed: {str(e).splitlines()[0]})",
                   file=sys.stderr)

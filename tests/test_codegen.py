@@ -93,3 +93,11 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     assert _key(planner.plan(_belief(150.0, 20.0), obs)) == _key(Planner(model, MPCParams()).plan(_belief(150.0, 20.0), obs))
     err = capsys.readouterr().err
     assert err.count("the MPC runs interpreted") == 1 and "scripted" in err
+    # a cache that cannot be written (a read-only home): the interpreter too, not a crash
+    monkeypatch.undo()
+    monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
+    monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path / "file" / "cache"))
+    (tmp_path / "file").write_text("not a directory")
+    monkeypatch.setattr(mpc._or_interpreted, "warned", False)
+    Planner(model, MPCParams(compiled=True))
+    assert "the MPC runs interpreted" in capsys.readouterr().err
