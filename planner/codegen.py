@@ -3,10 +3,12 @@
 CasADi's SX virtual machine interprets each NLP's expression graph; the same graph generated as C and
 compiled with ``-O1`` evaluates the exact Hessian of the tilt-pour Lagrangian about 2x and the start grid's
 60 roll-outs about 5x faster, with the same IEEE double operations in the same order (no fast-math), so
-plans are bit-identical to the interpreted ones (tests/test_codegen.py). Compiling the tilt-pour NLP takes
-~20 s per pour model, so the library is cached under ``$PHRI_POUR_CASADI_CACHE`` (default
-``~/.cache/phri-pour/casadi``), named by the SHA-256 of its C source, the compiler and its flags; a build
-is written to a temporary name and renamed into place, so concurrent workers never load half a file.
+plans are bit-identical to the interpreted ones (tests/test_codegen.py). Compiling a material's NLPs takes
+~8-20 s, so each library is cached under ``$PHRI_POUR_CASADI_CACHE`` (default ``~/.cache/phri-pour/casadi``),
+named by the SHA-256 of its C source, the compiler and its flags; a build is written to a temporary name,
+flushed to the disk and renamed into place, so concurrent workers never load half a file, and a SHA-256
+stamp beside it says it is whole (a library cut short, e.g. by a crash or a copy, is built again: loading
+one crashes the process).
 ``-ffp-contract=off``: no fused multiply-adds where the interpreter rounds twice (gcc contracts by default
 where the target has FMA, as aarch64 always does). Where there is no C compiler, or with
 ``PHRI_POUR_MPC_COMPILE=0`` (the test suite's setting: every test's model and config would be compiled),
@@ -18,7 +20,9 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import shlex
 import subprocess
+import sys
 import tempfile
 from functools import lru_cache
 from pathlib import Path
@@ -37,41 +41,83 @@ def cache_dir() -> Path:
 
 
 def enabled() -> bool:
-    """Compile the MPC's NLPs here: a C compiler runs, and ``PHRI_POUR_MPC_COMPILE`` is not "0"."""
+    """Compile the MPC's NLPs here: ``PHRI_POUR_MPC_COMPILE`` is not "0" and a C compiler runs (if none does,
+    that is said once on stderr)."""
     if os.environ.get(ENV_SWITCH, "1") == "0":
         return False
-    try:
-        _compiler_id()
-    except RuntimeError:
-        return False
-    return True
+    compiler, why = _probe()
+    if compiler is None and not _said_no_compiler[0]:
+        print(f"pour: warning: the MPC runs interpreted: {why}", file=sys.stderr)
+        _said_no_compiler[0] = True
+    return compiler is not None
+
+
+_said_no_compiler = [False]
+
+
+def _cc() -> list[str]:
+    return shlex.split(CC)                 # CC="gcc -std=c99" is a command with its arguments
 
 
 @lru_cache(maxsize=1)
-def _compiler_id() -> str:
+def _probe() -> tuple[str | None, str]:
+    """(the compiler's first --version line, "") or (None, why not): asked once per process."""
     try:
-        out = subprocess.run([CC, "--version"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError) as e:
-        raise RuntimeError(f"MPC compilation needs a C compiler ({CC!r}): {e}") from e
-    return out.splitlines()[0] if out else CC
+        out = subprocess.run([*_cc(), "--version"], capture_output=True, text=True, check=True).stdout
+    except (OSError, ValueError, subprocess.CalledProcessError) as e:
+        return None, f"no C compiler ({CC!r}: {e})"
+    return (out.splitlines()[0] if out else CC), ""
+
+
+def _compiler_id() -> str:
+    compiler, why = _probe()
+    if compiler is None:
+        raise RuntimeError(f"MPC compilation needs a C compiler: {why}")
+    return compiler
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _written(path: Path, data: bytes | None = None) -> None:
+    """``data`` written to ``path`` (or ``path`` as it is) and flushed to the disk before it is renamed."""
+    with open(path, "wb" if data is not None else "rb+") as fh:
+        if data is not None:
+            fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def _library(source: str, stem: str) -> Path:
-    """The shared library of this C source, compiled once and then taken from the cache."""
+    """The shared library of this C source, compiled once and then taken from the cache. Each library has a
+    SHA-256 stamp beside it, written after it; a library whose stamp is missing or does not match (a copy
+    cut short, a file emptied: loading a truncated library crashes the process with SIGBUS, not an
+    exception) is compiled again and replaced."""
     key = hashlib.sha256("\n".join([source, _compiler_id(), *CFLAGS]).encode()).hexdigest()[:20]
     out = cache_dir() / f"{stem}-{key}.so"
-    if out.exists():
-        return out
+    stamp = out.with_name(out.name + ".sha256")
+    try:
+        if out.is_file() and stamp.read_text() == _digest(out):
+            return out
+    except OSError:                        # no stamp yet (or unreadable): build
+        pass
     with tempfile.TemporaryDirectory() as tmp:
         c_file = Path(tmp) / f"{stem}.c"
         c_file.write_text(source)
         partial = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        partial_stamp = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
         try:
-            subprocess.run([CC, *CFLAGS, str(c_file), "-o", str(partial)], check=True, capture_output=True)
+            subprocess.run([*_cc(), *CFLAGS, str(c_file), "-o", str(partial)], check=True, capture_output=True)
+            _written(partial)
+            _written(partial_stamp, _digest(partial).encode())
         except subprocess.CalledProcessError as e:
-            partial.unlink(missing_ok=True)
             raise RuntimeError(f"compiling {stem} failed: {e.stderr.decode(errors='replace')[:500]}") from e
+        finally:
+            if not partial_stamp.exists():
+                partial.unlink(missing_ok=True)
         os.replace(partial, out)
+        os.replace(partial_stamp, stamp)
     return out
 
 

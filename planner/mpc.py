@@ -136,6 +136,7 @@ def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
     try:
         return build()
     except (RuntimeError, OSError) as e:         # the compiler failed, or the cache cannot be written or read
+        _or_interpreted.fallbacks += 1
         if not _or_interpreted.warned:
             print(f"pour: warning: the MPC runs interpreted (compiling it failed: {str(e).splitlines()[0]})",
                   file=sys.stderr)
@@ -144,6 +145,7 @@ def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
 
 
 _or_interpreted.warned = False
+_or_interpreted.fallbacks = 0
 
 
 class PourMPC:
@@ -154,9 +156,12 @@ class PourMPC:
         self.p = params or MPCParams()
         self.stats = MPCStats()
         self.K = self.p.belief_points
+        fell_back = _or_interpreted.fallbacks
         self._build_tilt_pour()
         if model.granular:
             self._build_unjam()
+        # what runs: every NLP and function compiled, or (asked for, nothing to compile with, a build failed) not
+        self.compiled = self.p.compiled and codegen.enabled() and _or_interpreted.fallbacks == fell_back
         self._warm: dict[str, np.ndarray] = {}
 
     # ---------------------------------------------------------------- builders

@@ -144,6 +144,8 @@ def bench_belief(steps: int) -> list[dict]:
 
 
 def bench_mpc(steps: int) -> list[dict]:
+    import dataclasses
+
     from belief.particles import GridBelief, ParticleBelief
     from planner.api import Observation, Planner
     from planner.mpc import MPCParams
@@ -155,9 +157,6 @@ def bench_mpc(steps: int) -> list[dict]:
     pm = robot_pour_model(load(default_scenario_path()), CupGeometry())
     rng = np.random.default_rng(0)
     rows = []
-    import dataclasses
-
-    from planner import codegen
 
     ours = mpc_params(RobotConfig())          # ours: push price, 2 g/s floor, expected stop; compiled by default
     setups = {"mpc_replan_sqpmethod": MPCParams(), "mpc_replan_sqpmethod_compiled": MPCParams(compiled=True),
@@ -170,7 +169,7 @@ def bench_mpc(steps: int) -> list[dict]:
         obs = [Observation(0.0, x, 400.0 - x, tilt) for x, tilt in ((0.0, 0.0), (40.0, 1.5), (90.0, 1.6), (130.0, 1.0))]
         n = max(20, min(steps, 300))
         times = _time(lambda i: planner.plan(beliefs[i % 4], obs[i % 4]), n, warmup=8)
-        rows.append(_stats(name, times, compiled=params.compiled and codegen.enabled(),
+        rows.append(_stats(name, times, compiled=planner.mpc.compiled,
                            failures=planner.mpc.stats.failures,
                            gap_pct_max=round(_optimality_gap(planner, GridBelief), 3)))
     return rows

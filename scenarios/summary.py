@@ -18,7 +18,7 @@ def _pct(values: list[float], q: float) -> float | None:
 
 TIMING_KEYS = ("realtime_factor", "wall_s", "realtime")
 SOLVER_TIMING_KEYS = ("qp_median_us", "qp_p99_us", "mpc_median_ms", "mpc_p99_ms", "plan_wait_median_ms",
-                      "plan_wait_p99_ms")
+                      "plan_wait_p99_ms", "mpc_compiled")        # the machine's (mpc_compiled: a C compiler ran)
 
 
 def without_timing(summary: dict[str, Any]) -> dict[str, Any]:
@@ -94,6 +94,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "qp_backend": robot.cfg.qp_backend,
             "qp_median_us": _pct(qp.solve_us, 50), "qp_p99_us": _pct(qp.solve_us, 99),
             "mpc_solver": robot.cfg.solver if mpc else None,
+            "mpc_compiled": robot.planner.mpc.compiled if mpc else None,
             "mpc_median_ms": _pct(mpc.solve_ms, 50) if mpc else None,
             "mpc_p99_ms": _pct(mpc.solve_ms, 99) if mpc else None,
             "qp_failures": qp.failures, "mpc_failures": mpc.failures if mpc else 0,

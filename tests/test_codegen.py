@@ -63,7 +63,8 @@ def test_compiled_plans_are_the_interpreted_plans_bit_for_bit(tmp_path, monkeypa
 def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_path, monkeypatch, capsys):
     """compiled=True where nothing can be compiled is the interpreter, never an error: the switch off
     (PHRI_POUR_MPC_COMPILE=0), no C compiler, a build that fails (said once on stderr). Mutations caught:
-    the switch ignored (a library appears in the cache); a failed build raised instead of falling back."""
+    the switch ignored (a library appears in the cache); a failed build raised instead of falling back; the
+    compiler probed at every build; a missing compiler not said."""
     from planner import codegen, mpc
 
     monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
@@ -74,11 +75,19 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     assert not any(tmp_path.iterdir())
     monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
     monkeypatch.setattr(codegen, "CC", str(tmp_path / "no-such-cc"))
-    codegen._compiler_id.cache_clear()
+    monkeypatch.setattr(codegen, "_said_no_compiler", [False])
+    probes = []
+    run = codegen.subprocess.run
+    monkeypatch.setattr(codegen.subprocess, "run", lambda *a, **k: (probes.append(a), run(*a, **k))[1])
+    codegen._probe.cache_clear()
     try:
-        assert not codegen.enabled()
+        assert not any(codegen.enabled() for _ in range(3))
+        planner = Planner(model, MPCParams(compiled=True))
+        assert not planner.mpc.compiled
+        assert len(probes) == 1                      # asked once per process, not at every build
+        assert capsys.readouterr().err.count("no C compiler") == 1
     finally:
-        codegen._compiler_id.cache_clear()
+        codegen._probe.cache_clear()
     monkeypatch.undo()
     monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
     monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
@@ -92,7 +101,7 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     obs = Observation(0.0, 0.0, 400.0, 0.0)
     assert _key(planner.plan(_belief(150.0, 20.0), obs)) == _key(Planner(model, MPCParams()).plan(_belief(150.0, 20.0), obs))
     err = capsys.readouterr().err
-    assert err.count("the MPC runs interpreted") == 1 and "scripted" in err
+    assert err.count("the MPC runs interpreted") == 1 and "scripted" in err and not planner.mpc.compiled
     # a cache that cannot be written (a read-only home): the interpreter too, not a crash
     monkeypatch.undo()
     monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
@@ -101,3 +110,38 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     monkeypatch.setattr(mpc._or_interpreted, "warned", False)
     Planner(model, MPCParams(compiled=True))
     assert "the MPC runs interpreted" in capsys.readouterr().err
+
+
+def test_a_cached_library_cut_short_is_built_again_not_loaded(tmp_path, monkeypatch):
+    """Loading a truncated shared library crashes the process (SIGBUS), so a cached library is used only if the
+    SHA-256 stamp written after it matches; cut short, emptied, or without its stamp it is compiled again.
+    A compiler given with its arguments (CC="gcc -O0") is a command, not a file name. Mutations caught:
+    the stamp not checked (the truncated file is handed back); no stamp written (every use rebuilds: the
+    library's inode changes)."""
+    import casadi as ca
+
+    from planner import codegen
+
+    monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
+    x = ca.SX.sym("x")
+    f = ca.Function("cut_short_probe", [x], [ca.sin(x) * x])
+    source = codegen._generated(lambda name: (lambda gen: (gen.add(f), gen.generate()))(ca.CodeGenerator(name)))
+    first = codegen._library(source, "cut_short_probe")
+    whole = first.read_bytes()
+    assert (first.with_name(first.name + ".sha256")).read_text() == codegen._digest(first)
+    inode = first.stat().st_ino
+    assert codegen._library(source, "cut_short_probe").stat().st_ino == inode      # whole: taken from the cache
+    for damage in (whole[: len(whole) // 2], b""):
+        first.write_bytes(damage)
+        again = codegen._library(source, "cut_short_probe")
+        assert again == first and again.read_bytes() == whole
+    first.with_name(first.name + ".sha256").unlink()
+    assert codegen._library(source, "cut_short_probe").read_bytes() == whole
+    assert float(ca.external("cut_short_probe", str(first))(0.5)) == float(f(0.5))
+    assert not list(tmp_path.glob(".*.tmp"))                                       # no temporary left behind
+    monkeypatch.setattr(codegen, "CC", "gcc -O0")
+    codegen._probe.cache_clear()
+    try:
+        assert codegen._cc() == ["gcc", "-O0"] and codegen._probe()[0] is not None
+    finally:
+        codegen._probe.cache_clear()
