@@ -46,13 +46,19 @@ def enabled() -> bool:
     if os.environ.get(ENV_SWITCH, "1") == "0":
         return False
     compiler, why = _probe()
-    if compiler is None and not _said_no_compiler[0]:
-        print(f"pour: warning: the MPC runs interpreted: {why}", file=sys.stderr)
-        _said_no_compiler[0] = True
+    if compiler is None:
+        say_once("no compiler", f"the MPC runs interpreted: {why}")
     return compiler is not None
 
 
-_said_no_compiler = [False]
+_SAID: set[str] = set()
+
+
+def say_once(kind: str, text: str) -> None:
+    """A warning on stderr, the first time one of this ``kind`` comes up in the process."""
+    if kind not in _SAID:
+        _SAID.add(kind)
+        print(f"pour: warning: {text}", file=sys.stderr)
 
 
 def _cc() -> list[str]:
@@ -80,12 +86,9 @@ def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _written(path: Path, data: bytes | None = None) -> None:
-    """``data`` written to ``path`` (or ``path`` as it is) and flushed to the disk before it is renamed."""
-    with open(path, "wb" if data is not None else "rb+") as fh:
-        if data is not None:
-            fh.write(data)
-        fh.flush()
+def _synced(path: Path) -> None:
+    """``path`` flushed to the disk (before it is renamed into place)."""
+    with open(path, "rb") as fh:
         os.fsync(fh.fileno())
 
 
@@ -109,8 +112,9 @@ def _library(source: str, stem: str) -> Path:
         partial_stamp = stamp.with_name(f".{stamp.name}.{os.getpid()}.tmp")
         try:
             subprocess.run([*_cc(), *CFLAGS, str(c_file), "-o", str(partial)], check=True, capture_output=True)
-            _written(partial)
-            _written(partial_stamp, _digest(partial).encode())
+            _synced(partial)
+            partial_stamp.write_text(_digest(partial))
+            _synced(partial_stamp)
         except subprocess.CalledProcessError as e:
             raise RuntimeError(f"compiling {stem} failed: {e.stderr.decode(errors='replace')[:500]}") from e
         finally:

@@ -16,7 +16,6 @@ counted and the caller falls back to the last good plan or to stop.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -136,16 +135,8 @@ def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
     try:
         return build()
     except (RuntimeError, OSError) as e:         # the compiler failed, or the cache cannot be written or read
-        _or_interpreted.fallbacks += 1
-        if not _or_interpreted.warned:
-            print(f"pour: warning: the MPC runs interpreted (compiling it failed: {str(e).splitlines()[0]})",
-                  file=sys.stderr)
-            _or_interpreted.warned = True
+        codegen.say_once("build failed", f"the MPC runs interpreted (compiling it failed: {str(e).splitlines()[0]})")
         return interpreted
-
-
-_or_interpreted.warned = False
-_or_interpreted.fallbacks = 0
 
 
 class PourMPC:
@@ -156,13 +147,19 @@ class PourMPC:
         self.p = params or MPCParams()
         self.stats = MPCStats()
         self.K = self.p.belief_points
-        fell_back = _or_interpreted.fallbacks
         self._build_tilt_pour()
         if model.granular:
             self._build_unjam()
-        # what runs: every NLP and function compiled, or (asked for, nothing to compile with, a build failed) not
-        self.compiled = self.p.compiled and codegen.enabled() and _or_interpreted.fallbacks == fell_back
         self._warm: dict[str, np.ndarray] = {}
+
+    @property
+    def compiled(self) -> bool:
+        """Every NLP and function runs as compiled C (asked for, a compiler ran, no build fell back to the
+        interpreter): a compiled one is CasADi's External, a solver's NLP (its oracle) too."""
+        fns = [self.tilt_cost, self.tilt_rate, self._grid_rate, self._line_rate, self.tilt_solver.oracle()]
+        if self.model.granular:
+            fns += [self.shake_cost, self.tap_cost, self.shake_solver.oracle(), self.tap_solver.oracle()]
+        return all(f.class_name() == "External" for f in fns)
 
     # ---------------------------------------------------------------- builders
     def _expected_cost(self, final_g, betas, weights, rate_g_s, x0_g, watch):

@@ -253,8 +253,7 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
             every.append(dt)
             if robot.counters.replans > before:
                 replan.append(dt)
-                if planner == "async":
-                    sent.append(time.perf_counter() - t1)
+                sent.append(after[-1])
             elif robot.plan is not plan:
                 arrived.append(dt)
             else:
@@ -285,18 +284,17 @@ def bench_realtime(runs: int) -> list[dict]:
     lateness, the loop's median, and what the person pushed and the pour's error."""
     from scenarios.runner import run_episode
     from scenarios.schema import default_scenario_path, load
+    from scenarios.summary import summarise
 
     s = load(default_scenario_path()).replace("robot", planner="async")
     per_run, command_s = [], []
     for _ in range(runs):
         res = run_episode(s, realtime=True)
-        rt = res.extra["realtime"]
-        pour = res.pours[0]
+        rt, summary = res.extra["realtime"], summarise(res)
         per_run.append({"ticks": rt["ticks"], "misses": rt["deadline_misses"], "miss_share": rt["miss_share"],
                         "max_late_ms": rt["max_late_ms"], "loop_median_us": rt["loop_median_us"],
                         "robot_tick_median_us": rt["robot_tick_median_us"],
-                        "interaction_s": round(pour.interaction_s, 3),
-                        "rel_error": round(abs(pour.poured_g - pour.target_g) / pour.target_g, 5)})
+                        "interaction_s": summary["interaction_s"], "rel_error": summary["rel_error"]})
         command_s += res.extra["realtime_command_s"]
     shares = [r["miss_share"] for r in per_run]
     return [_stats("realtime_command", command_s, runs=per_run, miss_share_max=max(shares),

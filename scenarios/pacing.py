@@ -53,6 +53,8 @@ class Pacer:
     dt: float
     clock: Callable[[], float] = time.perf_counter
     sleep: Callable[[float], None] = time.sleep
+    hold_gc: bool = True
+    spin: bool = field(default_factory=lambda: _cpus() >= 2)    # spin the wait (else sleep to SLEEP_MARGIN_S)
     ticks: int = 0
     misses: int = 0                                        # commands later than their deadline
     max_late_s: float = 0.0
@@ -65,10 +67,8 @@ class Pacer:
     _in_pour: int = 0
     _tick_began: float = 0.0
     _commanded: bool = False
-    hold_gc: bool = True
     gc_collected: int = 0                                  # cyclic garbage found at start-up and between pours
     _gc_was_enabled: bool | None = None
-    spin: bool = field(default_factory=lambda: _cpus() >= 2)    # spin the wait (else sleep to SLEEP_MARGIN_S)
 
     def new_pour(self) -> None:
         """The next tick starts the clock afresh (and the collector runs, if it is held: no deadline now)."""
@@ -100,6 +100,10 @@ class Pacer:
         self._tick_began = now
         self._commanded = False
 
+    def _deadline(self) -> float:
+        """When this tick's command is due: the pour's start + (ticks of the pour so far + 1) dt."""
+        return self._start + (self._in_pour + 1) * self.dt
+
     def commanded(self) -> None:
         """Call when the tick's command is out: later than the tick's deadline is a miss."""
         self._commanded = True
@@ -107,7 +111,7 @@ class Pacer:
             return
         now = self.clock()
         self.command_s.append(now - self._tick_began)
-        late = now - (self._start + (self._in_pour + 1) * self.dt)
+        late = now - self._deadline()
         if late > 0.0:
             self.misses += 1
             self.max_late_s = max(self.max_late_s, late)
@@ -128,8 +132,8 @@ class Pacer:
             self.robot_s.clear()                 # its robot share is start-up too, not a loop tick's
             return
         self.loop_s.append(now - self._tick_began)
+        deadline = self._deadline()
         self._in_pour += 1
-        deadline = self._start + self._in_pour * self.dt
         if now > deadline:
             self.late_loop_ends += 1
             return

@@ -50,6 +50,7 @@ def test_compiled_plans_are_the_interpreted_plans_bit_for_bit(tmp_path, monkeypa
     vm = Planner(model, dataclasses.replace(params, compiled=False))
     cc = Planner(model, dataclasses.replace(params, compiled=True))
     assert any(tmp_path.glob("tilt_pour-*.so"))          # the compiled path was really taken
+    assert cc.mpc.compiled and not vm.mpc.compiled
     for mean, sd in ((200.0, 60.0), (160.0, 5.0), (60.0, 10.0)):
         b = _belief(mean, sd)
         for t, (x0, tilt, stalled) in enumerate(((0.0, 0.0, False), (40.0, 1.2, False), (45.0, 1.25, True),
@@ -65,7 +66,7 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     (PHRI_POUR_MPC_COMPILE=0), no C compiler, a build that fails (said once on stderr). Mutations caught:
     the switch ignored (a library appears in the cache); a failed build raised instead of falling back; the
     compiler probed at every build; a missing compiler not said."""
-    from planner import codegen, mpc
+    from planner import codegen
 
     monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path))
     model = robot_pour_model(load(default_scenario_path()), CupGeometry())
@@ -75,7 +76,7 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     assert not any(tmp_path.iterdir())
     monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
     monkeypatch.setattr(codegen, "CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(codegen, "_said_no_compiler", [False])
+    monkeypatch.setattr(codegen, "_SAID", set())
     probes = []
     run = codegen.subprocess.run
     monkeypatch.setattr(codegen.subprocess, "run", lambda *a, **k: (probes.append(a), run(*a, **k))[1])
@@ -96,7 +97,7 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
         raise RuntimeError(f"compiling {stem} failed: scripted")
 
     monkeypatch.setattr(codegen, "_library", broken)
-    monkeypatch.setattr(mpc._or_interpreted, "warned", False)
+    monkeypatch.setattr(codegen, "_SAID", set())
     planner = Planner(model, MPCParams(compiled=True))
     obs = Observation(0.0, 0.0, 400.0, 0.0)
     assert _key(planner.plan(_belief(150.0, 20.0), obs)) == _key(Planner(model, MPCParams()).plan(_belief(150.0, 20.0), obs))
@@ -107,7 +108,7 @@ def test_without_a_compiler_or_with_the_switch_off_the_mpc_runs_interpreted(tmp_
     monkeypatch.setenv("PHRI_POUR_MPC_COMPILE", "1")
     monkeypatch.setenv("PHRI_POUR_CASADI_CACHE", str(tmp_path / "file" / "cache"))
     (tmp_path / "file").write_text("not a directory")
-    monkeypatch.setattr(mpc._or_interpreted, "warned", False)
+    monkeypatch.setattr(codegen, "_SAID", set())
     Planner(model, MPCParams(compiled=True))
     assert "the MPC runs interpreted" in capsys.readouterr().err
 
