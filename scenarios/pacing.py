@@ -30,6 +30,7 @@ it finds at start-up and between pours is reported (``gc_collected``).
 from __future__ import annotations
 
 import gc
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -41,11 +42,38 @@ SPIN_S = 2e-3
 SLEEP_MARGIN_S = 2e-4
 
 
-def _cpus() -> int:
+def _cpus(cgroup: str = "/sys/fs/cgroup") -> int:
+    """CPUs this process may run on: its affinity, capped by a CPU quota of its cgroup (a container limited
+    to one CPU's time by quota still sees every core in its affinity). cgroup v2's cpu.max, or v1's
+    cpu.cfs_quota_us over cpu.cfs_period_us; no quota ("max", -1) or none readable: the affinity alone."""
     try:
-        return len(os.sched_getaffinity(0))
+        cpus = len(os.sched_getaffinity(0))
     except AttributeError:             # not on Linux
-        return os.cpu_count() or 1
+        cpus = os.cpu_count() or 1
+    quota = _cgroup_quota(cgroup)
+    return max(1, min(cpus, math.ceil(quota))) if quota is not None else cpus
+
+
+def _cgroup_quota(root: str) -> float | None:
+    """The cgroup's CPU quota in CPUs (e.g. 1.5), or None when there is none or it cannot be read."""
+    def read(name: str) -> str | None:
+        try:
+            with open(os.path.join(root, name)) as f:
+                return f.read().strip()
+        except OSError:
+            return None
+
+    v2 = read("cpu.max")                               # "max 100000" or "150000 100000"
+    if v2 is not None:
+        quota, _, period = v2.partition(" ")
+        pair = (quota, period or "100000")
+    else:
+        pair = (read("cpu/cpu.cfs_quota_us"), read("cpu/cpu.cfs_period_us"))   # "-1" when unlimited
+    try:
+        quota_us, period_us = float(pair[0]), float(pair[1])
+    except (TypeError, ValueError):                    # "max", missing or unreadable
+        return None
+    return quota_us / period_us if quota_us > 0 and period_us > 0 else None
 
 
 @dataclass

@@ -355,6 +355,26 @@ def test_a_request_to_a_planner_process_is_sent_after_the_tick_with_what_the_tic
         robot.close()
 
 
+@pytest.mark.parametrize("files, quota", [
+    ({"cpu.max": "max 100000"}, None), ({"cpu.max": "100000 100000"}, 1), ({"cpu.max": "150000 100000"}, 2),
+    ({"cpu.max": "50000 100000"}, 1), ({"cpu/cpu.cfs_quota_us": "-1", "cpu/cpu.cfs_period_us": "100000"}, None),
+    ({"cpu/cpu.cfs_quota_us": "100000", "cpu/cpu.cfs_period_us": "100000"}, 1), ({}, None),
+    ({"cpu.max": "garbage"}, None)])
+def test_the_cpu_count_is_capped_by_a_cgroup_quota(tmp_path, files, quota):
+    """A container given one CPU's time by a cgroup quota (v2 cpu.max, v1 cfs_quota_us / cfs_period_us) counts
+    as one CPU, so the paced loop sleeps instead of spinning the planner process off its only CPU; half a CPU
+    is still one, 1.5 CPUs two; no quota ("max", -1), no file or an unreadable one: the affinity alone.
+    Fake cgroup folders. Mutations caught: the quota ignored, the ratio inverted, the quota rounded down
+    (1.5 CPUs as one)."""
+    from scenarios.pacing import _cpus
+
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text + "\n")
+    affinity = len(os.sched_getaffinity(0))
+    assert _cpus(str(tmp_path)) == (affinity if quota is None else min(affinity, quota))
+
+
 @pytest.mark.parametrize("spin", [True, False])
 def test_the_wait_spins_with_a_cpu_to_spare_and_sleeps_on_one(spin):
     """A 1 kHz tick that leaves 0.6 ms to its deadline: spinning, the wait never sleeps (a VM's sleep woke up
