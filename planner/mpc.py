@@ -24,7 +24,7 @@ import numpy as np
 
 from belief.pace import PaceParams
 from planner import codegen
-from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_tilt_pour
+from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_tilt_pour, simulate_tilt_pour_euler
 from planner.primitives import Shake, Tap
 from sim import flow_laws as fl
 
@@ -66,8 +66,17 @@ class MPCParams:
     pause_margin_rad: float = 0.15
     solver: str = "sqpmethod"          # or "ipopt"
     max_iter: int = 40
+    # The roll-out of a tilt-pour in the NLP (planner.pour_model): "exact_tilt" (24 steps, the tilt law's exact
+    # step) or "euler" (40 + 16 explicit steps, up to 0.4.8: about ten times the error, twice the steps).
+    rollout: str = "exact_tilt"
     # The NLPs as compiled C, cached on disk (planner.codegen), where codegen.enabled(): the same plans, ~2x faster.
     compiled: bool = False
+
+    ROLLOUTS = ("exact_tilt", "euler")
+
+    def __post_init__(self) -> None:
+        if self.rollout not in self.ROLLOUTS:
+            raise ValueError(f"MPCParams.rollout = {self.rollout!r}: must be one of {', '.join(self.ROLLOUTS)}")
 
 
 @dataclass
@@ -231,7 +240,8 @@ class PourMPC:
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
         # The model runs on effective contents vscale x grams (the real volume); its masses are then / vscale.
-        poured = simulate_tilt_pour(self.model, vscale * cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain) / vscale
+        roll_out = {"exact_tilt": simulate_tilt_pour, "euler": simulate_tilt_pour_euler}[self.p.rollout]
+        poured = roll_out(self.model, vscale * cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain) / vscale
         final = x0 + 1000.0 * poured
         rate_g_s = 1000.0 * mass_rate(self.model, vscale * cup_g / 1000.0, onset + z[0], gain=gain) / vscale
         # When the bowl reaches beta_i the robot streams at most its cap there (it replans at 10 Hz and the cap
@@ -254,11 +264,12 @@ class PourMPC:
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
         d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
-        self._grid_rate = _compiled(tilt_rate.map(self._grid.shape[1]), c)
+        # The maps take p once (reduce_in: broadcast to every column) instead of a copy per column.
+        self._grid_rate = _compiled(tilt_rate.map("grid_rate", "serial", self._grid.shape[1], [1], []), c)
         # The stream depends on the tilt alone: a fine line of tilts finds those whose stream is a share of the
         # cap when the cap cuts the grid (``_cap_points``).
         self._line = np.vstack([np.linspace(0.0, self.p.max_extra_tilt, 91), np.zeros(91)])
-        self._line_rate = _compiled(tilt_rate.map(self._line.shape[1]), c)
+        self._line_rate = _compiled(tilt_rate.map("line_rate", "serial", self._line.shape[1], [1], []), c)
         self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5)
 
     def _build_unjam(self) -> None:
@@ -359,8 +370,7 @@ class PourMPC:
 
     def _line_rates(self, p: np.ndarray) -> np.ndarray:
         """The stream (g/s, running max) along the fine line of tilts, for these parameters."""
-        return np.maximum.accumulate(np.asarray(self._line_rate(self._line, ca.repmat(ca.DM(p), 1,
-                                                                                     self._line.shape[1]))).ravel())
+        return np.maximum.accumulate(np.asarray(self._line_rate(self._line, p)).ravel())
 
     def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None,
                     rates: np.ndarray | None = None) -> np.ndarray:
@@ -377,13 +387,12 @@ class PourMPC:
         tilts = np.unique(self._line[0, idx[idx > 0]])
         return np.vstack([np.repeat(tilts, len(self._cap_times)), np.tile(self._cap_times, len(tilts))])
 
-    def _grid_start(self, p: np.ndarray) -> tuple[list[float], float]:
-        """Best feasible start point and its cost (the NLP is non-convex in its two variables): the coarse
-        grid's points within the rate cap and, when the cap cuts the grid, ``_cap_points``. The cost (~50 us a
-        point) is evaluated only where the rate (~1 us) is within the cap: the same answer as costing the
-        whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
-        n = self._grid.shape[1]
-        within = ~(np.asarray(self._grid_rate(self._grid, ca.repmat(ca.DM(p), 1, n))).ravel() > float(p[4]))
+    def _grid_start(self, p: np.ndarray) -> tuple[list[float], float, float]:
+        """Best feasible start point, its cost and predicted final amount (the NLP is non-convex in its two
+        variables): the coarse grid's points within the rate cap and, when the cap cuts the grid,
+        ``_cap_points``. The cost is evaluated only where the rate (~1 us) is within the cap: the same answer
+        as costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
+        within = ~(np.asarray(self._grid_rate(self._grid, p)).ravel() > float(p[4]))
         points = self._grid[:, within]
         rates = None                     # the line's streams, computed once for both uses below
         if not within.all():
@@ -396,16 +405,16 @@ class PourMPC:
             watched_rate = PACE_TOLERANCE * float(p[SLOWEST_SLOT])
             points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates)])
         if points.shape[1] == 0:
-            return self._grid[:, 0].tolist(), float("inf")
-        c = np.asarray(self.tilt_cost(points, p)[0]).ravel()      # the cost maps itself over z's columns
-        i = int(np.argmin(c))
-        return points[:, i].tolist(), float(c[i])
+            return self._grid[:, 0].tolist(), float("inf"), float("nan")
+        cost, final = (np.asarray(v).ravel() for v in self.tilt_cost(points, p))   # mapped over z's columns
+        i = int(np.argmin(cost))
+        return points[:, i].tolist(), float(cost[i]), float(final[i])
 
     def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
         """Best tilt-pour: solve warm-started from the last solution; if that ends worse than the best point
         of a coarse grid (a different basin), solve again cold from that grid point. The grid point itself
         is a candidate too, so the answer is never worse than the grid. None only if nothing is feasible."""
-        start, grid_cost = self._grid_start(p)
+        start, grid_cost, grid_final = self._grid_start(p)
 
         def costed(z: np.ndarray) -> tuple[np.ndarray, float, float]:        # (z, cost, predicted final), once each
             c, final = self.tilt_cost(z, p)
@@ -418,7 +427,7 @@ class PourMPC:
                             warm=False)
             found += [] if z is None else [costed(z)]
         if np.isfinite(grid_cost):
-            found.append(costed(np.asarray(start)))
+            found.append((np.asarray(start), grid_cost, grid_final))
         if not found:
             return None
         z, cost, final = min(found, key=lambda f: f[1])

@@ -9,6 +9,7 @@ CasADi symbols (inside the MPC's NLP).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -100,11 +101,92 @@ def return_share(p: PourModelParams, since_stop_s: float) -> float:
     return min(1.0, max(0.0, since_stop_s / p.blend_s))
 
 
+# The roll-out's time grid (``simulate_tilt_pour``): the approach to the onset, the pour after it, the return.
+APPROACH_STEPS = 1                              # over the time to reach the onset (no stream yet: the tilt step is exact)
+POUR_STEPS = 16                                 # over the rest of the stop time
+RETURN_STEPS_S = (0.1,) * 4 + (0.4, 0.6, 1.0)   # s, fine while the stream dies away, then coarse; 2.4 s in all
+
+
+def _ops(*xs: Any) -> Any:
+    """sinh, asinh and exp: CasADi's if any of ``xs`` is a CasADi object, else numpy's."""
+    if any(type(x).__module__.startswith("casadi") for x in xs):
+        import casadi as ca
+        return ca.sinh, ca.asinh, ca.exp
+    return np.sinh, np.arcsinh, np.exp
+
+
+def tilt_step(p: PourModelParams, target: Any, tilt: Any, decay: Any, returning: bool = False) -> Any:
+    """The tilt after a step of the primitive's tilt law towards a target held fixed, exactly: for
+    theta' = r tanh((T - theta) / a), a = r tau, sinh((T - theta) / a) decays as exp(-t / tau), so
+    theta(t) = T - a asinh(sinh((T - theta_0) / a) exp(-t / tau)) (``decay`` = exp(-dt / tau)). Stable for any
+    step, where an explicit step longer than 2 tau oscillates. ``returning``: the return law (T = 0)."""
+    r, tau = (p.return_rate_max, p.return_tau_s) if returning else (p.tilt_rate_max, p.tilt_tau_s)
+    a = r * tau
+    sinh, asinh, _ = _ops(tilt, target, decay)
+    return target - a * asinh(sinh((target - tilt) / a) * decay)
+
+
 def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: Any, t_stop: Any,
-                       n_hold: int = 40, n_return: int = 16, return_s: float = 2.4,
                        smooth: float | None = None, gain: Any = 1.0) -> Any:
     """Mass (kg) poured by: approach ``onset(fill) + extra_tilt`` from ``tilt0`` for ``t_stop`` s (the target
-    follows the onset as the cup empties, so the stream stays steady), then return upright."""
+    follows the onset as the cup empties, so the stream stays steady), then return upright.
+
+    24 steps: APPROACH_STEPS over the time the tilt needs to reach the onset at its top speed, POUR_STEPS over
+    the rest of the stop time, then RETURN_STEPS_S. Each step moves the tilt by the tilt law's exact step
+    towards the target at the step's middle contents (``tilt_step``), and the contents by the stream at the
+    step's middle tilt and middle contents (the last step's stream carried half a step on): one head and one
+    onset evaluation a step, as an explicit step has. Against the 40 + 16 explicit steps it replaces
+    (``simulate_tilt_pour_euler``), about a tenth of the error for half the steps (tests/test_rollout.py)."""
+    ops = fl.backend(cup_kg) if not isinstance(cup_kg, (int, float)) else fl.backend(t_stop)
+    exp = _ops(cup_kg, tilt0, extra_tilt, t_stop)[2]
+    # Total on all inputs (the NLP's line search may probe outside the bounds).
+    t_stop = ops.fmax(t_stop, 0.0)
+    extra_tilt = ops.fmin(ops.fmax(extra_tilt, -1.0), 1.5)
+    approach = ops.fmin(ops.fmax(onset_tilt(p, cup_kg) - tilt0, 0.0) / p.tilt_rate_max, t_stop)
+    pour = t_stop - approach
+
+    def decays(dt: Any, tau: float) -> tuple[Any, Any]:
+        """exp(-dt / (2 tau)) and exp(-dt / tau): a law's decay over half a step and a whole one."""
+        e = math.exp if isinstance(dt, float) else exp
+        return e(-0.5 * dt / tau), e(-dt / tau)
+
+    # (step, share of the return law in the tilt rate: the primitive's blend, return_share; the approach
+    # law's decays, the return law's): the decays once per distinct step.
+    steps = []
+    for dt, n in ((approach / APPROACH_STEPS, APPROACH_STEPS), (pour / POUR_STEPS, POUR_STEPS)):
+        steps += [(dt, 0.0, decays(dt, p.tilt_tau_s), None)] * n
+    since_stop = 0.0
+    for dt in RETURN_STEPS_S:
+        steps.append((dt, return_share(p, since_stop + 0.5 * dt), decays(dt, p.tilt_tau_s),
+                      decays(dt, p.return_tau_s)))
+        since_stop += dt
+
+    def tilt_after(tilt: Any, target: Any, share: float, on: tuple, back: tuple | None, half: int) -> Any:
+        """The tilt half-way (``half`` 0) or all the way (1) through a step: the approach law towards ``target``,
+        the return law, or their blend (each exact for its fixed target)."""
+        if share <= 0.0:
+            return tilt_step(p, target, tilt, on[half])
+        returned = tilt_step(p, 0.0, tilt, back[half], returning=True)
+        if share >= 1.0:
+            return returned
+        return (1.0 - share) * tilt_step(p, target, tilt, on[half]) + share * returned
+
+    m, tilt, poured, rate = cup_kg, tilt0, 0.0 * cup_kg, 0.0 * cup_kg
+    for dt, share, on, back in steps:
+        mid_m = ops.fmax(m - 0.5 * dt * rate, 0.0)                # the contents at the step's middle
+        target = onset_tilt(p, mid_m) + extra_tilt if share < 1.0 else None   # upright-bound: no target
+        rate = mass_rate(p, mid_m, tilt_after(tilt, target, share, on, back, 0), smooth, gain)
+        dm = ops.fmin(rate * dt, ops.fmax(m, 0.0))                 # never more than the cup holds
+        poured, m = poured + dm, m - dm
+        tilt = tilt_after(tilt, target, share, on, back, 1)
+    return poured
+
+
+def simulate_tilt_pour_euler(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: Any, t_stop: Any,
+                             n_hold: int = 40, n_return: int = 16, return_s: float = 2.4,
+                             smooth: float | None = None, gain: Any = 1.0) -> Any:
+    """``simulate_tilt_pour`` by explicit steps (the MPC's roll-out up to 0.4.8, ``MPCParams.rollout =
+    "euler"``; with many steps, the reference the roll-out is tested against)."""
     ops = fl.backend(cup_kg) if not isinstance(cup_kg, (int, float)) else fl.backend(t_stop)
     # Total on all inputs (the NLP's line search may probe outside the bounds).
     t_stop = ops.fmax(t_stop, 0.0)

@@ -106,7 +106,8 @@ def mpc_params(cfg: "RobotConfig") -> MPCParams:
     """The planner's parameters for a robot config (its policy defaults resolved)."""
     cfg = resolved(cfg)
     return MPCParams(solver=cfg.solver, push_weight=cfg.push_weight, min_rate_g_s=cfg.min_stream_g_s,
-                     stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled, stop_pause_s=cfg.stop_pause_s)
+                     stop_share=cfg.expect_stop, compiled=cfg.mpc_compiled, stop_pause_s=cfg.stop_pause_s,
+                     rollout=cfg.mpc_rollout)
 
 
 def make_belief(cfg: "RobotConfig", rng: np.random.Generator):
@@ -155,6 +156,7 @@ class RobotConfig:
     plan_latency_s: float = 0.0           # a plan computed at t takes over at t + this (lockstep planner)
     solver: str = "sqpmethod"
     mpc_compiled: bool = True             # the NLPs as compiled C where a compiler runs (planner.codegen): same plans
+    mpc_rollout: str = "exact_tilt"       # the NLP's roll-out of a tilt-pour: exact_tilt | euler (MPCParams.rollout)
     qp_backend: str = "osqp"
     skill_prior_shake: float = 0.5        # prior pseudo-counts of the un-jamming skills
     skill_prior_tap: float = 0.5

@@ -189,6 +189,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                             "runs, ~8 s per material and config the first time, then cached on "
                                             "disk; PHRI_POUR_MPC_COMPILE=0 turns it off): the same plans, about "
                                             "twice as fast"),
+        "mpc_rollout": Key(str, "exact_tilt", choices=("exact_tilt", "euler"),
+                           doc="the MPC's roll-out of a tilt-pour: exact_tilt (24 steps, the tilt law's exact "
+                               "step; default since 0.4.9) or euler (40 + 16 explicit steps, up to 0.4.8)"),
         "qp_backend": Key(str, "osqp", choices=("osqp", "daqp", "proxqp")),
         "skill_prior_shake": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the shake skill"),
         "skill_prior_tap": Key(_NUM, 0.5, 0.01, 20.0, doc="prior pseudo-count of the tap skill"),

@@ -232,7 +232,8 @@ def test_the_start_grid_is_the_best_point_within_the_cap_costed_one_by_one(model
     the grid) the points at the largest tilts whose stream is within 0.3 / 0.6 / 0.9 of the cap, at five stop
     times (inf when there is none); the tilt-pour plan built on it keeps the rate within the cap.
     Mutations caught: the cap mask dropped (the start and then the plan go over the cap), costs written
-    to the wrong points, the cost's second output (the predicted amount) taken for the cost, the cap's
+    to the wrong points, the cost's second output (the predicted amount) taken for the cost or the wrong
+    point's amount returned with the start, the cap's
     points left out or placed over their share."""
     mpc = Planner(model).mpc
     b = _belief("wide")
@@ -246,7 +247,7 @@ def test_the_start_grid_is_the_best_point_within_the_cap_costed_one_by_one(model
     for cap in (caps[0] - 1.0, caps[0], caps[2], float(np.median(caps)), caps[-1] + 1.0):
         p = np.array(base, float)
         p[4] = cap
-        start, cost = mpc._grid_start(p)
+        start, cost, final = mpc._grid_start(p)
         points = [z for z, r in zip(grid, rates) if r <= cap]
         if len(points) < len(grid):
             tilts = sorted({float(line[k]) for share in (0.3, 0.6, 0.9)
@@ -258,6 +259,7 @@ def test_the_start_grid_is_the_best_point_within_the_cap_costed_one_by_one(model
         costs = [float(mpc.tilt_cost(z, p)[0]) for z in points]
         i = int(np.argmin(costs))
         assert start == pytest.approx(points[i].tolist(), abs=1e-12) and cost == pytest.approx(costs[i], rel=1e-12)
+        assert final == pytest.approx(float(mpc.tilt_cost(points[i], p)[1]), rel=1e-12)
         assert float(mpc.tilt_rate(start, p)) <= cap + 1e-9
         cand = mpc.plan_tilt_pour(p)
         z = [cand.params["extra_tilt"], (cand.params["stop_s"] - float(p[5])) / STOP_UNIT_S]
