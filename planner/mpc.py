@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -136,6 +137,22 @@ def _compiled(fn: ca.Function, compiled: bool) -> ca.Function:
     return _or_interpreted(lambda: codegen.compiled_function(fn), fn) if compiled else fn
 
 
+def _dm(x: Any) -> ca.DM:
+    """``x`` as a CasADi matrix. CasADi converts a numpy or list argument afresh on every call, ~40 us here
+    whatever its size (more than most of the planner's cheap calls take to evaluate), so constants are
+    converted once and a replan's parameters once per replan (the same numbers: float64 either way)."""
+    return x if isinstance(x, ca.DM) else ca.DM(x)
+
+
+def _flat(m: ca.DM) -> np.ndarray:
+    """A CasADi row or column vector's entries as a flat numpy array (np.asarray(m).ravel()'s numbers, in a
+    third of its time; a matrix would come out column by column)."""
+    return np.array(m.elements())
+
+
+_ZERO_Z = ca.DM([0.0, 0.0])         # the stop candidate's z: no extra tilt, no pour time
+
+
 def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
     """The compiled twin where codegen is enabled and the build succeeds, else the interpreted function (the
     same plans either way; a failed build is said once on stderr)."""
@@ -156,6 +173,7 @@ class PourMPC:
         self.p = params or MPCParams()
         self.stats = MPCStats()
         self.K = self.p.belief_points
+        self._bounds_dm: dict[str, tuple[ca.DM, ca.DM]] = {}     # per solver key: its lbx, ubx as CasADi matrices
         self._build_tilt_pour()
         if model.granular:
             self._build_unjam()
@@ -264,11 +282,13 @@ class PourMPC:
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
         d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
+        self._grid_dm = ca.DM(self._grid)
         # The maps take p once (reduce_in: broadcast to every column) instead of a copy per column.
         self._grid_rate = _compiled(tilt_rate.map("grid_rate", "serial", self._grid.shape[1], [1], []), c)
         # The stream depends on the tilt alone: a fine line of tilts finds those whose stream is a share of the
         # cap when the cap cuts the grid (``_cap_points``).
         self._line = np.vstack([np.linspace(0.0, self.p.max_extra_tilt, 91), np.zeros(91)])
+        self._line_dm = ca.DM(self._line)
         self._line_rate = _compiled(tilt_rate.map("line_rate", "serial", self._line.shape[1], [1], []), c)
         self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5)
 
@@ -311,11 +331,14 @@ class PourMPC:
         t0 = time.perf_counter()
         self.stats.solves += 1
         guess = self._warm.get(key, np.asarray(x0, float)) if warm else np.asarray(x0, float)
+        if key not in self._bounds_dm:                       # the bounds are the same on every solve of a key
+            self._bounds_dm[key] = (_dm(lbx), _dm(ubx))
+        lbx_dm, ubx_dm = self._bounds_dm[key]
         try:
-            sol = solver(x0=guess, lbx=lbx, ubx=ubx, p=p, **extra)
+            sol = solver(x0=_dm(guess), lbx=lbx_dm, ubx=ubx_dm, p=_dm(p), **extra)
             ok = bool(solver.stats()["success"])
-            z = np.asarray(sol["x"]).ravel()
-            g = np.asarray(sol["g"]).ravel()
+            z = _flat(sol["x"])
+            g = _flat(sol["g"])
         except RuntimeError:
             ok, z, g = False, None, np.zeros(0)
         self.stats.solve_ms.append((time.perf_counter() - t0) * 1e3)
@@ -368,45 +391,47 @@ class PourMPC:
 
     CAP_SHARES = (0.3, 0.6, 0.9)
 
-    def _line_rates(self, p: np.ndarray) -> np.ndarray:
+    def _line_rates(self, p: np.ndarray | ca.DM) -> np.ndarray:
         """The stream (g/s, running max) along the fine line of tilts, for these parameters."""
-        return np.maximum.accumulate(np.asarray(self._line_rate(self._line, p)).ravel())
+        return np.maximum.accumulate(_flat(self._line_rate(self._line_dm, _dm(p))))
 
     def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None,
-                    rates: np.ndarray | None = None) -> np.ndarray:
+                    rates: np.ndarray | None = None, pd: ca.DM | None = None) -> np.ndarray:
         """Start points at the tilts whose stream is CAP_SHARES of the cap (or the given ``streams``, g/s), at a
         few stop times: where the cap cuts the grid the streams within it can lie between two of its tilts (a
         granular stream grows from nothing to several g/s within 0.1 rad of its onset), and a start on the
         flat part below them never reaches them. Each tilt is the largest on a 0.005 rad line whose stream
         (running max) is within its share, so every point is within the cap. ``rates``: ``_line_rates(p)``, if
-        the caller has it already."""
-        rates = self._line_rates(p) if rates is None else rates
+        the caller has it already; ``pd``: p as a CasADi matrix, likewise)."""
+        rates = self._line_rates(p if pd is None else pd) if rates is None else rates
         if streams is None:
             streams = np.asarray(self.CAP_SHARES) * float(p[4])
         idx = np.searchsorted(rates, np.minimum(streams, float(p[4])), side="right") - 1
         tilts = np.unique(self._line[0, idx[idx > 0]])
         return np.vstack([np.repeat(tilts, len(self._cap_times)), np.tile(self._cap_times, len(tilts))])
 
-    def _grid_start(self, p: np.ndarray) -> tuple[list[float], float, float]:
+    def _grid_start(self, p: np.ndarray, pd: ca.DM | None = None) -> tuple[list[float], float, float]:
         """Best feasible start point, its cost and predicted final amount (the NLP is non-convex in its two
         variables): the coarse grid's points within the rate cap and, when the cap cuts the grid,
         ``_cap_points``. The cost is evaluated only where the rate (~1 us) is within the cap: the same answer
-        as costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
-        within = ~(np.asarray(self._grid_rate(self._grid, p)).ravel() > float(p[4]))
+        as costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap).
+        ``pd``: p as a CasADi matrix, if the caller has it."""
+        pd = _dm(p) if pd is None else pd
+        within = ~(_flat(self._grid_rate(self._grid_dm, pd)) > float(p[4]))
         points = self._grid[:, within]
         rates = None                     # the line's streams, computed once for both uses below
         if not within.all():
-            rates = self._line_rates(p)
+            rates = self._line_rates(pd)
             points = np.hstack([points, self._cap_points(p, rates=rates)])
         if self.p.stop_share > 0.0:
             # The expected-stop cost has a kink where the stream reaches what a watching person slows it to
             # (PACE_TOLERANCE x their slowest stream): a basin of slow, long pours the coarse grid's tilts
             # can straddle.
             watched_rate = PACE_TOLERANCE * float(p[SLOWEST_SLOT])
-            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates)])
+            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates, pd)])
         if points.shape[1] == 0:
             return self._grid[:, 0].tolist(), float("inf"), float("nan")
-        cost, final = (np.asarray(v).ravel() for v in self.tilt_cost(points, p))   # mapped over z's columns
+        cost, final = (_flat(v) for v in self.tilt_cost(points, pd))   # mapped over z's columns
         i = int(np.argmin(cost))
         return points[:, i].tolist(), float(cost[i]), float(final[i])
 
@@ -414,16 +439,17 @@ class PourMPC:
         """Best tilt-pour: solve warm-started from the last solution; if that ends worse than the best point
         of a coarse grid (a different basin), solve again cold from that grid point. The grid point itself
         is a candidate too, so the answer is never worse than the grid. None only if nothing is feasible."""
-        start, grid_cost, grid_final = self._grid_start(p)
+        pd = _dm(p)                      # converted once for every call below
+        start, grid_cost, grid_final = self._grid_start(p, pd)
 
         def costed(z: np.ndarray) -> tuple[np.ndarray, float, float]:        # (z, cost, predicted final), once each
-            c, final = self.tilt_cost(z, p)
+            c, final = self.tilt_cost(_dm(z), pd)
             return z, float(c), float(final)
 
-        found = [costed(z) for z in [self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p,
+        found = [costed(z) for z in [self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, pd,
                                                  lbg=-np.inf, ubg=0.0)] if z is not None]
         if not found or found[0][1] > grid_cost + 1e-9:
-            z = self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, p, lbg=-np.inf, ubg=0.0,
+            z = self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, pd, lbg=-np.inf, ubg=0.0,
                             warm=False)
             found += [] if z is None else [costed(z)]
         if np.isfinite(grid_cost):
@@ -440,22 +466,22 @@ class PourMPC:
         """Return upright now: the tilt-pour model with zero stop time."""
         q = np.array(p, float)
         q[5] = 0.0
-        cost, final = (float(v) for v in self.tilt_cost([0.0, 0.0], q))
+        cost, final = (float(v) for v in self.tilt_cost(_ZERO_Z, _dm(q)))
         return Candidate("stop", {}, cost, final)
 
     def plan_unjam(self, c_stall: float, c_go: float) -> list[Candidate]:
-        p = [c_stall, c_go]
+        p = _dm([c_stall, c_go])
         out = []
         z = self._solve("shake", self.shake_solver, [4.0, 0.006, 1.5], self.shake_lbx, self.shake_ubx, p,
                         lbg=0.0, ubg=0.2)
         if z is not None:
-            cost, _ = (float(v) for v in self.shake_cost(z, p))
+            cost, _ = (float(v) for v in self.shake_cost(_dm(z), p))
             out.append(Candidate("shake", {"frequency_hz": float(z[0]), "amplitude_m": float(z[1]),
                                            "duration_s": float(z[2])}, cost, float("nan")))
         z = self._solve("tap", self.tap_solver, [3.0, 0.1], self.tap_lbx, self.tap_ubx, p)
         if z is not None:
             count = int(round(float(z[0])))
-            cost, _ = (float(v) for v in self.tap_cost([count, z[1]], p))
+            cost, _ = (float(v) for v in self.tap_cost(_dm([count, z[1]]), p))
             out.append(Candidate("tap", {"count": count, "strength_mps": float(z[1]),
                                          "period_s": Tap.BOUNDS["period_s"][0]}, cost, float("nan")))
         return out
