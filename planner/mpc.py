@@ -173,7 +173,9 @@ class PourMPC:
         self.p = params or MPCParams()
         self.stats = MPCStats()
         self.K = self.p.belief_points
-        self._bounds_dm: dict[str, tuple[ca.DM, ca.DM]] = {}     # per solver key: its lbx, ubx as CasADi matrices
+        # Per solver key ("tilt", "shake", "tap"): its lbx, ubx as CasADi matrices. A key's bounds are fixed when
+        # its NLP is built (``_solve`` is always given the same ones for a key).
+        self._bounds_dm: dict[str, tuple[ca.DM, ca.DM]] = {}
         self._build_tilt_pour()
         if model.granular:
             self._build_unjam()

@@ -117,6 +117,23 @@ def test_stalled_granular_stream_chooses_an_unjam_skill(model):
     assert plan.name in ("shake", "tap")
 
 
+def test_both_unjam_skills_are_solved_within_their_own_bounds(model):
+    """A stall offers shake and tap, each solved within its own primitive's bounds, without a failed solve,
+    twice over (the second warm-started). Mutation caught: the solver bounds converted once for all solvers
+    instead of per solver (the tap NLP got the shake's three bounds, failed, and its candidate vanished)."""
+    from planner.primitives import Shake, Tap
+    planner = Planner(model)
+    for _ in range(2):
+        out = {c.name: c for c in planner.mpc.plan_unjam(2.0, 0.5)}
+        assert set(out) == {"shake", "tap"}
+        for name, bounds in (("shake", Shake.BOUNDS), ("tap", Tap.BOUNDS)):
+            for key, (lo, hi) in bounds.items():
+                if key in out[name].params:
+                    assert lo - 1e-9 <= out[name].params[key] <= hi + 1e-9, (name, key, out[name].params)
+            assert np.isfinite(out[name].cost)
+    assert planner.mpc.stats.failures == 0
+
+
 def test_compression_error_is_bounded(model):
     """Equal-mass bins keep the mean; the expected quadratic cost changes by exactly the within-bin
     variance, which is at most (bin width)^2 / 4 per bin: check both against the full particle set."""

@@ -119,9 +119,9 @@ def test_the_symbolic_rollout_is_the_float_rollout(name):
 
 def test_the_rollout_conserves_the_cups_contents():
     """Nothing poured from upright in no time (the stop candidate), never more than the cup holds, never a
-    negative amount; a steep, long pour empties the cup (what it pours is what it held, to 0.1 g).
-    Mutations caught: the step's cap at the contents removed (the last steps pour grams the cup no longer
-    holds), a negative stream left in."""
+    negative amount, even by a steep pour long enough to empty it; a liquid, which the model lets run dry,
+    pours what it held (to 0.1 g). Mutations caught: the step's cap at the contents removed (the last steps
+    pour grams the cup no longer holds), a negative stream left in."""
     for name in sorted(BUILTIN):
         p = _model(name)
         cup = 0.8 * CAPACITY_M3 * p.density_kg_m3
@@ -129,9 +129,27 @@ def test_the_rollout_conserves_the_cups_contents():
         rng = np.random.default_rng(7)
         for c, tilt0, extra, t_stop in _draws(p, 20, rng):
             assert 0.0 <= simulate_tilt_pour(p, c, tilt0, extra, t_stop) <= c + 1e-12
-        if not p.granular or p.repose_rad < 0.9:
-            emptied = simulate_tilt_pour(p, cup, 0.0, 1.5, 400.0)
+        emptied = simulate_tilt_pour(p, cup, 0.0, 1.5, 400.0)
+        assert 0.0 <= emptied <= cup + 1e-12
+        if not p.granular:
             assert emptied == pytest.approx(cup, abs=1e-4)
+
+
+@pytest.mark.xfail(strict=True, reason="known (review of 0.4.9): a step that would empty a granular cup takes "
+                                       "all of it, where the model's stream stops at a residue (0.3-13 g)")
+@pytest.mark.parametrize("name", sorted(n for n in BUILTIN if _model(n).granular))
+def test_a_pour_that_empties_a_granular_cup_leaves_the_residue_the_fine_integration_leaves(name):
+    """A granular stream stops before the cup is empty (no stream where the tilt is below the onset of what
+    is left); integrated finely, a steep pour long enough to empty the cup leaves that residue (beans ~13 g
+    of 420 g, rice ~2 g). The roll-out's long last steps cap what they pour at the contents, not at the
+    contents above the residue, so they pour it too: the planner over-predicts a pour that would empty the
+    cup, which matters only for a target within the residue of everything the cup holds. Strict: this fails
+    the day the roll-out caps at the residue, and the mark comes off then."""
+    p = _model(name)
+    cup = 0.8 * CAPACITY_M3 * p.density_kg_m3
+    for extra, t_stop in ((0.6, 40.0), (1.5, 400.0)):
+        ref = _fine(p, cup, 0.0, extra, t_stop, 8000)
+        assert 1000 * simulate_tilt_pour(p, cup, 0.0, extra, t_stop) == pytest.approx(ref, abs=0.1)
 
 
 def test_the_mpc_rolls_out_with_the_scheme_it_is_asked_for():
