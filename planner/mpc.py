@@ -29,6 +29,10 @@ from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_
 from planner.primitives import Shake, Tap
 from sim import flow_laws as fl
 
+# The roll-outs of a tilt-pour the NLP can use (MPCParams.rollout): "exact_tilt" (24 steps, the tilt law's exact
+# step; default since 0.4.9) or "euler" (40 + 16 explicit steps, up to 0.4.8).
+ROLLOUTS = {"exact_tilt": simulate_tilt_pour, "euler": simulate_tilt_pour_euler}
+
 SCALE_G = 100.0
 SLOWEST_SLOT = -2     # where tilt_parameters puts the person's slowest stream in the NLP's p (q is last)
 PACE_TOLERANCE = PaceParams().tolerance   # a stream this much faster than a person wants draws a "less"
@@ -73,11 +77,9 @@ class MPCParams:
     # The NLPs as compiled C, cached on disk (planner.codegen), where codegen.enabled(): the same plans, ~2x faster.
     compiled: bool = False
 
-    ROLLOUTS = ("exact_tilt", "euler")
-
     def __post_init__(self) -> None:
-        if self.rollout not in self.ROLLOUTS:
-            raise ValueError(f"MPCParams.rollout = {self.rollout!r}: must be one of {', '.join(self.ROLLOUTS)}")
+        if self.rollout not in ROLLOUTS:
+            raise ValueError(f"MPCParams.rollout = {self.rollout!r}: must be one of {', '.join(ROLLOUTS)}")
 
 
 @dataclass
@@ -260,7 +262,7 @@ class PourMPC:
         # The stop time counts from when the cup reaches its onset tilt: no flat plateau while it gets there.
         stop_s = reach + STOP_UNIT_S * z[1]
         # The model runs on effective contents vscale x grams (the real volume); its masses are then / vscale.
-        roll_out = {"exact_tilt": simulate_tilt_pour, "euler": simulate_tilt_pour_euler}[self.p.rollout]
+        roll_out = ROLLOUTS[self.p.rollout]
         poured = roll_out(self.model, vscale * cup_g / 1000.0, tilt0, z[0], stop_s, gain=gain) / vscale
         final = x0 + 1000.0 * poured
         rate_g_s = 1000.0 * mass_rate(self.model, vscale * cup_g / 1000.0, onset + z[0], gain=gain) / vscale
@@ -398,14 +400,14 @@ class PourMPC:
         return np.maximum.accumulate(_flat(self._line_rate(self._line_dm, _dm(p))))
 
     def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None,
-                    rates: np.ndarray | None = None, pd: ca.DM | None = None) -> np.ndarray:
+                    rates: np.ndarray | None = None) -> np.ndarray:
         """Start points at the tilts whose stream is CAP_SHARES of the cap (or the given ``streams``, g/s), at a
         few stop times: where the cap cuts the grid the streams within it can lie between two of its tilts (a
         granular stream grows from nothing to several g/s within 0.1 rad of its onset), and a start on the
         flat part below them never reaches them. Each tilt is the largest on a 0.005 rad line whose stream
         (running max) is within its share, so every point is within the cap. ``rates``: ``_line_rates(p)``, if
-        the caller has it already; ``pd``: p as a CasADi matrix, likewise)."""
-        rates = self._line_rates(p if pd is None else pd) if rates is None else rates
+        the caller has it already."""
+        rates = self._line_rates(p) if rates is None else rates
         if streams is None:
             streams = np.asarray(self.CAP_SHARES) * float(p[4])
         idx = np.searchsorted(rates, np.minimum(streams, float(p[4])), side="right") - 1
@@ -421,16 +423,17 @@ class PourMPC:
         pd = _dm(p) if pd is None else pd
         within = ~(_flat(self._grid_rate(self._grid_dm, pd)) > float(p[4]))
         points = self._grid[:, within]
-        rates = None                     # the line's streams, computed once for both uses below
+        watched = self.p.stop_share > 0.0
+        # The line's streams, computed once for both uses below (and only if either is made).
+        rates = self._line_rates(pd) if watched or not within.all() else None
         if not within.all():
-            rates = self._line_rates(pd)
             points = np.hstack([points, self._cap_points(p, rates=rates)])
-        if self.p.stop_share > 0.0:
+        if watched:
             # The expected-stop cost has a kink where the stream reaches what a watching person slows it to
             # (PACE_TOLERANCE x their slowest stream): a basin of slow, long pours the coarse grid's tilts
             # can straddle.
             watched_rate = PACE_TOLERANCE * float(p[SLOWEST_SLOT])
-            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates, pd)])
+            points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates)])
         if points.shape[1] == 0:
             return self._grid[:, 0].tolist(), float("inf"), float("nan")
         cost, final = (_flat(v) for v in self.tilt_cost(points, pd))   # mapped over z's columns

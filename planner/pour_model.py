@@ -102,17 +102,9 @@ def return_share(p: PourModelParams, since_stop_s: float) -> float:
 
 
 # The roll-out's time grid (``simulate_tilt_pour``): the approach to the onset, the pour after it, the return.
-APPROACH_STEPS = 1                              # over the time to reach the onset (no stream yet: the tilt step is exact)
+APPROACH_STEPS = 1                              # over the time to reach the onset (no stream: exact tilt step)
 POUR_STEPS = 16                                 # over the rest of the stop time
 RETURN_STEPS_S = (0.1,) * 4 + (0.4, 0.6, 1.0)   # s, fine while the stream dies away, then coarse; 2.4 s in all
-
-
-def _ops(*xs: Any) -> Any:
-    """sinh, asinh and exp: CasADi's if any of ``xs`` is a CasADi object, else numpy's."""
-    if any(type(x).__module__.startswith("casadi") for x in xs):
-        import casadi as ca
-        return ca.sinh, ca.asinh, ca.exp
-    return np.sinh, np.arcsinh, np.exp
 
 
 def tilt_step(p: PourModelParams, target: Any, tilt: Any, decay: Any, returning: bool = False) -> Any:
@@ -122,8 +114,9 @@ def tilt_step(p: PourModelParams, target: Any, tilt: Any, decay: Any, returning:
     step, where an explicit step longer than 2 tau oscillates. ``returning``: the return law (T = 0)."""
     r, tau = (p.return_rate_max, p.return_tau_s) if returning else (p.tilt_rate_max, p.tilt_tau_s)
     a = r * tau
-    sinh, asinh, _ = _ops(tilt, target, decay)
-    return target - a * asinh(sinh((target - tilt) / a) * decay)
+    gap = (target - tilt) / a
+    decayed = fl.backend(gap).sinh(gap) * decay
+    return target - a * fl.backend(decayed).asinh(decayed)
 
 
 def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: Any, t_stop: Any,
@@ -138,7 +131,6 @@ def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: 
     onset evaluation a step, as an explicit step has. Against the 40 + 16 explicit steps it replaces
     (``simulate_tilt_pour_euler``), about a tenth of the error for half the steps (tests/test_rollout.py)."""
     ops = fl.backend(cup_kg) if not isinstance(cup_kg, (int, float)) else fl.backend(t_stop)
-    exp = _ops(cup_kg, tilt0, extra_tilt, t_stop)[2]
     # Total on all inputs (the NLP's line search may probe outside the bounds).
     t_stop = ops.fmax(t_stop, 0.0)
     extra_tilt = ops.fmin(ops.fmax(extra_tilt, -1.0), 1.5)
@@ -147,7 +139,7 @@ def simulate_tilt_pour(p: PourModelParams, cup_kg: Any, tilt0: Any, extra_tilt: 
 
     def decays(dt: Any, tau: float) -> tuple[Any, Any]:
         """exp(-dt / (2 tau)) and exp(-dt / tau): a law's decay over half a step and a whole one."""
-        e = math.exp if isinstance(dt, float) else exp
+        e = math.exp if isinstance(dt, float) else fl.backend(dt).exp
         return e(-0.5 * dt / tau), e(-dt / tau)
 
     # (step, share of the return law in the tilt rate: the primitive's blend, return_share; the approach

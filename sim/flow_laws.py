@@ -47,6 +47,8 @@ class _Numpy:
         self.arctan2 = np.arctan2
         self.exp = np.exp
         self.tanh = np.tanh
+        self.sinh = np.sinh
+        self.asinh = np.arcsinh
         self.fmin = np.minimum
         self.fmax = np.maximum
 
@@ -61,6 +63,8 @@ class _Casadi:
         self.arctan2 = ca.atan2
         self.exp = ca.exp
         self.tanh = ca.tanh
+        self.sinh = ca.sinh
+        self.asinh = ca.asinh
         self.fmin = ca.fmin
         self.fmax = ca.fmax
 
