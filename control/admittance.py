@@ -83,6 +83,13 @@ class WrenchEstimator:
         self._counts = np.zeros(2, np.int64)      # (ticks in the bias, samples rejected): compiled_stages's slots
         self._last_good = np.zeros(6)
 
+    def twin_state(self) -> tuple:
+        """What ``compiled_stages.estimate_wrench`` takes after the payload's centre of mass and the hand's
+        acceleration: gravity, the spike limits, the bias length, then the state arrays it updates in place
+        (they are never rebound, so a caller may keep this tuple)."""
+        return (GRAVITY, self.p.spike_force_n, self.p.spike_torque_nm, self.p.bias_samples, self.bias,
+                self._bias_sum, self._counts, self._last_good)
+
     @property
     def rejected(self) -> int:
         """F/T samples rejected (NaN, infinite or spiking) and replaced by the last good one."""
@@ -190,6 +197,21 @@ class Admittance:
                                               self.twist, self.offset)
         self._flag_disturbance(force)
         return self.twist.copy()
+
+    def step_at_grip(self, wrench_at_lip: np.ndarray, sensor_pos: np.ndarray, cup_rot: np.ndarray,
+                     cup_com: np.ndarray, lip_pos: np.ndarray, about_lip: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The push read about the grip (sensor + R com) and its twist seen at the lip (or, ``about_lip``, the
+        same twist), as scenarios.learn's read_push: ``step`` on the wrench shifted to the grip, in one
+        compiled call (``compiled`` only). Returns (twist at the lip, twist at the grip)."""
+        p = self.p
+        uh, uh_grip = np.empty(6), np.empty(6)
+        force = compiled_stages.push_at_grip(np.asarray(wrench_at_lip, float), sensor_pos, cup_rot, cup_com,
+                                             lip_pos, self.alpha, self.M, self.D, self.K, self._springy,
+                                             p.force_deadband_n, p.torque_deadband_nm, p.max_linear_speed,
+                                             p.max_angular_speed, self.dt, self.filtered, self.twist, self.offset,
+                                             about_lip, uh, uh_grip)
+        self._flag_disturbance(force)
+        return uh, uh_grip
 
     def step_reference(self, wrench: np.ndarray) -> np.ndarray:
         """The readable definition of ``step`` (same state, same numbers)."""

@@ -6,6 +6,9 @@ The compiled twins of readable definitions that are kept and used as the referen
   ``read_push``) through ``Admittance.step``;
 - ``shared_step``: ``SharedControl.step`` (scenarios/command.py) without the pour-tilt hold, after the two
   Pinocchio calls of its hold twist.
+- ``sense_tail`` and ``push_at_grip``: the sense stage after its observer (hand motion, payload, wrench) and
+  the push read about the grip, each several of the twins above called in one call (a numba call from
+  Python is ~1-3 us of argument conversion in the loop, most of what those small functions cost).
 Tested equal to them bit for bit (tests/test_compiled_stages.py): the same operations in the same
 order, and every dot and matrix-vector product through ``np.dot``, which numba hands to BLAS as numpy does
 (a hand-written sum would round differently from OpenBLAS's fused multiply-adds and change every run in its
@@ -173,6 +176,25 @@ def twist_at(twist, from_point, to_point, out) -> None:
 
 
 @njit(cache=True, error_model="numpy")
+def push_at_grip(wrench_at_lip, sensor_pos, cup_rot, cup_com, lip_pos, alpha, mass, damping, stiffness, springy,
+                 force_db, torque_db, max_lin, max_ang, dt, filtered, twist, offset, about_lip, uh, uh_grip) -> float:
+    """``LearnStage.read_push`` as one call: ``shift_to_grip``, ``admittance_step``, then (unless the push
+    turns the cup about its lip) ``twist_at`` back to the lip, the same calls in the same order. The grip's
+    twist into ``uh_grip``, the lip's into ``uh``; returns the filtered force's norm (the bump flag's)."""
+    grip = np.empty(3)
+    at_grip = np.empty(6)
+    shift_to_grip(wrench_at_lip, sensor_pos, cup_rot, cup_com, lip_pos, at_grip, grip)
+    force = admittance_step(at_grip, alpha, mass, damping, stiffness, springy, force_db, torque_db, max_lin,
+                            max_ang, dt, filtered, twist, offset)
+    uh_grip[:] = twist
+    if about_lip:
+        uh[:] = twist
+    else:
+        twist_at(uh_grip, grip, lip_pos, uh)
+    return force
+
+
+@njit(cache=True, error_model="numpy")
 def _clip(x, lo, hi) -> float:
     """np.clip of one array element, special values included (checked against numpy 2.4 on every
     combination of +-inf, +-1, +-0 and NaN): a NaN anywhere gives NaN, and a tie keeps the bound
@@ -328,6 +350,20 @@ def payload_com(cup_kg, cup_com, contents_kg, contents_com_z, com) -> float:
     for i in range(3):
         c = contents_com_z if i == 2 else 0.0
         com[i] = (cup_kg * cup_com[i] + contents_kg * c) / total
+    return total
+
+
+@njit(cache=True, error_model="numpy")
+def sense_tail(jacobian, dq, prev_twist, accel, dt, twist, raw, cup_rot, sensor_pos, lip_pos, cup_kg, cup_com,
+               contents_kg, contents_com_z, gravity, spike_force, spike_torque, bias_samples, bias, bias_sum, counts,
+               last_good, com, wrench) -> float:
+    """``SenseStage.step`` after the observer as one call: ``hand_motion``, ``payload_com``, ``estimate_wrench``,
+    the same calls in the same order (one argument conversion instead of three, no Payload in between).
+    Returns the payload's mass; its centre of mass is left in ``com``, the wrench in ``wrench``."""
+    hand_motion(jacobian, dq, prev_twist, accel, dt, twist)
+    total = payload_com(cup_kg, cup_com, contents_kg, contents_com_z, com)
+    estimate_wrench(raw, cup_rot, sensor_pos, lip_pos, total, com, accel, gravity, spike_force, spike_torque,
+                    bias_samples, bias, bias_sum, counts, last_good, wrench)
     return total
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from control.compiled_stages import blas_layout
+
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 
 
@@ -94,7 +96,9 @@ class RobotModel:
         cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
         lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
         jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
-        return Kinematics(lip_pos=lip[:3, 3], cup_rot=cup[:3, :3], sensor_pos=cup[:3, 3], jacobian=jac)
+        # The rotation once in the memory order numpy's matmul hands BLAS for the pose's view of it (the
+        # compiled stages take it so, and the same order rounds the same: compiled_stages.blas_layout).
+        return Kinematics(lip_pos=lip[:3, 3], cup_rot=blas_layout(cup[:3, :3]), sensor_pos=cup[:3, 3], jacobian=jac)
 
 
 def tilt_angle(cup_rot: np.ndarray) -> float:

@@ -15,3 +15,15 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def norm(v: np.ndarray) -> float:
     """Euclidean norm of a short vector."""
     return math.sqrt(float(v @ v))
+
+
+def all_finite(v: np.ndarray) -> bool:
+    """No NaN or infinity in a short 1-D vector (~0.6 us; np.isfinite(np.sum(v)) is ~6 us a call here, most
+    of it numpy's dispatch, and flags a sum that overflows as well)."""
+    return all(map(math.isfinite, v.tolist()))
+
+
+def any_nonzero(v: np.ndarray) -> bool:
+    """bool(np.any(v)) for a short 1-D vector (a NaN counts as nonzero, as there), without numpy's
+    ~5 us dispatch."""
+    return any(v.tolist())

@@ -28,6 +28,7 @@ from control.limits import (CartesianSpeedLimit, JointAccelerationLimit, JointPo
 from control import compiled
 from control.osqp_path import SOLVED, OsqpPath, OsqpSettings
 from control.tasks import DampingTask, PostureTask, TwistTask
+from control.vec3 import all_finite
 
 
 _EYE3 = np.eye(3)
@@ -224,7 +225,7 @@ class WholeBodyQP:
         counted safe fallback."""
         self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
         self.stats.speed_clamps += clamps
-        if dq is None or not np.isfinite(dq.sum()):
+        if dq is None or not all_finite(dq):
             self.stats.failures += count_failure
             return self._fallback(dt)
         self._dq_prev = dq

@@ -233,6 +233,13 @@ class PourObserver:
     _slow: float = 0.0
     _stall_time: float = 0.0
     _expected: deque = field(default_factory=deque)
+    _rate: float = 0.0                  # rate_g_s and poured_g as of the last reading (_derive): the tick reads
+    _poured: float = 0.0                # them ~10 times, each a chain of properties before
+
+    def _derive(self) -> None:
+        """The rate and the poured estimate from the two averages, once per reading."""
+        self._rate = (self._fast - self._slow) / (self.slow_s - self.fast_s)
+        self._poured = self._fast + max(self._rate, 0.0) * (self.fast_s + self.scale_lag_s + self.flight_s)
 
     def update(self, scale_g: float, tilt: float, dt: float) -> None:
         if not math.isfinite(scale_g):
@@ -241,9 +248,11 @@ class PourObserver:
         self.scale_g = scale_g
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)
+        self._derive()
         # Compare with what the model expected when the material now reaching the scale left the cup.
-        self._expected.append(1000.0 * float(mass_rate(self.model, self.effective_cup_kg, tilt, 0.0))
-                              / self.volume_scale if self.cup_g > 10.0 else 0.0)
+        cup_g = self.cup_g                  # (effective_cup_kg, spelt out: one property chain fewer)
+        self._expected.append(1000.0 * float(mass_rate(self.model, self.volume_scale * cup_g / 1000.0, tilt, 0.0))
+                              / self.volume_scale if cup_g > 10.0 else 0.0)
         if len(self._expected) * dt > self.measure_delay_s:
             expected = self._expected.popleft()
         else:
@@ -255,12 +264,11 @@ class PourObserver:
 
     @property
     def rate_g_s(self) -> float:
-        return (self._fast - self._slow) / (self.slow_s - self.fast_s)
+        return self._rate
 
     @property
     def poured_g(self) -> float:
-        rate = max(self.rate_g_s, 0.0)
-        return self._fast + rate * (self.fast_s + self.scale_lag_s + self.flight_s)
+        return self._poured
 
     @property
     def cup_g(self) -> float:
@@ -278,5 +286,6 @@ class PourObserver:
     def refill(self, fill_g: float) -> None:
         self.fill_g = fill_g
         self.scale_g = self._fast = self._slow = 0.0
+        self._derive()
         self._stall_time = 0.0
         self._expected.clear()

@@ -10,6 +10,7 @@ functions. The robot knows its own cup's shape; what it does not know is the mat
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from functools import lru_cache
 from typing import Any
 
@@ -26,6 +27,29 @@ def _symbolic(x: Any) -> bool:
     return type(x).__module__.startswith("casadi")
 
 
+def interp_float(x: float, xp: list[float], fp: list[float]) -> float:
+    """``np.interp(x, xp, fp)`` for one float and increasing knots, in plain Python: the same number, without
+    numpy's ~3 us of dispatch on one value (the tick asks once a tick). The steps of numpy's arr_interp: NaN
+    stays NaN; the end values outside the knots and at the last one; a knot's own value on a knot; else
+    slope * (x - xp[j]) + fp[j] on the bracketing interval, retried from its right end if that is NaN."""
+    if x != x:
+        return x
+    if x > xp[-1]:
+        return fp[-1]
+    if x < xp[0]:
+        return fp[0]
+    j = bisect_right(xp, x) - 1              # xp[j] <= x < xp[j + 1]
+    if j == len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    y = slope * (x - xp[j]) + fp[j]
+    if y != y:
+        y = slope * (x - xp[j + 1]) + fp[j + 1]
+        if y != y and fp[j] == fp[j + 1]:
+            y = fp[j]
+    return y
+
+
 class ExactCupModel:
     """Exact head and onset for one cup (radius, height)."""
 
@@ -39,6 +63,7 @@ class ExactCupModel:
         self._head_spline = ca.interpolant("exact_head", "bspline", [fill, tilt], values.ravel(order="F"))
         self._onset_fill = np.linspace(0.0, 1.0, 201)
         self._onset = exact_onset(self._onset_fill, radius_m, height_m)
+        self._onset_lists = (self._onset_fill.tolist(), np.asarray(self._onset, float).tolist())   # interp_float's
         self._onset_spline = ca.interpolant("exact_onset", "bspline", [self._onset_fill], self._onset)
         self._table = head_table(radius_m, height_m)
 
@@ -54,7 +79,7 @@ class ExactCupModel:
         """Effective onset tilt (rad) for the contents' volume."""
         if _symbolic(volume_m3):
             return self._onset_spline(ca.fmin(ca.fmax(volume_m3 / self.capacity, 0.0), 1.0))
-        return float(np.interp(float(volume_m3) / self.capacity, self._onset_fill, self._onset))
+        return interp_float(float(volume_m3) / self.capacity, *self._onset_lists)
 
 
 @lru_cache(maxsize=8)

@@ -20,7 +20,7 @@ from control.shared_control import (FIRM_TWIST, LIP_BAND_M, LIP_FREE_M, hold_aga
                                     yield_to_push)
 from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
-from control.vec3 import norm
+from control.vec3 import all_finite, norm
 from control.wbqp import WholeBodyQP
 
 
@@ -122,7 +122,7 @@ class JointCommand:
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
-        if not np.isfinite(np.sum(q)):
+        if not all_finite(q):
             return self._blind(q, dq, kin)
         if not self.compiled:
             return self.step_reference(q, dq, kin, ur, uh, pushed)

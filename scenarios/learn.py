@@ -21,6 +21,7 @@ from belief.skills import SkillBelief
 from control import compiled_stages
 from control.admittance import Admittance, shift_twist, shift_wrench
 from control.robot_model import Kinematics
+from control.vec3 import any_nonzero
 from planner.api import PourObserver
 from planner.mpc import expected_left
 from scenarios.less_readings import LessReadings
@@ -82,17 +83,10 @@ class LearnStage:
         "more", and the cup tipped on to 1.4 rad while the person pulled it back).
         ``push_pivot`` = "grip": the cup turns about the grip (a rigid body held there; the lip swings and the
         hold twist brings it back); "lip": the same twist turns it about the lip (the pour point stays put)."""
-        if self.admittance.compiled:         # control.compiled_stages: the same numbers, one call each
-            grip, at_grip = np.empty(3), np.empty(6)
-            compiled_stages.shift_to_grip(np.asarray(wrench_at_lip, float), kin.sensor_pos,
-                                        compiled_stages.blas_layout(kin.cup_rot), self.cup_com, kin.lip_pos, at_grip,
-                                        grip)
-            uh_grip = self.admittance.step(at_grip)
-            if self.push_pivot == "lip":
-                return uh_grip, uh_grip
-            uh = np.empty(6)
-            compiled_stages.twist_at(uh_grip, grip, kin.lip_pos, uh)
-            return uh, uh_grip
+        if self.admittance.compiled:         # control.compiled_stages: the same numbers, in one call
+            return self.admittance.step_at_grip(wrench_at_lip, kin.sensor_pos,
+                                                compiled_stages.blas_layout(kin.cup_rot), self.cup_com, kin.lip_pos,
+                                                self.push_pivot == "lip")
         grip = kin.sensor_pos + kin.cup_rot @ self.cup_com
         uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))
         if self.push_pivot == "lip":        # the same twist, its rotation about the lip: the lip stays put
@@ -102,7 +96,7 @@ class LearnStage:
     def step(self, sensed: Sensed) -> Learnt:
         t = sensed.t
         uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
-        pushed = bool(np.any(uh_grip))
+        pushed = any_nonzero(uh_grip)
         self.track_onset(t, pushed)
         event = self.classifier.push(uh_grip, self.admittance.disturbance)
         action = None

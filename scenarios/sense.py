@@ -54,13 +54,18 @@ class SenseStage:
         self.dt = dt
         self._prev_twist = np.zeros(6)
         self._accel = np.zeros(3)
+        self._wrench_state = wrench_estimator.twin_state()
 
-    def payload(self) -> Payload:
-        """Cup + estimated contents, with their joint centre of mass in the cup frame."""
+    def _contents(self) -> tuple[float, float]:
+        """The estimated contents (kg) and the height of their centre of mass on the cup's axis (m)."""
         contents = self.observer.cup_g / 1000.0
         geom_r = self.pour_model.cup_radius_m
         h = self.observer.volume_scale * contents / self.pour_model.density_kg_m3 / (math.pi * geom_r ** 2)
-        com_z = -0.5 * self.pour_model.cup_height_m + 0.5 * h
+        return contents, -0.5 * self.pour_model.cup_height_m + 0.5 * h
+
+    def payload(self) -> Payload:
+        """Cup + estimated contents, with their joint centre of mass in the cup frame."""
+        contents, com_z = self._contents()
         if self.compiled:
             com = np.empty(3)
             total = compiled_stages.payload_com(self.cup_empty_kg, self.cup_com, contents, com_z, com)
@@ -79,7 +84,17 @@ class SenseStage:
             obs.volume_scale, obs.flow_gain = self.volume.update(t, obs.rate_g_s, tilt, obs.cup_g, obs.stalled)
         elif self.adapt_flow:
             obs.flow_gain = self.flow_gain.update(obs.rate_g_s, obs.expected_g_s, obs.stalled, self.dt)
-        if self.compiled:                    # control.compiled_stages: the same numbers
+        if self.compiled and self.wrench_estimator.compiled:     # control.compiled_stages: the same numbers
+            twist, wrench, com = np.empty(6), np.empty(6), np.empty(3)
+            contents, com_z = self._contents()
+            compiled_stages.sense_tail(compiled_stages.blas_layout(kin.jacobian), np.asarray(dq, float),
+                                       self._prev_twist, self._accel, self.dt, twist, np.asarray(ft, float),
+                                       compiled_stages.blas_layout(kin.cup_rot), kin.sensor_pos, kin.lip_pos,
+                                       self.cup_empty_kg, self.cup_com, contents, com_z, *self._wrench_state,
+                                       com, wrench)
+            self._prev_twist = twist
+            return Sensed(t, kin, tilt, twist, wrench)
+        if self.compiled:
             twist = np.empty(6)
             compiled_stages.hand_motion(compiled_stages.blas_layout(kin.jacobian), np.asarray(dq, float),
                                         self._prev_twist, self._accel, self.dt, twist)

@@ -284,3 +284,63 @@ def test_a_nan_joint_reading_sends_no_nan(compiled):
     assert out.fallback and np.all(np.isfinite(out.dq_cmd)) and np.array_equal(out.tau_ff, np.zeros(7))
     assert np.array_equal(cmd.q_ref, held)
     robot.close()
+
+
+@exact_here
+@pytest.mark.parametrize("about_lip", [False, True])
+def test_the_push_read_in_one_call_is_the_readable_one(rng, about_lip):
+    """Admittance.step_at_grip (compiled_stages.push_at_grip: the grip shift, the admittance and the shift
+    back to the lip in one call) against the readable chain learn.read_push runs without the twins. Catches
+    (tried): the twist shifted back from the lip instead of the grip; the grip's wrench for the grip's twist."""
+    from control.admittance import shift_twist, shift_wrench
+
+    fast, slow = Admittance(AdmittanceParams(), 0.001, compiled=True), Admittance(AdmittanceParams(), 0.001,
+                                                                                   compiled=False)
+    pushed = 0
+    for k in range(3000):
+        h = _pose(rng)
+        rot = (h[:3, :3], np.asfortranarray(h[:3, :3]), h.T[:3, :3].T)[k % 3]
+        scale = 6.0 if k % 1000 < 600 else 0.0                      # pushes, then rest (the exact-zero snap)
+        wrench, com = rng.normal(size=6) * scale, rng.normal(size=3) * 0.05
+        lip = h[:3, 3] + rng.normal(size=3) * 0.1
+        uh, uh_grip = fast.step_at_grip(wrench, h[:3, 3], compiled_stages.blas_layout(rot), com, lip, about_lip)
+        grip = h[:3, 3] + rot @ com
+        ref_grip = slow.step(shift_wrench(wrench, lip, grip))
+        ref = ref_grip if about_lip else shift_twist(ref_grip, grip, lip)
+        assert same_bits(uh_grip, ref_grip) and same_bits(uh, ref), k
+        assert fast.disturbance == slow.disturbance, k
+        pushed += bool(np.any(uh))
+    assert 1000 < pushed < 3000
+
+
+@exact_here
+def test_the_sense_stage_in_one_call_is_the_readable_one(rng):
+    """SenseStage.step with its twins (compiled_stages.sense_tail: hand motion, payload, wrench in one call)
+    against the readable Python, on the default robot, readings with NaN and spiking F/T samples and a
+    refill: the same twist, wrench, acceleration and estimator state every tick. Catches (tried): the wrench
+    estimated before the hand's acceleration is updated; the contents' centre of mass at the cup's bottom."""
+    robots = [build(load(default_scenario_path()))[1] for _ in range(2)]
+    slow = robots[1]
+    slow.sense.compiled = slow.wrench_estimator.compiled = False
+    q0 = robots[0].q_ref.copy()
+    scale = 0.0
+    for k in range(2500):
+        q, dq = q0 + rng.normal(size=7) * 0.05, rng.normal(size=7) * 0.3
+        ft = rng.normal(size=6) * np.array([6, 6, 6, 0.5, 0.5, 0.5]) + np.array([0, 0, -4.0, 0, 0, 0])
+        if k % 89 == 0:
+            ft[k % 6] = np.nan
+        if k % 97 == 0:
+            ft[2] = 800.0
+        scale += 0.05
+        if k == 1500:
+            for r in robots:
+                r.sense.new_pour(380.0)
+            scale = 0.0
+        a, b = (r.sense.step(k * 0.001, q, dq, ft, scale) for r in robots)
+        assert same_bits(a.twist, b.twist) and same_bits(a.wrench, b.wrench) and a.tilt == b.tilt, k
+        assert same_bits(robots[0].sense._accel, slow.sense._accel), k
+    fast_est, slow_est = robots[0].wrench_estimator, slow.wrench_estimator
+    assert fast_est.rejected == slow_est.rejected > 0 and same_bits(fast_est.bias, slow_est.bias)
+    assert np.any(a.wrench != 0.0)
+    for r in robots:
+        r.close()

@@ -1,0 +1,80 @@
+"""The tick's plain-Python stand-ins for numpy calls on one number or a short vector, against numpy itself.
+
+They exist because numpy's dispatch costs ~3-6 us a call in the 1 kHz loop (np.interp on one value,
+np.any / np.isfinite(np.sum) on a 6-vector); each must give numpy's answer, the same bits. Mutations they
+catch (each tried once): interp_float without its exact-knot branch (a -0.0 knot value comes back +0.0), without
+the retry from the interval's right end (an infinite value's interval gives NaN), with bisect_left for
+bisect_right (a knot takes the interval to its left: a 1-ulp different value); all_finite that tests only the
+first element; any_nonzero blind to NaN; the observer's rate and poured estimate not re-derived on a refill.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control.vec3 import all_finite, any_nonzero
+from planner.api import PourObserver
+from planner.cup_model import exact_cup_model, interp_float
+from planner.pour_model import PourModelParams
+
+
+def _same(a: float, b: float) -> bool:
+    return (a != a and b != b) or (a == b and math.copysign(1.0, a) == math.copysign(1.0, b))
+
+
+def _draws(xp: np.ndarray, rng: np.random.Generator) -> list[float]:
+    span = xp[-1] - xp[0]
+    return np.concatenate([rng.uniform(xp[0] - 0.2 * span, xp[-1] + 0.2 * span, 20000), xp,
+                           np.nextafter(xp, np.inf), np.nextafter(xp, -np.inf),
+                           [np.nan, np.inf, -np.inf, 0.0, -0.0]]).tolist()
+
+
+def test_interp_float_is_numpys_interp_on_the_cups_onset_table(rng):
+    cup = exact_cup_model(0.045, 0.11)
+    xp, fp = cup._onset_lists
+    for x in _draws(np.array(xp), rng):
+        assert _same(interp_float(x, xp, fp), float(np.interp(x, cup._onset_fill, cup._onset))), x
+
+
+@pytest.mark.parametrize("fp", [[0.0, -0.0, 1.0, np.inf, 2.0, 2.0, -np.inf, 3.0],
+                                [1.0, 1.0, np.inf, np.inf, -0.0, -0.0, 5.0, -1e300]])
+def test_interp_float_is_numpys_interp_on_its_edge_cases(rng, fp):
+    """Signed zeros at knots, infinite values (numpy's retry from the right end and its equal-ends rule),
+    uneven knots."""
+    xp = np.cumsum(rng.uniform(0.1, 1.0, len(fp)))
+    xs = _draws(xp, rng)
+    for x in xs:
+        assert _same(interp_float(x, xp.tolist(), fp), float(np.interp(x, xp, fp))), x
+
+
+def test_all_finite_and_any_nonzero_are_numpys_answers(rng):
+    specials = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e308]
+    for k in range(3000):
+        v = rng.normal(size=7) * (rng.random(7) < 0.5)
+        for i in rng.choice(7, size=k % 3, replace=False):
+            v[i] = specials[rng.integers(len(specials))]
+        assert all_finite(v) == bool(np.all(np.isfinite(v))), v
+        assert any_nonzero(v) == bool(np.any(v)), v
+    assert not all_finite(np.array([1.0, 2.0, np.nan])) and any_nonzero(np.array([0.0, -0.0, np.nan]))
+    assert not any_nonzero(np.array([0.0, -0.0, 0.0]))
+
+
+def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_reading_and_a_refill(rng):
+    """rate = (fast - slow) / (slow_s - fast_s); poured = fast + max(rate, 0) (fast_s + scale lag + flight),
+    read after each reading, a dropout and a refill (they are derived once per reading, not per read)."""
+    obs = PourObserver(PourModelParams(granular=True, density_kg_m3=850.0, cup_radius_m=0.035, cup_height_m=0.1), 400.0)
+    scale = 0.0
+    for k in range(3000):
+        scale += max(rng.normal(0.05, 0.1), 0.0)
+        obs.update(np.nan if k % 97 == 0 else scale, 1.2, 0.001)
+        if k == 2000:
+            obs.refill(350.0)
+            assert obs.rate_g_s == 0.0 and obs.poured_g == 0.0 and obs.cup_g == 350.0
+        rate = (obs._fast - obs._slow) / (obs.slow_s - obs.fast_s)
+        poured = obs._fast + max(rate, 0.0) * (obs.fast_s + obs.scale_lag_s + obs.flight_s)
+        assert obs.rate_g_s == rate and obs.poured_g == poured, k
+        assert obs.cup_g == max(obs.fill_g - poured, 0.0)
+    assert obs.dropouts > 0 and obs.poured_g > 10.0
