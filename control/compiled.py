@@ -367,14 +367,19 @@ MAX_SWAPS = 14          # one-row corrections of a candidate active set before g
 def hot_solve(Px, c, Ax, A, l, u, fns, solver, x, y, x_try, y_try, x_osqp, y_osqp, confirm, search, tight,
               status, counts):
     """One tick on the persistent OSQP workspace (see control/osqp_path.py): hot start from the last
-    active set (or none), confirmed by OSQP; else OSQP searches, its active set is refined; else OSQP
-    iterates on to the full tolerance. The answer is left in (x, y). counts: [hot starts confirmed,
-    searches, raw ADMM answers]. Returns OSQP's status."""
+    active set (or none), accepted on its KKT check, and confirmed by OSQP too where ``confirm`` (a Settings
+    address) is not 0; else OSQP searches, its active set is refined; else OSQP iterates on to the full
+    tolerance. The answer is left in (x, y). counts: [hot starts accepted, searches, raw ADMM answers].
+    Returns OSQP's status (solved, for an unconfirmed hot start)."""
     exact = refine(Px, c, A, l, u, x, y, x_try, y_try, SET_OF_MULTIPLIERS, KKT_TOL, KKT_TOL, MAX_SWAPS)
     if not exact and np.any(y != 0.0):
         exact = refine(Px, c, A, l, u, x, y, x_try, y_try, EMPTY_SET, KKT_TOL, KKT_TOL, MAX_SWAPS)
     if exact:
         counts[0] += 1
+        if confirm == 0:            # the KKT check is the certificate (osqp_path.OsqpSettings.confirm_hot_start)
+            x[:] = x_try
+            y[:] = y_try
+            return OSQP_SOLVED
         st = osqp_tick(fns, solver, c, l, u, Px, Ax, x_try, y_try, confirm, status)
         if st == OSQP_SOLVED:
             x[:] = x_try

@@ -7,10 +7,15 @@ fixed at construction, so OSQP only refreshes its KKT factorisation) and solves.
    ``control.compiled.refine``) and kept only if it passes the KKT check (every row holds, every
    multiplier has its bound's sign): then it *is* the optimum. A failed check is corrected by up to 14
    one-row swaps (drop the worst wrong-signed multiplier, else add the most violated row, at a vertex
-   in place of the least binding one), each checked the same way. OSQP is warm-started at the
-   accepted point and confirms it in one iteration (its own 1e-6 termination test). In the loop
-   this is almost every tick: the active set changes only when a limit starts or stops binding,
-   and then mostly by one row.
+   in place of the least binding one), each checked the same way. The check is a certificate: for this
+   strictly convex QP (the posture and damping tasks make P positive definite) a point that satisfies
+   every row and whose multipliers have their bounds' signs on a solved active set is the optimum, to
+   the check's 1e-9. So the accepted point is the answer, and OSQP is not called (since session 20;
+   ``confirm_hot_start`` = True warm-starts OSQP there and has it confirm the point in one iteration,
+   as before: ~14 us of a ~37 us QP tick in the loop. The confirmation never replaced the point: OSQP
+   converges from any warm start, and the point kept was the checked one; it only turned a failed OSQP
+   solve into a fallback). In the loop this is almost every tick: the active set changes only
+   when a limit starts or stops binding, and then mostly by one row.
 2. Otherwise OSQP searches from the last solution to a loose tolerance, the active set of its
    iterate is solved exactly and KKT-checked (with the same corrections); if that fails OSQP iterates
    on to the full tolerance and is refined again; if that fails too its ADMM answer is used as it is
@@ -45,6 +50,7 @@ class OsqpSettings:
     check_termination: int = 5        # iterations between termination checks while searching
     max_iter: int = 4000
     use_c_api: bool = True            # the C API from compiled code (else the Python bindings)
+    confirm_hot_start: bool = False   # OSQP also confirms a KKT-checked hot start (C API path; ~14 us a tick)
 
 
 class OsqpPath:
@@ -58,7 +64,7 @@ class OsqpPath:
         self._p_index, self._a_index = p_index, a_index
         self.x, self.y = np.zeros(n), np.zeros(m)        # the answer; also the next hot start
         self._x_try, self._y_try = np.zeros(n), np.zeros(m)
-        self.counts = np.zeros(3, np.int64)              # hot starts confirmed, searches, raw ADMM answers
+        self.counts = np.zeros(3, np.int64)              # hot starts accepted, searches, raw ADMM answers
         self._ws = None
         self._hot_solve = None
 
@@ -129,6 +135,8 @@ class OsqpPath:
                                                               eps_rel=self.s.search_eps)),
                           osqp_capi.make_settings(lib, **base)]
             self._confirm, self._search, self._tight = (C.addressof(st) for st in self._keep)
+            if not self.s.confirm_hot_start:
+                self._confirm = 0                        # hot_solve's "accept on the KKT check alone"
             self._hot_solve = hot_solve
             return
         solver = osqp.OSQP()

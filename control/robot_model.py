@@ -44,6 +44,7 @@ class Kinematics:
     cup_rot: np.ndarray
     sensor_pos: np.ndarray
     jacobian: np.ndarray          # 6x7 at the lip: [linear; angular]
+    mass: np.ndarray | None = None    # M(q), laid out for BLAS, where asked for (``kinematics(q, mass=True)``)
 
 
 class RobotModel:
@@ -89,16 +90,20 @@ class RobotModel:
     def nv(self) -> int:
         return self.model.nv
 
-    def kinematics(self, q: np.ndarray) -> Kinematics:
+    def kinematics(self, q: np.ndarray, mass: bool = False) -> Kinematics:
         """FK and the lip Jacobian at ``q`` (one pass of computeJointJacobians; only the two tool frames are
-        placed, and each pose comes back as one fresh 4x4 array: ~2 us, a quarter of going through oMf)."""
+        placed, and each pose comes back as one fresh 4x4 array: ~2 us, a quarter of going through oMf);
+        with ``mass``, M(q) too (``mass_matrix``, the same numbers). Why here: CRBA straight after the
+        Jacobians finds Pinocchio's model and data in the cache; at the end of the tick it took ~24 us of
+        the loop against ~5 us warm (session 20)."""
         pin.computeJointJacobians(self.model, self.data, q)
         cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
         lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
         jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
         # The rotation once in the memory order numpy's matmul hands BLAS for the pose's view of it (the
         # compiled stages take it so, and the same order rounds the same: compiled_stages.blas_layout).
-        return Kinematics(lip_pos=lip[:3, 3], cup_rot=blas_layout(cup[:3, :3]), sensor_pos=cup[:3, 3], jacobian=jac)
+        return Kinematics(lip_pos=lip[:3, 3], cup_rot=blas_layout(cup[:3, :3]), sensor_pos=cup[:3, 3], jacobian=jac,
+                          mass=blas_layout(self.mass_matrix(q)) if mass else None)
 
 
 def tilt_angle(cup_rot: np.ndarray) -> float:

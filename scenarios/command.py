@@ -146,9 +146,9 @@ class JointCommand:
         if not res.fallback and not pushed:
             self.tracking.commanded(asked, realised)
         q_ref, tau_ff = self.q_ref.copy(), np.empty(7)
+        mass = kin.mass if kin.mass is not None else compiled_stages.blas_layout(self.model.mass_matrix(q))
         compiled_stages.command_post(q, dq_cmd, self.dq_last, self.dt, self.band, self._q_ref_lo, self._q_ref_hi,
-                                     compiled_stages.blas_layout(self.model.mass_matrix(q)), self.model.tau_max,
-                                     q_ref, tau_ff)
+                                     mass, self.model.tau_max, q_ref, tau_ff)
         self.q_ref = q_ref
         self.dq_last = dq_cmd
         return JointCommandOut(dq_cmd, tau_ff, res.fallback)

@@ -76,7 +76,7 @@ class SenseStage:
         return Payload(total, com)
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed:
-        kin = self.model.kinematics(q)
+        kin = self.model.kinematics(q, mass=True)      # M(q) for the joint command's feed-forward
         tilt = tilt_angle(kin.cup_rot)
         obs = self.observer
         obs.update(scale_g, tilt, self.dt)

@@ -157,6 +157,22 @@ def test_fused_tick_equals_the_step_by_step_path(robot_model, layout):
     assert fused.osqp.searches > 0 and fused.osqp.hot_started > 0 and fused.stats.fallbacks == 0
 
 
+def test_a_hot_start_accepted_on_its_kkt_check_gives_the_commands_osqp_confirms(robot_model, layout):
+    """The default (session 20) takes a KKT-checked hot start as the answer without calling OSQP; with
+    ``confirm_hot_start`` OSQP confirms it first, as up to then. Along the saturating trajectory (searches
+    and hot starts both) the two send the same commands bit for bit and count the same hot starts and
+    searches (OSQP never vetoed a checked hot start). Catches (tried): the hot start accepted whatever its
+    KKT check says (daqp's and the step-by-step tests fail on it too)."""
+    unconfirmed, confirmed = _qp(robot_model, layout), _qp(robot_model, layout, confirm_hot_start=True)
+    a = _trajectory(robot_model, layout, unconfirmed, 1500, np.random.default_rng(7))
+    b = _trajectory(robot_model, layout, confirmed, 1500, np.random.default_rng(7))
+    assert unconfirmed._tick is not None and confirmed._tick is not None      # both on the fused C API path
+    assert a.tobytes() == b.tobytes()
+    for qp in (unconfirmed, confirmed):
+        assert qp.osqp.searches > 0 and qp.osqp.hot_started > 1000 and qp.stats.fallbacks == 0
+    assert unconfirmed.osqp.counts.tolist() == confirmed.osqp.counts.tolist()
+
+
 @pytest.mark.parametrize("use_c_api", [True, False])
 def test_trajectory_matches_daqp_tick_by_tick(robot_model, layout, use_c_api):
     """Every tick of the saturating trajectory against daqp on the same problem, to 1e-8 (the exact
