@@ -206,6 +206,25 @@ def _clip(x, lo, hi) -> float:
 
 
 @njit(cache=True, error_model="numpy")
+def hold_rotation(tilt, home_rot, cup_rot, out) -> None:
+    """``SharedControl``'s R_des R^T into ``out`` (3, 3), what log3 turns into the hold's rotation error:
+    R_des = rpyToMatrix(tilt, 0, 0) home_rot. Pinocchio builds that rotation from its unit quaternion
+    (cos(tilt/2), sin(tilt/2), 0, 0), 1 - 2 sin^2(tilt/2) on the diagonal, and so does this (the signs of
+    its exact zeros aside, which add nothing to the products); both products through np.dot, as numpy's
+    matmul hands them to BLAS (``agrees_with_numpy`` checks the two agree)."""
+    w, x = math.cos(0.5 * tilt), math.sin(0.5 * tilt)
+    tx = 2.0 * x
+    txx, twx = tx * x, tx * w
+    rx = np.zeros((3, 3))
+    rx[0, 0] = 1.0
+    rx[1, 1] = 1.0 - txx
+    rx[2, 2] = 1.0 - txx
+    rx[1, 2] = 0.0 - twx
+    rx[2, 1] = 0.0 + twx
+    out[:, :] = np.dot(np.dot(rx, home_rot), cup_rot.T)
+
+
+@njit(cache=True, error_model="numpy")
 def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, speed_max, firm_twist, hold_lip,
                 lip_free, lip_band, step, ur) -> None:
     """``SharedControl.step`` with no pour-tilt hold, ``ur`` in place: yield_to_push(plan, u_h) + the hold twist
@@ -368,8 +387,10 @@ def sense_tail(jacobian, dq, prev_twist, accel, dt, twist, raw, cup_rot, sensor_
 
 
 @njit(cache=True, error_model="numpy")
-def _blas_probe(rot, rot_f, v3, jac, v7, v6, mass, out) -> None:
+def _blas_probe(rot, rot_f, v3, jac, v7, v6, mass, out, out_mm) -> None:
     """The products the twins take from BLAS, on one draw (see ``agrees_with_numpy``)."""
+    out_mm[0] = np.dot(rot, rot)                       # hold_rotation's products: C @ C, then C @ (C)^T
+    out_mm[1] = np.dot(np.dot(rot, rot), rot.T)
     out[0:3] = np.dot(rot, v3)
     out[3:6] = np.dot(rot.T, v3)
     out[6:12] = np.dot(jac, v7)
@@ -408,7 +429,7 @@ def agrees_with_numpy(draws: int = 50) -> bool:
     global _AGREES
     if _AGREES is None:
         rng = np.random.default_rng(20261222)
-        out = np.empty(31)
+        out, out_mm = np.empty(31), np.empty((2, 3, 3))
         ok = True
         for _ in range(draws):
             pose = rng.normal(size=(4, 4))
@@ -416,9 +437,11 @@ def agrees_with_numpy(draws: int = 50) -> bool:
             v3, v7, v6 = rng.normal(size=3), rng.normal(size=7), rng.normal(size=6)
             jac, mass = rng.normal(size=(6, 7)), rng.normal(size=(7, 7))
             rot_f = np.asfortranarray(pose[:3, :3])    # column-ordered, as Pinocchio's SE3.rotation
-            _blas_probe(blas_layout(rot), blas_layout(rot_f), v3, jac, v7, v6, mass, out)
+            _blas_probe(blas_layout(rot), blas_layout(rot_f), v3, jac, v7, v6, mass, out, out_mm)
             ref = np.concatenate([rot @ v3, rot.T @ v3, jac @ v7, jac.T @ v6, mass @ v7, [v3 @ v3, v6[:3] @ v6[:3]],
                                   rot_f @ v3])
-            ok &= bool(np.array_equal(out, ref))
+            rot_c = np.ascontiguousarray(rot)
+            ok &= bool(np.array_equal(out, ref) and np.array_equal(out_mm[0], rot_c @ rot_c)
+                       and np.array_equal(out_mm[1], (rot_c @ rot_c) @ rot_c.T))
         _AGREES = ok
     return _AGREES

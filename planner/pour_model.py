@@ -54,17 +54,30 @@ def mass_rate(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None =
     """Outflow (kg/s) for contents ``cup_kg`` at ``tilt`` under the nominal parameters, times ``gain`` (the
     robot's online estimate of how much faster the real material flows than its nominal law; 1 = nominal).
     On plain numbers with the exact head model: planner.compiled_flow's twin (the same number, ~1 us)."""
-    if (type(cup_kg) in _FLOATS and type(tilt) in _FLOATS and type(gain) in _FLOATS
-            and compiled_flow.FloatPourModel.supports(p)):
-        rate = _float_model(p).mass_rate(cup_kg, tilt, smooth, gain)
-        if rate is not None:
-            return rate
+    if type(cup_kg) in _FLOATS and type(tilt) in _FLOATS and type(gain) in _FLOATS:
+        model = _LAST_FLOAT_MODEL[1] if _LAST_FLOAT_MODEL[0] is p else _float_model(p)
+        if model is not None:
+            rate = model.mass_rate(cup_kg, tilt, smooth, gain)
+            if rate is not None:
+                return rate
     return mass_rate_reference(p, cup_kg, tilt, smooth, gain)
 
 
+# The last parameters asked for and their compiled model: the tick asks with one PourModelParams object, and
+# the lru_cache's key is a hash of all its fields (~0.8 us a call here).
+_LAST_FLOAT_MODEL: list = [None, None]
+
+
+def _float_model(p: PourModelParams) -> compiled_flow.FloatPourModel | None:
+    """The compiled twin for ``p`` (None where it does not apply), remembered as the last one asked for."""
+    model = _cached_float_model(p)
+    _LAST_FLOAT_MODEL[:] = [p, model]
+    return model
+
+
 @lru_cache(maxsize=32)
-def _float_model(p: PourModelParams) -> compiled_flow.FloatPourModel:
-    return compiled_flow.FloatPourModel(p)
+def _cached_float_model(p: PourModelParams) -> compiled_flow.FloatPourModel | None:
+    return compiled_flow.FloatPourModel(p) if compiled_flow.FloatPourModel.supports(p) else None
 
 
 def mass_rate_reference(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: float | None = None,

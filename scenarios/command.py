@@ -47,7 +47,8 @@ class SharedControl:
         # off: the readable Python below (the reference); None: on where the twins are exact (compiled_stages)
         self.compiled = compiled_stages.use_twins(compiled)
         self.home_lip = home_lip
-        self.home_rot = home_rot
+        self.home_rot = np.ascontiguousarray(home_rot, dtype=float)    # (compiled_stages.hold_rotation's layout)
+        self._rot = np.empty((3, 3))           # R_des R^T, filled by the compiled hold_rotation each tick
         self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
         self.ur = np.zeros(6)
 
@@ -71,10 +72,11 @@ class SharedControl:
         that carries the lip away from its pour point is held a few cm out (hold_lip_near)."""
         if self.compiled and pour_tilt is None:          # control.compiled_stages: the same numbers
             g = self.gains
-            r_des = pin.utils.rpyToMatrix(tilt, 0.0, 0.0) @ self.home_rot
+            rot = self._rot
+            compiled_stages.hold_rotation(float(tilt), self.home_rot, compiled_stages.blas_layout(kin.cup_rot), rot)
             ur = self.ur.copy()
             compiled_stages.shared_step(np.asarray(plan_twist, float), uh, kin.lip_pos, self.home_lip,
-                                        pin.log3(r_des @ kin.cup_rot.T), g.lin, g.rot, g.speed_max, FIRM_TWIST,
+                                        pin.log3(rot), g.lin, g.rot, g.speed_max, FIRM_TWIST,
                                         hold_lip, LIP_FREE_M, LIP_BAND_M, self._step, ur)
             self.ur = ur
             return self.ur

@@ -332,12 +332,13 @@ class RobotStack:
             self.plan_client.submit(t, lambda: self._observation(t, tilt), self.belief)
             self.counters.replans += 1
         self.plan_client.swap(t)
+        plan = self.plan_client.plan
         cup_kg = self.observer.effective_cup_kg
-        pour_tilt = self.plan.pour_tilt(t, cup_kg) if self.cfg.hold_pour_tilt else None
-        ur = self.shared.step(self.plan.twist(t, tilt, cup_kg), learnt.uh, kin, tilt, pour_tilt, self.cfg.hold_lip)
+        pour_tilt = plan.pour_tilt(t, cup_kg) if self.cfg.hold_pour_tilt else None
+        ur = self.shared.step(plan.twist(t, tilt, cup_kg), learnt.uh, kin, tilt, pour_tilt, self.cfg.hold_lip)
         out = self.command.step(q, dq, kin, ur, learnt.uh, learnt.pushed)
         return TickInfo(uh=learnt.uh, ur=ur.copy(), dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
-                        primitive=PRIMITIVE_CODES[self.plan.name], fallback=out.fallback,
+                        primitive=PRIMITIVE_CODES[plan.name], fallback=out.fallback,
                         pushing_action=learnt.action, disturbance=self.admittance.disturbance)
 
     def after_tick(self) -> None:

@@ -9,7 +9,9 @@ left out; the rest snap dropped or made -0.0; the yield applied on every axis; t
 the slew clip's bounds swapped; q_ref's band clip before the step; q_ref's position limit or the
 feed-forward's torque clamp dropped; the reading's finiteness flag always set; the speed guard's common case
 taken when a part is over its limit, or the post-QP check always passing; no acceleration filter; the
-payload's contents at the cup's centre; the reflex's load without abs or blind to a NaN joint. Outputs are
+payload's contents at the cup's centre; the reflex's load without abs or blind to a NaN joint; (session 20)
+hold_rotation's rotation turned the other way, its diagonal as cos(tilt) and its products associated the
+other way (both equal in exact arithmetic, a last bit apart here). Outputs are
 compared with ``same_bits`` (the sign of a zero counts), rotations in the three layouts the tick can be
 handed (review of 0.4.7: a column-ordered rotation copied to C order rounded differently).
 """
@@ -132,7 +134,7 @@ def test_shared_control_is_its_reference_bit_for_bit(rng, hold_lip):
         kin = _kin(h)
         plan = rng.normal(size=6) * 0.2
         uh = rng.normal(size=6) * 0.1 if k % 3 else np.zeros(6)
-        tilt = float(rng.uniform(0.0, 1.5))
+        tilt = float(rng.uniform(-0.5, 2.5)) if k % 50 else (0.0, -0.0)[k % 100 // 50]   # signs of tilt, exact zeros
         a = fast.step(plan, uh, kin, tilt, None, hold_lip).copy()
         b = slow.step(plan, uh, kin, tilt, None, hold_lip).copy()
         assert same_bits(a, b), k
@@ -252,13 +254,15 @@ def test_the_commands_ends_are_the_readable_ones_on_any_numbers(rng):
     assert clamped > 100 and limited > 100            # the torque clamp and the position limit both acted
 
 
-def test_the_blas_check_fails_when_the_products_differ(monkeypatch):
-    """agrees_with_numpy compares, it does not assume: a probe that rounds differently makes it False."""
+@pytest.mark.parametrize("product", ["matrix-vector", "matrix-matrix"])
+def test_the_blas_check_fails_when_the_products_differ(monkeypatch, product):
+    """agrees_with_numpy compares, it does not assume: a probe whose matrix-vector products (the stages') or
+    matrix-matrix ones (hold_rotation's) round differently makes it False."""
     real = compiled_stages._blas_probe
 
     def off_by_one_bit(*args):
         real(*args)
-        out = args[-1]
+        out = args[-2].reshape(-1) if product == "matrix-vector" else args[-1].reshape(-1)
         out[4] = np.nextafter(out[4], np.inf)
 
     monkeypatch.setattr(compiled_stages, "_blas_probe", off_by_one_bit)
