@@ -210,8 +210,9 @@ def hold_rotation(tilt, home_rot, cup_rot, out) -> None:
     """``SharedControl``'s R_des R^T into ``out`` (3, 3), what log3 turns into the hold's rotation error:
     R_des = rpyToMatrix(tilt, 0, 0) home_rot. Pinocchio builds that rotation from its unit quaternion
     (cos(tilt/2), sin(tilt/2), 0, 0), 1 - 2 sin^2(tilt/2) on the diagonal, and so does this (the signs of
-    its exact zeros aside, which add nothing to the products); both products through np.dot, as numpy's
-    matmul hands them to BLAS (``agrees_with_numpy`` checks the two agree)."""
+    its exact zeros aside, which add nothing to the products; and for a NaN tilt its first row stays
+    (1, 0, 0) where Pinocchio's is NaN: log3 makes both a NaN error); both products through np.dot, as
+    numpy's matmul hands them to BLAS (``agrees_with_numpy`` checks the two agree)."""
     w, x = math.cos(0.5 * tilt), math.sin(0.5 * tilt)
     tx = 2.0 * x
     txx, twx = tx * x, tx * w

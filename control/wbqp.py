@@ -271,6 +271,10 @@ class WholeBodyQP:
                                  speed_rows, rot, cup_rot is not None, x, spout, skew, s, gain, self._Px, self._c,
                                  self._Ax, self._A, self._l, self._u)
 
+    def brake(self, dt: float) -> QPResult:
+        """The counted safe fallback without a solve: for a tick whose readings cannot be trusted."""
+        return self._fallback(dt)
+
     def _fallback(self, dt: float) -> QPResult:
         """Safe command: brake every joint towards zero at the acceleration limit."""
         self.stats.fallbacks += 1

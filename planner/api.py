@@ -233,8 +233,12 @@ class PourObserver:
     _slow: float = 0.0
     _stall_time: float = 0.0
     _expected: deque = field(default_factory=deque)
-    _rate: float = 0.0                  # rate_g_s and poured_g as of the last reading (_derive): the tick reads
-    _poured: float = 0.0                # them ~10 times, each a chain of properties before
+    _rate: float = field(default=0.0, init=False, repr=False)     # rate_g_s and poured_g as of the last
+    _poured: float = field(default=0.0, init=False, repr=False)   # reading (_derive): the tick reads them ~10 times
+    _tilt: float = field(default=0.0, init=False, repr=False)     # the last finite tilt (a NaN joint reading)
+
+    def __post_init__(self) -> None:
+        self._derive()
 
     def _derive(self) -> None:
         """The rate and the poured estimate from the two averages, once per reading."""
@@ -245,6 +249,10 @@ class PourObserver:
         if not math.isfinite(scale_g):
             self.dropouts += 1
             scale_g = self.scale_g          # hold the last reading
+        if math.isfinite(tilt):
+            self._tilt = tilt
+        else:                               # a non-finite joint reading: the model's stream at the last tilt
+            tilt = self._tilt               # (the law's head table cannot take a NaN; review of session 20)
         self.scale_g = scale_g
         self._fast += dt / self.fast_s * (scale_g - self._fast)
         self._slow += dt / self.slow_s * (scale_g - self._slow)

@@ -124,12 +124,12 @@ class JointCommand:
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
+        q, dq = np.asarray(q, float), np.asarray(dq, float)
         if not all_finite(q):
             return self._blind(q, dq, kin)
         if not self.compiled:
             return self.step_reference(q, dq, kin, ur, uh, pushed)
         jac, guard = compiled_stages.blas_layout(kin.jacobian), self.speed_guard
-        q, dq = np.asarray(q, float), np.asarray(dq, float)
         reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
         last = guard.last_give
         flags = compiled_stages.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last,
@@ -177,6 +177,14 @@ class JointCommand:
         tau_ff = self.model.feedforward_torque(q, (dq_cmd - self.dq_last) / self.dt)
         self.dq_last = dq_cmd
         return JointCommandOut(dq_cmd, tau_ff, res.fallback)
+
+    def blind(self) -> JointCommandOut:
+        """A tick with no usable joint reading (a NaN or infinity in q or dq): the QP's counted brake at the
+        acceleration limit, q_ref held, no feed-forward, the speed guard started afresh."""
+        res = self.qp.brake(self.dt)
+        self.speed_guard.reset()
+        self.dq_last = res.dq
+        return JointCommandOut(res.dq, np.zeros(7), True)
 
     def _blind(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics) -> JointCommandOut:
         """A non-finite joint reading: the QP's counted safe fallback (brake at the acceleration limit), q_ref

@@ -27,6 +27,7 @@ from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEsti
 from control.reflex import OverloadReflex
 from control.robot_model import RobotModel, ToolMount, tilt_angle
 from control.speed_guard import SpeedGuard
+from control.vec3 import all_finite
 from control.tracking import TrackingLog
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver
@@ -193,6 +194,7 @@ class TickInfo:
 class RobotCounters:
     disturbances: int = 0
     replans: int = 0
+    blind_ticks: int = 0         # ticks with a NaN or infinite joint reading (q or dq): braked, nothing learnt
     stop_latches: int = 0        # pours ended by the person's stop (stop_latch)
 
 
@@ -256,6 +258,7 @@ class RobotStack:
                       if cfg.planner == "async" else LockstepPlanner(self.planner, cfg.plan_latency_s, dt))
         self.plan_client = PlanClient(source, cfg.mpc_hz, pour_model, cfg.stop_latch)
         self._background_done = True             # after_tick's work is done for the last tick (none yet)
+        self._last_tilt = 0.0                    # the cup's tilt at the last tick with a joint reading
         self.late_background = 0                 # ticks that did it for a driver that had not called after_tick
 
     @property
@@ -319,8 +322,12 @@ class RobotStack:
             self.late_background += 1
             self.plan_client.background()
         self._background_done = False
+        q, dq = np.asarray(q, float), np.asarray(dq, float)
+        if not (all_finite(q) and all_finite(dq)):
+            return self._blind(q)
         sensed = self.sense.step(t, q, dq, ft, scale_g)
         kin, tilt = sensed.kin, sensed.tilt
+        self._last_tilt = tilt
         self.tracking.measured(sensed.twist)
         if self.reflex.update(kin.jacobian, sensed.wrench):
             return self._brake(t, q, tilt)
@@ -373,6 +380,17 @@ class RobotStack:
         if not self.cfg.expect_stop > 0.0:
             return None
         return 1.0 if self.learn.evidence else self.cfg.expect_stop
+
+    def _blind(self, q: np.ndarray) -> TickInfo:
+        """A NaN or infinite joint reading (q or dq): brake (the QP's counted fallback) and leave every estimate
+        as it was. Passed on, it made the tilt NaN, which the scale observer's law cannot take (the tick
+        raised), and a NaN twist or pose poisoned the hand's acceleration filter, the F/T estimate and the
+        admittance for the rest of the run, so that no push was read again (review of session 20)."""
+        self.counters.blind_ticks += 1
+        out = self.command.blind()
+        zero = np.zeros(6)
+        return TickInfo(uh=zero, ur=zero.copy(), dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=self._last_tilt,
+                        primitive=PRIMITIVE_CODES[self.plan.name], fallback=True)
 
     def _brake(self, t: float, q: np.ndarray, tilt: float) -> TickInfo:
         """Overload reflex: hold where the arm is, on the brakes, with nothing winding up meanwhile (a plan

@@ -348,3 +348,34 @@ def test_the_sense_stage_in_one_call_is_the_readable_one(rng):
     assert np.any(a.wrench != 0.0)
     for r in robots:
         r.close()
+
+
+@pytest.mark.parametrize("bad", ["q", "dq"])
+def test_a_nan_joint_reading_in_the_loop_brakes_once_and_the_robot_still_reads_pushes(bad):
+    """The whole stack, closed loop, the default run with a low target (the person pushes from ~5 s on): one
+    NaN joint position or speed at 2 s. That tick brakes (counted as a QP fallback and a blind tick) with a
+    finite command, nothing raises, and the rest of the run reads the person's pushes as the run without the
+    fault does. Catches (tried): the stack's blind-tick check removed (the NaN pose or twist poisons the F/T
+    estimate and the admittance, and every later tick falls back; before the scale observer held its last
+    tilt, a NaN q raised in its law)."""
+    scenario = (load(default_scenario_path()).replace("", duration_s=7.0).replace("session", pours=1)
+                .replace("person", target_g=60.0))
+    pushed = {}
+    for fault in (False, True):
+        world, robot, _ = build(scenario)
+        q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
+        pushed[fault] = 0
+        for i in range(7000):
+            rd = world.step(q_ref, dq_ref, tau_ff, brake)
+            q, dq = rd.q.copy(), rd.dq.copy()
+            if fault and i == 2000:
+                (q if bad == "q" else dq)[3] = np.nan
+            info = robot.tick((i + 1) * world.dt, q, dq, rd.ft, rd.scale_g)
+            robot.after_tick()
+            assert np.all(np.isfinite(info.dq_cmd)) and np.all(np.isfinite(info.tau_ff)), i
+            assert info.fallback == (fault and i == 2000), i
+            pushed[fault] += bool(np.any(info.uh))
+            q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+        assert robot.counters.blind_ticks == int(fault) and robot.qp.stats.fallbacks == int(fault)
+        robot.close()
+    assert pushed[False] > 200 and pushed[True] > 0.8 * pushed[False]

@@ -195,10 +195,12 @@ def test_trajectory_matches_daqp_tick_by_tick(robot_model, layout, use_c_api):
     assert worst <= 1e-8
 
 
-def test_a_failing_osqp_in_the_compiled_path_gives_counted_safe_brakes(robot_model, layout):
+@pytest.mark.parametrize("confirm", [False, True])
+def test_a_failing_osqp_in_the_compiled_path_gives_counted_safe_brakes(robot_model, layout, confirm):
     """OSQP allowed 2 iterations (so every search ends at max_iter): the compiled tick reports it, the QP
-    brakes within the acceleration limit, counts the fallback, and never returns a NaN."""
-    qp = _qp(robot_model, layout, max_iter=2, check_termination=1)
+    brakes within the acceleration limit, counts the fallback, and never returns a NaN; with the hot starts
+    accepted on their KKT check alone (the default) and confirmed by OSQP (``confirm_hot_start``)."""
+    qp = _qp(robot_model, layout, max_iter=2, check_termination=1, confirm_hot_start=confirm)
     q = np.array(layout.home_q)
     rng = np.random.default_rng(8)
     prev = np.zeros(7)
@@ -211,4 +213,4 @@ def test_a_failing_osqp_in_the_compiled_path_gives_counted_safe_brakes(robot_mod
         q = q + res.dq * 0.001
     assert qp._tick is not None                            # the fused compiled tick ran
     assert qp.stats.fallbacks > 0 and qp.stats.fallbacks == qp.stats.failures
-    assert qp.osqp.hot_started > 0                         # hot starts still confirm in one iteration
+    assert qp.osqp.hot_started > 0                         # hot starts are still accepted (and confirmed, if asked)

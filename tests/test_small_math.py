@@ -5,7 +5,8 @@ np.any / np.isfinite(np.sum) on a 6-vector); each must give numpy's answer, the 
 catch (each tried once): interp_float without its exact-knot branch (a -0.0 knot value comes back +0.0), without
 the retry from the interval's right end (an infinite value's interval gives NaN), with bisect_left for
 bisect_right (a knot takes the interval to its left: a 1-ulp different value); all_finite that tests only the
-first element; any_nonzero blind to NaN; the observer's rate and poured estimate not re-derived on a refill.
+first element; any_nonzero blind to NaN; the observer's rate and poured estimate not re-derived on a refill,
+or derived after the expected stream is costed (review of session 20: it survived the first version).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import pytest
 from control.vec3 import all_finite, any_nonzero
 from planner.api import PourObserver
 from planner.cup_model import exact_cup_model, interp_float
-from planner.pour_model import PourModelParams
+from planner.pour_model import PourModelParams, mass_rate
 
 
 def _same(a: float, b: float) -> bool:
@@ -64,12 +65,21 @@ def test_all_finite_and_any_nonzero_are_numpys_answers(rng):
 
 def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_reading_and_a_refill(rng):
     """rate = (fast - slow) / (slow_s - fast_s); poured = fast + max(rate, 0) (fast_s + scale lag + flight),
-    read after each reading, a dropout and a refill (they are derived once per reading, not per read)."""
-    obs = PourObserver(PourModelParams(granular=True, density_kg_m3=850.0, cup_radius_m=0.035, cup_height_m=0.1), 400.0)
-    scale = 0.0
+    read after each reading, a dropout and a refill (they are derived once per reading, not per read); the
+    stream it expects is the law's at this reading's contents, and at the last finite tilt for a NaN one."""
+    model = PourModelParams(granular=True, density_kg_m3=850.0, cup_radius_m=0.035, cup_height_m=0.1)
+    obs = PourObserver(model, 400.0)
+    scale, held = 0.0, 0.0                       # the observer starts upright
+    flowing = 0
     for k in range(3000):
         scale += max(rng.normal(0.05, 0.1), 0.0)
-        obs.update(np.nan if k % 97 == 0 else scale, 1.2, 0.001)
+        tilt = np.nan if k % 89 == 0 else float(rng.uniform(0.8, 1.6))
+        held = held if tilt != tilt else tilt
+        obs.update(np.nan if k % 97 == 0 else scale, tilt, 0.001)
+        if obs.cup_g > 10.0:
+            law = 1000.0 * float(mass_rate(model, obs.volume_scale * obs.cup_g / 1000.0, held, 0.0)) / obs.volume_scale
+            assert obs._expected[-1] == law, k
+            flowing += law > 0.0
         if k == 2000:
             obs.refill(350.0)
             assert obs.rate_g_s == 0.0 and obs.poured_g == 0.0 and obs.cup_g == 350.0
@@ -77,4 +87,4 @@ def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_r
         poured = obs._fast + max(rate, 0.0) * (obs.fast_s + obs.scale_lag_s + obs.flight_s)
         assert obs.rate_g_s == rate and obs.poured_g == poured, k
         assert obs.cup_g == max(obs.fill_g - poured, 0.0)
-    assert obs.dropouts > 0 and obs.poured_g > 10.0
+    assert obs.dropouts > 0 and obs.poured_g > 10.0 and flowing > 1000
