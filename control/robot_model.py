@@ -38,13 +38,21 @@ class ToolMount:
 
 @dataclass
 class Kinematics:
-    """Quantities at one configuration (world frame, LOCAL_WORLD_ALIGNED Jacobians)."""
+    """Quantities at one configuration (world frame, LOCAL_WORLD_ALIGNED Jacobians). The matrices are held in
+    the memory order numpy's matmul hands BLAS for them (compiled_stages.blas_layout: the compiled stages take
+    them so, and the same order rounds the same), laid out once here rather than by each stage."""
 
     lip_pos: np.ndarray
     cup_rot: np.ndarray
     sensor_pos: np.ndarray
     jacobian: np.ndarray          # 6x7 at the lip: [linear; angular]
-    mass: np.ndarray | None = None    # M(q), laid out for BLAS, where asked for (``kinematics(q, mass=True)``)
+    mass: np.ndarray | None = None    # M(q), where asked for (``kinematics(q, mass=True)``)
+
+    def __post_init__(self) -> None:
+        self.cup_rot = blas_layout(self.cup_rot)      # a pose's view of its rotation is strided
+        self.jacobian = blas_layout(self.jacobian)
+        if self.mass is not None:
+            self.mass = blas_layout(self.mass)
 
 
 class RobotModel:
@@ -100,10 +108,8 @@ class RobotModel:
         cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
         lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
         jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
-        # The rotation once in the memory order numpy's matmul hands BLAS for the pose's view of it (the
-        # compiled stages take it so, and the same order rounds the same: compiled_stages.blas_layout).
-        return Kinematics(lip_pos=lip[:3, 3], cup_rot=blas_layout(cup[:3, :3]), sensor_pos=cup[:3, 3], jacobian=jac,
-                          mass=blas_layout(self.mass_matrix(q)) if mass else None)
+        return Kinematics(lip_pos=lip[:3, 3], cup_rot=cup[:3, :3], sensor_pos=cup[:3, 3], jacobian=jac,
+                          mass=self.mass_matrix(q) if mass else None)
 
 
 def tilt_angle(cup_rot: np.ndarray) -> float:

@@ -179,7 +179,7 @@ class WholeBodyQP:
         if self._tick is not None and not (self.keep_problem or force_failure):
             return self._solve_fused(q, jacobian, twist, dt, cup_rot, t0)
         if not self.assemble(q, jacobian, twist, dt, cup_rot):
-            return self._fallback(dt)           # a NaN or infinity in q, J or the twist
+            return self.brake(dt)           # a NaN or infinity in q, J or the twist
         Px, c, A, l, u = self._Px, self._c, self._A, self._l, self._u
         if self.keep_problem:
             P = np.zeros((self.n, self.n))
@@ -200,7 +200,7 @@ class WholeBodyQP:
     def _solve_dense(self, q, jacobian, twist, dt, force_failure, cup_rot, t0) -> QPResult:
         """The cross-check path: the readable build() and a qpsolvers backend, the same post-checks."""
         if not (np.isfinite(q.sum()) and np.isfinite(jacobian.sum()) and np.isfinite(twist.sum())):
-            return self._fallback(dt)
+            return self.brake(dt)
         P, c, A, l, u = self.build(q, jacobian, twist, dt, cup_rot)
         if self.keep_problem:
             self.last_problem = (P, c, A.copy(), l.copy(), u.copy())
@@ -227,7 +227,7 @@ class WholeBodyQP:
         self.stats.speed_clamps += clamps
         if dq is None or not all_finite(dq):
             self.stats.failures += count_failure
-            return self._fallback(dt)
+            return self.brake(dt)
         self._dq_prev = dq
         return QPResult(dq=dq, ok=True, fallback=False)
 
@@ -272,11 +272,8 @@ class WholeBodyQP:
                                  self._Ax, self._A, self._l, self._u)
 
     def brake(self, dt: float) -> QPResult:
-        """The counted safe fallback without a solve: for a tick whose readings cannot be trusted."""
-        return self._fallback(dt)
-
-    def _fallback(self, dt: float) -> QPResult:
-        """Safe command: brake every joint towards zero at the acceleration limit."""
+        """The counted safe fallback: brake every joint towards zero at the acceleration limit (a failed solve,
+        or a tick whose readings cannot be trusted)."""
         self.stats.fallbacks += 1
         step = self.ddq_max * dt
         dq = self._dq_prev - np.clip(self._dq_prev, -step, step)

@@ -73,7 +73,7 @@ class SharedControl:
         if self.compiled and pour_tilt is None:          # control.compiled_stages: the same numbers
             g = self.gains
             rot = self._rot
-            compiled_stages.hold_rotation(float(tilt), self.home_rot, compiled_stages.blas_layout(kin.cup_rot), rot)
+            compiled_stages.hold_rotation(float(tilt), self.home_rot, kin.cup_rot, rot)
             ur = self.ur.copy()
             compiled_stages.shared_step(np.asarray(plan_twist, float), uh, kin.lip_pos, self.home_lip,
                                         pin.log3(rot), g.lin, g.rot, g.speed_max, FIRM_TWIST,
@@ -126,10 +126,10 @@ class JointCommand:
              pushed: bool) -> JointCommandOut:
         q, dq = np.asarray(q, float), np.asarray(dq, float)
         if not all_finite(q):
-            return self._blind(q, dq, kin)
+            return self.blind()
         if not self.compiled:
             return self.step_reference(q, dq, kin, ur, uh, pushed)
-        jac, guard = compiled_stages.blas_layout(kin.jacobian), self.speed_guard
+        jac, guard = kin.jacobian, self.speed_guard
         reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
         last = guard.last_give
         flags = compiled_stages.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last,
@@ -180,17 +180,9 @@ class JointCommand:
 
     def blind(self) -> JointCommandOut:
         """A tick with no usable joint reading (a NaN or infinity in q or dq): the QP's counted brake at the
-        acceleration limit, q_ref held, no feed-forward, the speed guard started afresh."""
+        acceleration limit, q_ref held, no feed-forward, the speed guard started afresh. Without it, np.clip
+        carried a NaN q into q_ref for good and M(q) into the torque (review of 0.4.7)."""
         res = self.qp.brake(self.dt)
-        self.speed_guard.reset()
-        self.dq_last = res.dq
-        return JointCommandOut(res.dq, np.zeros(7), True)
-
-    def _blind(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics) -> JointCommandOut:
-        """A non-finite joint reading: the QP's counted safe fallback (brake at the acceleration limit), q_ref
-        held where it was and no feed-forward. Without this, np.clip carried the NaN into q_ref for good and
-        M(q) into the torque (review of 0.4.7), and the robot would have sent both."""
-        res = self.qp.solve(q, kin.jacobian, np.zeros(6), self.dt, cup_rot=kin.cup_rot)
         self.speed_guard.reset()
         self.dq_last = res.dq
         return JointCommandOut(res.dq, np.zeros(7), True)

@@ -18,7 +18,6 @@ import numpy as np
 from belief.actions import PushClassifier
 from belief.pace import PaceBelief
 from belief.skills import SkillBelief
-from control import compiled_stages
 from control.admittance import Admittance, shift_twist, shift_wrench
 from control.robot_model import Kinematics
 from control.vec3 import any_nonzero
@@ -84,8 +83,7 @@ class LearnStage:
         ``push_pivot`` = "grip": the cup turns about the grip (a rigid body held there; the lip swings and the
         hold twist brings it back); "lip": the same twist turns it about the lip (the pour point stays put)."""
         if self.admittance.compiled:         # control.compiled_stages: the same numbers, in one call
-            return self.admittance.step_at_grip(wrench_at_lip, kin.sensor_pos,
-                                                compiled_stages.blas_layout(kin.cup_rot), self.cup_com, kin.lip_pos,
+            return self.admittance.step_at_grip(wrench_at_lip, kin.sensor_pos, kin.cup_rot, self.cup_com, kin.lip_pos,
                                                 self.push_pivot == "lip")
         grip = kin.sensor_pos + kin.cup_rot @ self.cup_com
         uh_grip = self.admittance.step(shift_wrench(wrench_at_lip, kin.lip_pos, grip))

@@ -87,21 +87,16 @@ class SenseStage:
         if self.compiled and self.wrench_estimator.compiled:     # control.compiled_stages: the same numbers
             twist, wrench, com = np.empty(6), np.empty(6), np.empty(3)
             contents, com_z = self._contents()
-            compiled_stages.sense_tail(compiled_stages.blas_layout(kin.jacobian), np.asarray(dq, float),
+            compiled_stages.sense_tail(kin.jacobian, np.asarray(dq, float),
                                        self._prev_twist, self._accel, self.dt, twist, np.asarray(ft, float),
-                                       compiled_stages.blas_layout(kin.cup_rot), kin.sensor_pos, kin.lip_pos,
+                                       kin.cup_rot, kin.sensor_pos, kin.lip_pos,
                                        self.cup_empty_kg, self.cup_com, contents, com_z, *self._wrench_state,
                                        com, wrench)
             self._prev_twist = twist
             return Sensed(t, kin, tilt, twist, wrench)
-        if self.compiled:
-            twist = np.empty(6)
-            compiled_stages.hand_motion(compiled_stages.blas_layout(kin.jacobian), np.asarray(dq, float),
-                                        self._prev_twist, self._accel, self.dt, twist)
-        else:
-            twist = kin.jacobian @ dq
-            a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt
-            self._accel += 0.2 * (a_raw - self._accel)       # 5 ms low-pass: little lag at shake frequencies
+        twist = kin.jacobian @ dq
+        a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt
+        self._accel += 0.2 * (a_raw - self._accel)           # 5 ms low-pass: little lag at shake frequencies
         self._prev_twist = twist
         wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
                                                 self._accel)
