@@ -60,7 +60,10 @@ class ExactCupModel:
         tilt = np.linspace(*_TILT_RANGE, n_tilt)
         f, t = np.meshgrid(fill, tilt, indexing="ij")
         values = exact_head_over_lip(f * self.capacity, t, radius_m, height_m)
-        self._head_spline = ca.interpolant("exact_head", "bspline", [fill, tilt], values.ravel(order="F"))
+        # Binary search for the knot interval: CasADi's default below 100 knots is a linear scan (~40 steps on
+        # the tilt axis); on strictly increasing knots both find the same interval, so the same numbers.
+        self._head_spline = ca.interpolant("exact_head", "bspline", [fill, tilt], values.ravel(order="F"),
+                                           {"lookup_mode": ["binary", "binary"]})
         self._onset_fill = np.linspace(0.0, 1.0, 201)
         self._onset = exact_onset(self._onset_fill, radius_m, height_m)
         self._onset_lists = (self._onset_fill.tolist(), np.asarray(self._onset, float).tolist())   # interp_float's

@@ -18,13 +18,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from belief.pace import PaceParams
 from planner import codegen
+from planner.buffered import BufferedFunction
 from planner.pour_model import PourModelParams, mass_rate, onset_tilt, simulate_tilt_pour, simulate_tilt_pour_euler
 from planner.primitives import Shake, Tap
 from sim import flow_laws as fl
@@ -139,22 +139,6 @@ def _compiled(fn: ca.Function, compiled: bool) -> ca.Function:
     return _or_interpreted(lambda: codegen.compiled_function(fn), fn) if compiled else fn
 
 
-def _dm(x: Any) -> ca.DM:
-    """``x`` as a CasADi matrix. CasADi converts a numpy or list argument afresh on every call, ~40 us here
-    whatever its size (more than most of the planner's cheap calls take to evaluate), so constants are
-    converted once and a replan's parameters once per replan (the same numbers: float64 either way)."""
-    return x if isinstance(x, ca.DM) else ca.DM(x)
-
-
-def _flat(m: ca.DM) -> np.ndarray:
-    """A CasADi row or column vector's entries as a flat numpy array (np.asarray(m).ravel()'s numbers, in a
-    third of its time; a matrix would come out column by column)."""
-    return np.array(m.elements())
-
-
-_ZERO_Z = ca.DM([0.0, 0.0])         # the stop candidate's z: no extra tilt, no pour time
-
-
 def _or_interpreted(build, interpreted: ca.Function) -> ca.Function:
     """The compiled twin where codegen is enabled and the build succeeds, else the interpreted function (the
     same plans either way; a failed build is said once on stderr)."""
@@ -175,9 +159,6 @@ class PourMPC:
         self.p = params or MPCParams()
         self.stats = MPCStats()
         self.K = self.p.belief_points
-        # Per solver key ("tilt", "shake", "tap"): its lbx, ubx as CasADi matrices. A key's bounds are fixed when
-        # its NLP is built (``_solve`` is always given the same ones for a key).
-        self._bounds_dm: dict[str, tuple[ca.DM, ca.DM]] = {}
         self._build_tilt_pour()
         if model.granular:
             self._build_unjam()
@@ -282,18 +263,25 @@ class PourMPC:
         self.tilt_cost, self.tilt_rate = _compiled(tilt_cost, c), _compiled(tilt_rate, c)
         nlp = {"x": z, "p": p, "f": cost, "g": rate_g_s - rate_cap}
         self.tilt_solver = _solver("tilt_pour", nlp, self.p.max_iter, self.p.solver, c)
+        # The replan's calls go through buffers (planner.buffered: the same numbers without CasADi's ~40 us of
+        # argument conversion a call); the Functions above stay for everyone else.
+        self._tilt_cost_buf = BufferedFunction(self.tilt_cost)
+        self._tilt_solver_buf = BufferedFunction(self.tilt_solver)
+        self._grid_cost_bufs: dict[int, BufferedFunction] = {}       # the cost mapped over n start points, by n
         self.tilt_lbx = [0.0, 0.0]
         self.tilt_ubx = [self.p.max_extra_tilt, self.p.max_stop_s / STOP_UNIT_S]
         d, t = np.meshgrid(np.geomspace(0.03, self.p.max_extra_tilt, 6), np.geomspace(0.02, self.tilt_ubx[1], 10))
         self._grid = np.vstack([d.ravel(), t.ravel()])
-        self._grid_dm = ca.DM(self._grid)
         # The maps take p once (reduce_in: broadcast to every column) instead of a copy per column.
         self._grid_rate = _compiled(tilt_rate.map("grid_rate", "serial", self._grid.shape[1], [1], []), c)
+        self._grid_rate_buf = BufferedFunction(self._grid_rate)
         # The stream depends on the tilt alone: a fine line of tilts finds those whose stream is a share of the
         # cap when the cap cuts the grid (``_cap_points``).
         self._line = np.vstack([np.linspace(0.0, self.p.max_extra_tilt, 91), np.zeros(91)])
-        self._line_dm = ca.DM(self._line)
         self._line_rate = _compiled(tilt_rate.map("line_rate", "serial", self._line.shape[1], [1], []), c)
+        self._line_rate_buf = BufferedFunction(self._line_rate)
+        self._grid_cols = self._grid.ravel(order="F")           # as the maps take them: column by column
+        self._line_cols = self._line.ravel(order="F")
         self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5)
 
     def _build_unjam(self) -> None:
@@ -311,6 +299,8 @@ class PourMPC:
         c = self.p.compiled
         self.shake_cost = _compiled(ca.Function("shake_cost", [z, p], [cost, p_un]), c)
         self.shake_solver = _solver("shake", {"x": z, "p": p, "f": cost, "g": g}, self.p.max_iter, self.p.solver, c)
+        self._shake_cost_buf, self._shake_solver_buf = BufferedFunction(self.shake_cost), BufferedFunction(
+            self.shake_solver)
         b = Shake.BOUNDS
         self.shake_lbx = [b["frequency_hz"][0], b["amplitude_m"][0], b["duration_s"][0]]
         self.shake_ubx = [b["frequency_hz"][1], b["amplitude_m"][1], b["duration_s"][1]]
@@ -323,30 +313,26 @@ class PourMPC:
                   + self.p.time_weight * zt[0] * period)
         self.tap_cost = _compiled(ca.Function("tap_cost", [zt, p], [cost_t, p_tap]), c)
         self.tap_solver = _solver("tap", {"x": zt, "p": p, "f": cost_t}, self.p.max_iter, self.p.solver, c)
+        self._tap_cost_buf, self._tap_solver_buf = BufferedFunction(self.tap_cost), BufferedFunction(self.tap_solver)
         bt = Tap.BOUNDS
         self.tap_lbx = [bt["count"][0], bt["strength_mps"][0]]
         self.tap_ubx = [bt["count"][1], bt["strength_mps"][1]]
 
     # ------------------------------------------------------------------ solves
-    def _solve(self, key: str, solver: ca.Function, x0: list[float], lbx, ubx, p, warm: bool = True,
-               **extra) -> np.ndarray | None:
-        """One NLP solve. A non-converged but finite, feasible iterate is kept (counted in ``not_converged``);
-        a NaN, an exception or an infeasible point is a failure (counted) and returns None."""
+    def _solve(self, key: str, solver: BufferedFunction, x0: list[float], lbx, ubx, p, warm: bool = True,
+               lbg: float = -np.inf, ubg: float = np.inf) -> np.ndarray | None:
+        """One NLP solve (``solver``: an nlpsol's buffer). A non-converged but finite, feasible iterate is kept
+        (counted in ``not_converged``); a NaN, an exception or an infeasible point is a failure (counted) and
+        returns None. The bounds default as nlpsol's do; the multipliers start at zero, as nlpsol's call does."""
         t0 = time.perf_counter()
         self.stats.solves += 1
         guess = self._warm.get(key, np.asarray(x0, float)) if warm else np.asarray(x0, float)
-        if key not in self._bounds_dm:                       # the bounds are the same on every solve of a key
-            self._bounds_dm[key] = (_dm(lbx), _dm(ubx))
-        lbx_dm, ubx_dm = self._bounds_dm[key]
-        try:
-            sol = solver(x0=_dm(guess), lbx=lbx_dm, ubx=ubx_dm, p=_dm(p), **extra)
+        try:                  # nlpsol's inputs: x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0
+            z, _, g, *_ = solver(guess, p, lbx, ubx, lbg, ubg, 0.0, 0.0)
             ok = bool(solver.stats()["success"])
-            z = _flat(sol["x"])
-            g = _flat(sol["g"])
         except RuntimeError:
             ok, z, g = False, None, np.zeros(0)
         self.stats.solve_ms.append((time.perf_counter() - t0) * 1e3)
-        ubg = np.asarray(extra.get("ubg", np.inf), float)
         # Constraints are comfort limits in their own units (g/s, m/s): 0.05 of a unit is well inside them.
         if z is None or not np.all(np.isfinite(z)) or (g.size and np.any(g > ubg + 0.05)):
             self.stats.failures += 1
@@ -395,9 +381,9 @@ class PourMPC:
 
     CAP_SHARES = (0.3, 0.6, 0.9)
 
-    def _line_rates(self, p: np.ndarray | ca.DM) -> np.ndarray:
+    def _line_rates(self, p: np.ndarray) -> np.ndarray:
         """The stream (g/s, running max) along the fine line of tilts, for these parameters."""
-        return np.maximum.accumulate(_flat(self._line_rate(self._line_dm, _dm(p))))
+        return np.maximum.accumulate(self._line_rate_buf(self._line_cols, p)[0])
 
     def _cap_points(self, p: np.ndarray, streams: np.ndarray | None = None,
                     rates: np.ndarray | None = None) -> np.ndarray:
@@ -414,18 +400,16 @@ class PourMPC:
         tilts = np.unique(self._line[0, idx[idx > 0]])
         return np.vstack([np.repeat(tilts, len(self._cap_times)), np.tile(self._cap_times, len(tilts))])
 
-    def _grid_start(self, p: np.ndarray, pd: ca.DM | None = None) -> tuple[list[float], float, float]:
+    def _grid_start(self, p: np.ndarray) -> tuple[list[float], float, float]:
         """Best feasible start point, its cost and predicted final amount (the NLP is non-convex in its two
         variables): the coarse grid's points within the rate cap and, when the cap cuts the grid,
         ``_cap_points``. The cost is evaluated only where the rate (~1 us) is within the cap: the same answer
-        as costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap).
-        ``pd``: p as a CasADi matrix, if the caller has it."""
-        pd = _dm(p) if pd is None else pd
-        within = ~(_flat(self._grid_rate(self._grid_dm, pd)) > float(p[4]))
+        as costing the whole grid, cheaper the nearer the target (a third to most of the grid is over the cap)."""
+        within = ~(self._grid_rate_buf(self._grid_cols, p)[0] > float(p[4]))
         points = self._grid[:, within]
         watched = self.p.stop_share > 0.0
         # The line's streams, computed once for both uses below (and only if either is made).
-        rates = self._line_rates(pd) if watched or not within.all() else None
+        rates = self._line_rates(p) if watched or not within.all() else None
         if not within.all():
             points = np.hstack([points, self._cap_points(p, rates=rates)])
         if watched:
@@ -436,26 +420,33 @@ class PourMPC:
             points = np.hstack([points, self._cap_points(p, np.array([0.5, 1.0]) * watched_rate, rates)])
         if points.shape[1] == 0:
             return self._grid[:, 0].tolist(), float("inf"), float("nan")
-        cost, final = (_flat(v) for v in self.tilt_cost(points, pd))   # mapped over z's columns
+        cost, final = self._grid_cost(points.shape[1])(points.ravel(order="F"), p)
         i = int(np.argmin(cost))
         return points[:, i].tolist(), float(cost[i]), float(final[i])
+
+    def _grid_cost(self, n: int) -> BufferedFunction:
+        """The tilt-pour's cost and final amount mapped over n start points (one map per n, made once)."""
+        buf = self._grid_cost_bufs.get(n)
+        if buf is None:
+            buf = self._grid_cost_bufs[n] = BufferedFunction(self.tilt_cost.map(f"grid_cost_{n}", "serial", n, [1],
+                                                                                [], {}))
+        return buf
 
     def plan_tilt_pour(self, p: np.ndarray) -> Candidate | None:
         """Best tilt-pour: solve warm-started from the last solution; if that ends worse than the best point
         of a coarse grid (a different basin), solve again cold from that grid point. The grid point itself
         is a candidate too, so the answer is never worse than the grid. None only if nothing is feasible."""
-        pd = _dm(p)                      # converted once for every call below
-        start, grid_cost, grid_final = self._grid_start(p, pd)
+        start, grid_cost, grid_final = self._grid_start(p)
 
         def costed(z: np.ndarray) -> tuple[np.ndarray, float, float]:        # (z, cost, predicted final), once each
-            c, final = self.tilt_cost(_dm(z), pd)
-            return z, float(c), float(final)
+            c, final = self._tilt_cost_buf(z, p)
+            return z, float(c[0]), float(final[0])
 
-        found = [costed(z) for z in [self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, pd,
+        solver = self._tilt_solver_buf
+        found = [costed(z) for z in [self._solve("tilt", solver, start, self.tilt_lbx, self.tilt_ubx, p,
                                                  lbg=-np.inf, ubg=0.0)] if z is not None]
         if not found or found[0][1] > grid_cost + 1e-9:
-            z = self._solve("tilt", self.tilt_solver, start, self.tilt_lbx, self.tilt_ubx, pd, lbg=-np.inf, ubg=0.0,
-                            warm=False)
+            z = self._solve("tilt", solver, start, self.tilt_lbx, self.tilt_ubx, p, lbg=-np.inf, ubg=0.0, warm=False)
             found += [] if z is None else [costed(z)]
         if np.isfinite(grid_cost):
             found.append((np.asarray(start), grid_cost, grid_final))
@@ -471,22 +462,22 @@ class PourMPC:
         """Return upright now: the tilt-pour model with zero stop time."""
         q = np.array(p, float)
         q[5] = 0.0
-        cost, final = (float(v) for v in self.tilt_cost(_ZERO_Z, _dm(q)))
+        cost, final = (float(v[0]) for v in self._tilt_cost_buf((0.0, 0.0), q))    # no extra tilt, no pour time
         return Candidate("stop", {}, cost, final)
 
     def plan_unjam(self, c_stall: float, c_go: float) -> list[Candidate]:
-        p = _dm([c_stall, c_go])
+        p = (c_stall, c_go)
         out = []
-        z = self._solve("shake", self.shake_solver, [4.0, 0.006, 1.5], self.shake_lbx, self.shake_ubx, p,
+        z = self._solve("shake", self._shake_solver_buf, [4.0, 0.006, 1.5], self.shake_lbx, self.shake_ubx, p,
                         lbg=0.0, ubg=0.2)
         if z is not None:
-            cost, _ = (float(v) for v in self.shake_cost(_dm(z), p))
+            cost, _ = (float(v[0]) for v in self._shake_cost_buf(z, p))
             out.append(Candidate("shake", {"frequency_hz": float(z[0]), "amplitude_m": float(z[1]),
                                            "duration_s": float(z[2])}, cost, float("nan")))
-        z = self._solve("tap", self.tap_solver, [3.0, 0.1], self.tap_lbx, self.tap_ubx, p)
+        z = self._solve("tap", self._tap_solver_buf, [3.0, 0.1], self.tap_lbx, self.tap_ubx, p)
         if z is not None:
             count = int(round(float(z[0])))
-            cost, _ = (float(v) for v in self.tap_cost(_dm([count, z[1]]), p))
+            cost, _ = (float(v[0]) for v in self._tap_cost_buf((count, z[1]), p))
             out.append(Candidate("tap", {"count": count, "strength_mps": float(z[1]),
                                          "period_s": Tap.BOUNDS["period_s"][0]}, cost, float("nan")))
         return out

@@ -1,0 +1,117 @@
+"""planner.buffered against CasADi's own Python call of the same Function: the same numbers, bit for bit."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from belief.particles import ParticleBelief
+from planner.buffered import BufferedFunction
+from planner.cup_model import _TILT_RANGE, exact_cup_model
+from planner.mpc import PourMPC
+from scenarios.robot import RobotConfig, mpc_params
+from scenarios.runner import robot_pour_model
+from scenarios.schema import default_scenario_path, load
+from sim.cup import CupGeometry
+from sim.tilted_cylinder import exact_head_over_lip
+
+QUIET_SQP = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
+             "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False}}
+
+
+def _mpc() -> PourMPC:
+    return PourMPC(robot_pour_model(load(default_scenario_path()), CupGeometry()), mpc_params(RobotConfig()))
+
+
+def test_a_matrix_input_is_taken_column_by_column_and_every_call_reads_its_own_arguments():
+    """Catches a matrix flattened row by row (np.ravel's default order), arguments not copied into the buffer
+    on every call (the first call's read again), and results returned as views the next call overwrites."""
+    x = ca.SX.sym("x", 2, 3)
+    k = ca.SX.sym("k")
+    fn = ca.Function("f", [x, k], [ca.vec(x) * ca.DM(np.arange(1.0, 7.0)) + k, ca.sum1(ca.sum2(x)) * k])
+    buffered = BufferedFunction(fn)
+    rng = np.random.default_rng(3)
+    first = None
+    for _ in range(3):
+        m, s = rng.normal(size=(2, 3)), float(rng.normal())
+        got = buffered(m.ravel(order="F"), s)
+        want = [np.array(v.elements()) for v in fn(m, s)]
+        assert all(np.array_equal(g, w) for g, w in zip(got, want))
+        if first is None:
+            first, first_copy = got, [g.copy() for g in got]
+    assert all(np.array_equal(a, b) for a, b in zip(first, first_copy))
+
+
+def test_the_replans_calls_give_the_python_calls_numbers():
+    """The tilt-pour's cost, its map over a grid of start points and its solver, through buffers, against the
+    Python calls of the same Functions: identical costs, final amounts, solutions, constraints and solver
+    statistics (the buffer has its own memory; its stats are its own solve's). Catches the statistics read
+    from the Function (its own last solve, not the buffer's) and an output bound to the wrong slot. (The
+    planner's own use, its grid column by column and nlpsol's input order, is tests/test_planner.py's: a grid
+    passed row by row or ubg dropped each fails a test there.)"""
+    mpc = _mpc()
+    belief = ParticleBelief(50.0, 350.0, 500, np.random.default_rng(0))
+    betas, weights = belief.compressed(mpc.K)
+    p = mpc.tilt_parameters(40.0, 360.0, 1.5, betas, weights)
+    points = mpc._grid[:, ::3]
+    mapped = BufferedFunction(mpc.tilt_cost.map("m", "serial", points.shape[1], [1], [], {}))
+    got = mapped(points.ravel(order="F"), p)
+    want = [np.array(v.elements()) for v in mpc.tilt_cost(ca.DM(points), ca.DM(p))]
+    assert all(np.array_equal(g, w) for g, w in zip(got, want))
+    solver = BufferedFunction(mpc.tilt_solver)
+    iterations = set()
+    for start in ([0.1, 0.5], [0.03, 0.02], [0.4, 2.0]):
+        z, f, g, lam_x, lam_g, _ = solver(start, p, mpc.tilt_lbx, mpc.tilt_ubx, -np.inf, 0.0, 0.0, 0.0)
+        mine = solver.stats()
+        sol = mpc.tilt_solver(x0=start, p=p, lbx=mpc.tilt_lbx, ubx=mpc.tilt_ubx, lbg=-np.inf, ubg=0.0)
+        for got, key in ((z, "x"), (f, "f"), (g, "g"), (lam_x, "lam_x"), (lam_g, "lam_g")):
+            assert np.array_equal(got, np.array(sol[key].elements())), key
+        theirs = mpc.tilt_solver.stats()
+        assert (mine["success"], mine["iter_count"]) == (theirs["success"], theirs["iter_count"])
+        iterations.add(mine["iter_count"])
+    assert len(iterations) > 1          # the starts take different paths: a stale statistic would show
+
+
+def test_bad_arguments_and_a_failed_evaluation_raise():
+    """A wrong count or size of arguments, a sparse output and a solver that fails with error_on_fail raise
+    (the planner's _solve counts a RuntimeError as a failed solve); catches a failure read as a solution."""
+    x = ca.SX.sym("x", 2)
+    buffered = BufferedFunction(ca.Function("f", [x], [x * 2.0]))
+    with pytest.raises(TypeError, match="takes 1 inputs"):
+        buffered([1.0, 2.0], 3.0)
+    with pytest.raises(ValueError):
+        buffered([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="output 0 is sparse"):
+        BufferedFunction(ca.Function("g", [x], [ca.SX(ca.Sparsity.diag(2))]))
+    failing = ca.nlpsol("s", "sqpmethod", {"x": x, "f": (x[0] - 1) ** 4 + ca.exp(x[1]) * x[1] ** 2},
+                        {"max_iter": 1, "error_on_fail": True, **QUIET_SQP})
+    with pytest.raises(RuntimeError):
+        BufferedFunction(failing)([3.0, 2.0], [], -np.inf, np.inf, [], [], 0.0, [])
+
+
+def test_the_head_splines_binary_search_gives_the_default_lookups_numbers():
+    """The robot's head B-spline looks its knot interval up by binary search (planner.cup_model); CasADi's
+    default below 100 knots is a linear scan. Both must find the same interval everywhere, the knots and
+    their neighbours included: the spline, its gradient and its Hessian against a default-lookup spline of
+    the same data, bit for bit. Catches a lookup that picks a neighbouring interval on or next to a knot
+    (an arithmetic index on this nearly uniform grid: CasADi's "exact" mode, which refuses it)."""
+    g = CupGeometry()
+    model = exact_cup_model(g.radius_m, g.height_m)
+    fill, tilt = np.linspace(0.0, 1.0, 41), np.linspace(*_TILT_RANGE, 81)
+    f, t = np.meshgrid(fill, tilt, indexing="ij")
+    values = exact_head_over_lip(f * model.capacity, t, g.radius_m, g.height_m)
+    default = ca.interpolant("default_head", "bspline", [fill, tilt], values.ravel(order="F"))
+    knots = np.array(np.meshgrid(fill, tilt)).reshape(2, -1)
+    rng = np.random.default_rng(1)
+    x = np.hstack([np.vstack([rng.uniform(0, 1, 4000), rng.uniform(*_TILT_RANGE, 4000)]), knots,
+                   knots + 1e-15, knots - 1e-15])
+    x = np.vstack([np.clip(x[0], 0.0, 1.0), np.clip(x[1], *_TILT_RANGE)])
+    z = ca.SX.sym("z", 2)
+    for spline in (model._head_spline, default):
+        out = spline(z)
+        fn = ca.Function("d", [z], [out, ca.gradient(out, z), ca.vec(ca.hessian(out, z)[0])]).map(x.shape[1])
+        results = [np.array(v) for v in fn(x)]
+        if spline is default:
+            assert all(np.array_equal(a, b) for a, b in zip(results, mine))
+        mine = results
