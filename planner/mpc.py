@@ -283,6 +283,7 @@ class PourMPC:
         self._grid_cols = self._grid.ravel(order="F")           # as the maps take them: column by column
         self._line_cols = self._line.ravel(order="F")
         self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5)
+        self._cap_times_list, self._line_tilts = self._cap_times.tolist(), self._line[0].tolist()
 
     def _build_unjam(self) -> None:
         m = self.model
@@ -397,8 +398,10 @@ class PourMPC:
         if streams is None:
             streams = np.asarray(self.CAP_SHARES) * float(p[4])
         idx = np.searchsorted(rates, np.minimum(streams, float(p[4])), side="right") - 1
-        tilts = np.unique(self._line[0, idx[idx > 0]])
-        return np.vstack([np.repeat(tilts, len(self._cap_times)), np.tile(self._cap_times, len(tilts))])
+        # The line's tilts increase strictly: distinct indices in order are np.unique's tilts, without its sort.
+        tilts = [self._line_tilts[i] for i in sorted(set(idx.tolist())) if i > 0]
+        times = self._cap_times_list
+        return np.array([[t for t in tilts for _ in times], times * len(tilts)])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float, float]:
         """Best feasible start point, its cost and predicted final amount (the NLP is non-convex in its two
