@@ -194,18 +194,19 @@ def test_exact_cup_spline_matches_the_exact_geometry():
 
     m = exact_cup_model(0.045, 0.11)
     rng = np.random.default_rng(0)
+    fills, tilts = np.array([(rng.uniform(0.05, 0.95), rng.uniform(-0.5, 2.2)) for _ in range(1500)]).T
+    exacts = exact_head_over_lip(fills * m.capacity, tilts, 0.045, 0.11)    # at once: ~10 ms a point one by one
     checked = 0
-    for _ in range(1500):
-        f, t = rng.uniform(0.05, 0.95), rng.uniform(-0.5, 2.2)
-        exact = float(exact_head_over_lip(f * m.capacity, t, 0.045, 0.11))
+    for f, t, exact in zip(fills, tilts, exacts):
         if -0.01 < exact < 0.03:
             assert float(m.head(ca.DM(f * m.capacity), ca.DM(t))) == pytest.approx(exact, abs=2e-4)
             assert m.head(f * m.capacity, t) == pytest.approx(exact, abs=1e-4)
             checked += 1
     assert checked > 200
-    for f in np.linspace(0.02, 0.98, 50):
-        assert float(m.onset(ca.DM(f * m.capacity))) == pytest.approx(float(exact_onset(f, 0.045, 0.11)), abs=1e-4)
-        assert m.onset(f * m.capacity) == pytest.approx(float(exact_onset(f, 0.045, 0.11)), abs=1e-4)
+    fills = np.linspace(0.02, 0.98, 50)
+    for f, exact in zip(fills, exact_onset(fills, 0.045, 0.11)):
+        assert float(m.onset(ca.DM(f * m.capacity))) == pytest.approx(float(exact), abs=1e-4)
+        assert m.onset(f * m.capacity) == pytest.approx(float(exact), abs=1e-4)
 
 
 def test_priced_pushes_stop_later_on_a_belief_that_straddles_the_amount(model):
