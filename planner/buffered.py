@@ -38,16 +38,20 @@ class BufferedFunction:
             self._buffer.set_res(i, memoryview(a))
 
     def __call__(self, *args: Any) -> list[np.ndarray]:
-        """Evaluate at ``args`` (one per input: numpy arrays, lists or floats of each input's size). Raises
-        RuntimeError if the evaluation reports an error (where the Python call would raise)."""
+        """Evaluate at ``args`` (one per input: numpy arrays, lists or floats of each input's size). An error
+        CasADi raises is raised here as by the Python call (RuntimeError: a solver with ``error_on_fail``);
+        a nonzero return code alone is not (``ret``): the Python call returns the outputs then too (sqpmethod
+        without ``error_on_fail`` returns 1 on a NaN in its Jacobian, and its last iterate)."""
         if len(args) != len(self.inputs):
             raise TypeError(f"{self.fn.name()} takes {len(self.inputs)} inputs, got {len(args)}")
         for slot, value in zip(self.inputs, args):
             slot[:] = value
         self._eval()
-        if self._buffer.ret() != 0:
-            raise RuntimeError(f"{self.fn.name()}: evaluation failed")
         return [a.copy() for a in self.outputs]
+
+    def ret(self) -> int:
+        """The last evaluation's return code (0: no error reported)."""
+        return self._buffer.ret()
 
     def stats(self) -> dict:
         """The last evaluation's statistics (a solver's success, iterations, timings)."""

@@ -80,6 +80,10 @@ class MPCParams:
     def __post_init__(self) -> None:
         if self.rollout not in ROLLOUTS:
             raise ValueError(f"MPCParams.rollout = {self.rollout!r}: must be one of {', '.join(ROLLOUTS)}")
+        for key in ("max_extra_tilt", "max_stop_s"):        # the NLP's box and its start grids span them
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"MPCParams.{key} = {value!r}: must be a finite number > 0")
 
 
 @dataclass

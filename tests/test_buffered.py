@@ -73,6 +73,51 @@ def test_the_replans_calls_give_the_python_calls_numbers():
     assert len(iterations) > 1          # the starts take different paths: a stale statistic would show
 
 
+def test_a_solver_that_reports_a_nan_returns_its_last_iterate_as_the_python_call_does():
+    """sqpmethod without error_on_fail returns 1 on a NaN in its Jacobian, and the Python call still returns
+    its last iterate (the planner's _solve then counts a non-converged solve and keeps a finite iterate).
+    Catches a nonzero return code raised as an error (review of session 21: NaN parameters then counted
+    failures where they had counted non-converged solves, and a plan kept a tilt-pour it used to stop)."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    solver = ca.nlpsol("s", "sqpmethod", {"x": x, "p": p, "f": (x[0] - p) ** 2 + ca.sqrt(x[1]) * p,
+                                          "g": x[0] + x[1]}, {"error_on_fail": False, **QUIET_SQP})
+    buffered = BufferedFunction(solver)
+    for p_value, start in ((np.nan, [0.5, 0.5]), (1.0, [0.5, -1.0]), (-1.0, [0.5, 0.5])):
+        got = buffered(start, p_value, [-10.0, -10.0], [10.0, 10.0], -np.inf, 0.0, 0.0, 0.0)
+        mine = buffered.stats()
+        sol = solver(x0=start, p=p_value, lbx=[-10.0, -10.0], ubx=[10.0, 10.0], lbg=-np.inf, ubg=0.0)
+        assert np.array_equal(got[0], np.array(sol["x"].elements()), equal_nan=True)
+        assert (mine["success"], mine["return_status"]) == (solver.stats()["success"], solver.stats()["return_status"])
+        assert (buffered.ret() != 0) == (not mine["success"])
+
+
+def test_the_planners_solves_are_the_python_calls_of_its_solvers():
+    """PourMPC._solve through its buffers against each solver's Python call with nlpsol's own defaults (the
+    multipliers' start, the bounds), cold-started: the same clipped solution for the tilt-pour (a rate cap),
+    the shake (a speed band) and the tap (no constraint), and with a NaN parameter the same kept iterate,
+    counted as not converged. Catches the multipliers started at anything but nlpsol's default 0, the bounds
+    passed in another order, and a NaN-reporting solve counted as a failure."""
+    mpc = _mpc()
+    belief = ParticleBelief(50.0, 350.0, 500, np.random.default_rng(2))
+    betas, weights = belief.compressed(mpc.K)
+    p_tilt = mpc.tilt_parameters(60.0, 340.0, 1.2, betas, weights)
+    cases = [("tilt", mpc._tilt_solver_buf, mpc.tilt_solver, [0.2, 0.6], mpc.tilt_lbx, mpc.tilt_ubx, p_tilt,
+              {"lbg": -np.inf, "ubg": 0.0}),
+             ("shake", mpc._shake_solver_buf, mpc.shake_solver, [4.0, 0.006, 1.5], mpc.shake_lbx, mpc.shake_ubx,
+              [0.3, 0.1], {"lbg": 0.0, "ubg": 0.2}),
+             ("shake", mpc._shake_solver_buf, mpc.shake_solver, [4.0, 0.006, 1.5], mpc.shake_lbx, mpc.shake_ubx,
+              [np.nan, 0.1], {"lbg": 0.0, "ubg": 0.2}),
+             ("tap", mpc._tap_solver_buf, mpc.tap_solver, [3.0, 0.1], mpc.tap_lbx, mpc.tap_ubx, [0.3, 0.1], {})]
+    for key, buffered, solver, start, lbx, ubx, p, g_bounds in cases:
+        before = (mpc.stats.failures, mpc.stats.not_converged)
+        z = mpc._solve(key, buffered, start, lbx, ubx, p, warm=False, **g_bounds)
+        sol = solver(x0=start, p=p, lbx=lbx, ubx=ubx, **g_bounds)
+        assert np.array_equal(z, np.clip(np.array(sol["x"].elements()), lbx, ubx)), key
+        not_converged = not solver.stats()["success"]
+        assert (mpc.stats.failures, mpc.stats.not_converged) == (before[0], before[1] + not_converged), key
+    assert not_converged is False and mpc.stats.not_converged == 1       # the NaN case alone did not converge
+
+
 def test_bad_arguments_and_a_failed_evaluation_raise():
     """A wrong count or size of arguments, a sparse output and a solver that fails with error_on_fail raise
     (the planner's _solve counts a RuntimeError as a failed solve); catches a failure read as a solution."""

@@ -154,7 +154,9 @@ def test_a_pour_that_empties_a_granular_cup_leaves_the_residue_the_fine_integrat
 
 def test_the_mpc_rolls_out_with_the_scheme_it_is_asked_for():
     """MPCParams.rollout picks the roll-out in the NLP: the tilt-pour cost's predicted amount is the chosen
-    function's, for each (a switch that ignored the key would make one of them differ)."""
+    function's, for each (a switch that ignored the key would make one of them differ). An unknown scheme and
+    a box the start grids cannot span (an infinite or NaN tilt bound repeated the line of tilts: review of
+    session 21) are refused with the key's name."""
     p = _model("rice")
     for rollout, fn in (("exact_tilt", simulate_tilt_pour), ("euler", simulate_tilt_pour_euler)):
         mpc = Planner(p, MPCParams(rollout=rollout)).mpc
@@ -167,4 +169,7 @@ def test_the_mpc_rolls_out_with_the_scheme_it_is_asked_for():
         assert final == pytest.approx(direct, rel=1e-12)
     with pytest.raises(ValueError, match="rollout"):
         MPCParams(rollout="rk4")
+    for key, bad in (("max_extra_tilt", math.inf), ("max_extra_tilt", math.nan), ("max_stop_s", 0.0)):
+        with pytest.raises(ValueError, match=f"MPCParams.{key} = {bad!r}: must be a finite number > 0"):
+            MPCParams(**{key: bad})
     assert pour_model.APPROACH_STEPS + pour_model.POUR_STEPS + len(pour_model.RETURN_STEPS_S) == 24
