@@ -352,32 +352,13 @@ BENCHES = {"qp": (bench_qp, 3000), "tick": (bench_tick, 15000), "belief": (bench
            "granular": (bench_granular, 200), "study": (bench_study, 4), "realtime": (bench_realtime, 3)}
 
 
-def machine_probe_ms(repeats: int = 15) -> float:
-    """How fast this machine runs plain Python now: the median time (ms) of a fixed 200k-step loop. A VM's
-    speed drifts here by up to ~50 % from one minute to the next (the same commit's tick 165 or 245 us), so
-    each benchmark's rows carry the probe taken before and after it (``probe_ms``): figures are compared at
-    like probes, or interleaved in one process (benchmarks/tick_ab.py, benchmarks/mpc_ab.py)."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        total = 0.0
-        for i in range(200_000):
-            total += i * 0.5
-        times.append(time.perf_counter() - t0)
-    return round(float(np.median(times)) * 1e3, 2)
-
-
 def run(which: str, steps: int | None = None) -> list[dict]:
-    """One benchmark, or all of them except the minute-long ones (granular, study, realtime). Each row carries
-    the machine probe before and after its benchmark (``probe_ms``, ``machine_probe_ms``)."""
+    """One benchmark, or all of them except the minute-long ones (granular, study, realtime)."""
     names = [b for b in BENCHES if b not in ("granular", "study", "realtime")] if which == "all" else [which]
     rows = []
     for name in names:
         fn, default = BENCHES[name]
-        before = machine_probe_ms()
-        group = fn(steps or default)
-        probe = [before, machine_probe_ms()]
-        rows += [{**r, "probe_ms": probe} for r in group]
+        rows += fn(steps or default)
     return rows
 
 
@@ -395,10 +376,6 @@ def print_table(rows: list[dict]) -> None:
             cells.append(f"{r['x_faster_than_pink']:.1f}" if "x_faster_than_pink" in r else "")
         table.add_row(*cells)
     Console().print(table)
-    probes = list(dict.fromkeys(tuple(r["probe_ms"]) for r in rows if "probe_ms" in r))
-    if probes:
-        print("machine probe (a fixed Python loop, ms; lower is faster) before / after each benchmark: "
-              + ", ".join(f"{a} / {b}" for a, b in probes))
     for r in rows:
         for k, run in enumerate(r.get("runs", []) if r["name"] == "realtime_command" else []):
             print(f"paced run {k + 1}: {run['misses']} of {run['ticks']} commands late ({100 * run['miss_share']:.3f} %), "

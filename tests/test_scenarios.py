@@ -159,7 +159,6 @@ def test_bench_qp_and_tick_write_their_rows(tmp_path):
                          "qp_step_pink_daqp"}
     for r in rows.values():
         assert {"median_us", "p95_us", "p99_us", "n"} <= set(r) and r["n"] == 60
-        assert len(r["probe_ms"]) == 2 and all(p > 0.0 for p in r["probe_ms"])     # the machine's speed beside it
     assert rows["qp_step_osqp"]["c_api"] and not rows["qp_step_osqp_bindings"]["c_api"]
     assert rows["qp_step_osqp"]["fallbacks"] == 0 and "x_faster_than_pink" in rows["qp_step_osqp"]
     assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
