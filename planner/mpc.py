@@ -286,8 +286,8 @@ class PourMPC:
         self._line_rate_buf = BufferedFunction(self._line_rate)
         self._grid_cols = self._grid.ravel(order="F")           # as the maps take them: column by column
         self._line_cols = self._line.ravel(order="F")
-        self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5)
-        self._cap_times_list, self._line_tilts = self._cap_times.tolist(), self._line[0].tolist()
+        self._cap_times = np.geomspace(0.02, self.tilt_ubx[1], 5).tolist()
+        self._line_tilts = self._line[0].tolist()
 
     def _build_unjam(self) -> None:
         m = self.model
@@ -404,7 +404,7 @@ class PourMPC:
         idx = np.searchsorted(rates, np.minimum(streams, float(p[4])), side="right") - 1
         # The line's tilts increase strictly: distinct indices in order are np.unique's tilts, without its sort.
         tilts = [self._line_tilts[i] for i in sorted(set(idx.tolist())) if i > 0]
-        times = self._cap_times_list
+        times = self._cap_times
         return np.array([[t for t in tilts for _ in times], times * len(tilts)])
 
     def _grid_start(self, p: np.ndarray) -> tuple[list[float], float, float]:

@@ -89,7 +89,7 @@ class SharedControl:
         return self.ur
 
     def reset(self) -> None:
-        self.ur[:] = 0.0
+        self.ur = np.zeros(6)          # a new array: the tick hands each u_r out as it is (never written again)
 
 
 _NO_GIVE = np.zeros(6)          # the compiled guard's stand-in for "no last give" (has_last is False)

@@ -153,10 +153,11 @@ def test_the_head_splines_binary_search_gives_the_default_lookups_numbers():
                    knots + 1e-15, knots - 1e-15])
     x = np.vstack([np.clip(x[0], 0.0, 1.0), np.clip(x[1], *_TILT_RANGE)])
     z = ca.SX.sym("z", 2)
-    for spline in (model._head_spline, default):
+
+    def value_gradient_hessian(spline):
         out = spline(z)
         fn = ca.Function("d", [z], [out, ca.gradient(out, z), ca.vec(ca.hessian(out, z)[0])]).map(x.shape[1])
-        results = [np.array(v) for v in fn(x)]
-        if spline is default:
-            assert all(np.array_equal(a, b) for a, b in zip(results, mine))
-        mine = results
+        return [np.array(v) for v in fn(x)]
+
+    mine, theirs = value_gradient_hessian(model._head_spline), value_gradient_hessian(default)
+    assert all(np.array_equal(a, b) for a, b in zip(mine, theirs))
