@@ -13,13 +13,13 @@ agree bit for bit (they must: both changes keep the numbers).
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 
 from control.osqp_path import OsqpSettings
 from scenarios.runner import build
 from scenarios.schema import default_scenario_path, load
+from tree_ab import interleaved_ticks          # benchmarks/, beside this script
 
 
 def main(steps: int, which: str) -> None:
@@ -30,26 +30,9 @@ def main(steps: int, which: str) -> None:
     if which in ("both", "mass"):
         kinematics = robot_b.model.kinematics
         robot_b.model.kinematics = lambda q, mass=False: kinematics(q)
-    state = [[world.q, np.zeros(7), np.zeros(7), False] for world, _ in pairs]
-    times: list[list[float]] = [[], []]
-    same = True
-    for i in range(steps):
-        commands = []
-        for k, (world, robot) in enumerate(pairs):
-            q_ref, dq_ref, tau_ff, brake = state[k]
-            reading = world.step(q_ref, dq_ref, tau_ff, brake)
-            replans = robot.counters.replans
-            t0 = time.perf_counter()
-            info = robot.tick((i + 1) * world.dt, reading.q, reading.dq, reading.ft, reading.scale_g)
-            elapsed = time.perf_counter() - t0
-            robot.after_tick()
-            if robot.counters.replans == replans and i >= 300:
-                times[k].append(elapsed)
-            state[k] = [robot.q_ref, info.dq_cmd, info.tau_ff, info.brake]
-            commands.append(info.dq_cmd.tobytes() + info.tau_ff.tobytes())
-        same &= commands[0] == commands[1]
+    times, same = interleaved_ticks(dict(enumerate(pairs)), steps)
     for k, name in enumerate(("A (as it is)", f"B ({which} as in session 19)")):
-        t = np.array(times[k]) * 1e6
+        t = np.array(times[k])
         print(f"{name:30s} median {np.median(t):6.1f} us  p90 {np.percentile(t, 90):6.1f}  p99 {np.percentile(t, 99):6.1f}")
     print(f"commands identical: {same}")
     for world, robot in pairs:

@@ -9,6 +9,7 @@ put). Twists and Jacobians are LOCAL_WORLD_ALIGNED.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,6 +55,15 @@ class Kinematics:
         if self.mass is not None:
             self.mass = blas_layout(self.mass)
 
+    @classmethod
+    def laid_out(cls, lip_pos: np.ndarray, cup_rot: np.ndarray, sensor_pos: np.ndarray, jacobian: np.ndarray,
+                 mass: np.ndarray | None) -> "Kinematics":
+        """One from arrays already in ``blas_layout`` (RobotModel.kinematics: Pinocchio's poses and Jacobians
+        come C-contiguous, the rotation copied so), without the checks (~3 us of the 1 kHz tick)."""
+        kin = cls.__new__(cls)
+        kin.lip_pos, kin.cup_rot, kin.sensor_pos, kin.jacobian, kin.mass = lip_pos, cup_rot, sensor_pos, jacobian, mass
+        return kin
+
 
 class RobotModel:
     """Forward kinematics and Jacobians of the arm + cup."""
@@ -76,7 +86,6 @@ class RobotModel:
         # Franka Panda datasheet joint acceleration limits (rad/s^2).
         self.ddq_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
         self.tau_max = self.model.effortLimit.copy()
-        self._lower = np.tril_indices(self.model.nv, -1)
 
     def set_armature(self, armature: np.ndarray) -> None:
         """Reflected rotor inertia of each joint (it adds to the mass matrix diagonal)."""
@@ -84,11 +93,10 @@ class RobotModel:
         self.data = self.model.createData()
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """M(q) of the arm, whole (symmetric)."""
-        mass = pin.crba(self.model, self.data, q)      # Pinocchio 4 returns it symmetric, older versions
-        mass[self._lower] = mass.T[self._lower]        # fill the upper triangle: mirror it in place (~1 us;
-                                                       # two np.triu were ~13 us a tick)
-        return mass
+        """M(q) of the arm, whole: Pinocchio's Python ``crba`` fills the lower triangle from the upper before it
+        returns (its binding's crba_proxy has since 2016: the C++ crba fills the upper only), so there is
+        nothing left to mirror here (tests/test_kinematics.py checks the symmetry bit for bit)."""
+        return pin.crba(self.model, self.data, q)
 
     def feedforward_torque(self, q: np.ndarray, ddq: np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
         """M(q) ddq of the arm (gravity is compensated elsewhere), clamped to the joint torque limits."""
@@ -108,11 +116,11 @@ class RobotModel:
         cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
         lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
         jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
-        return Kinematics(lip_pos=lip[:3, 3], cup_rot=cup[:3, :3], sensor_pos=cup[:3, 3], jacobian=jac,
-                          mass=self.mass_matrix(q) if mass else None)
+        return Kinematics.laid_out(lip[:3, 3], np.ascontiguousarray(cup[:3, :3]), cup[:3, 3], jac,
+                                   self.mass_matrix(q) if mass else None)
 
 
 def tilt_angle(cup_rot: np.ndarray) -> float:
-    """Signed tilt (rad) of the cup axis about world x; positive tips the lip (-y side) down."""
-    axis = cup_rot[:, 2]
-    return float(np.arctan2(-axis[1], axis[2]))
+    """Signed tilt (rad) of the cup axis about world x; positive tips the lip (-y side) down. (math.atan2 is
+    libm's atan2, as np.arctan2 is for float64: the same number, in a fifth of the time on two scalars.)"""
+    return math.atan2(-cup_rot[1, 2], cup_rot[2, 2])

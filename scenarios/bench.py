@@ -234,10 +234,12 @@ def bench_tick(steps: int) -> list[dict]:
 
 
 def _tick_rows(planner: str, steps: int) -> list[dict]:
+    from scenarios.pacing import hold_gc, release_gc
     from scenarios.runner import build
     from scenarios.schema import default_scenario_path, load
 
     world, robot, _ = build(load(default_scenario_path()).replace("robot", planner=planner))
+    gc_was_enabled, _ = hold_gc()                # as a paced run holds it (scenarios.pacing)
     try:
         q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
         plain, replan, arrived, every, sent, after = [], [], [], [], [], []
@@ -260,21 +262,22 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
                 plain.append(dt)
             q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
     finally:
+        release_gc(gc_was_enabled)
         robot.close()
     skip = min(200, len(plain) // 4)             # the first ticks load numba's cache and set up OSQP
     if planner == "lockstep":
         rows = [_stats("robot_tick_no_replan", plain[skip:])]
         if len(replan) > 1:                      # the first replan builds and warms the NLPs
             rows.append(_stats("robot_tick_with_replan", replan[1:]))
-        return rows
-    rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:]),
-            _stats("robot_after_tick_async_all", after[skip:])]
-    if replan:
-        rows.append(_stats("robot_tick_async_sends", replan))
-        rows.append(_stats("robot_after_tick_async_sends", sent))
-    if arrived:
-        rows.append(_stats("robot_tick_async_swaps", arrived))
-    return rows
+    else:
+        rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:]),
+                _stats("robot_after_tick_async_all", after[skip:])]
+        if replan:
+            rows.append(_stats("robot_tick_async_sends", replan))
+            rows.append(_stats("robot_after_tick_async_sends", sent))
+        if arrived:
+            rows.append(_stats("robot_tick_async_swaps", arrived))
+    return [{**row, "gc": "held"} for row in rows]
 
 
 def bench_realtime(runs: int) -> list[dict]:

@@ -76,6 +76,24 @@ def _cgroup_quota(root: str) -> float | None:
     return quota_us / period_us if quota_us > 0 and period_us > 0 else None
 
 
+def hold_gc() -> tuple[bool, int]:
+    """Hold the cyclic collector for a 1 kHz loop: collect once, freeze what survives (never scanned again),
+    disable. Returns whether it was enabled and what the collection found (``release_gc`` undoes it)."""
+    was_enabled = gc.isenabled()
+    collected = gc.collect()
+    gc.freeze()
+    gc.disable()
+    return was_enabled, collected
+
+
+def release_gc(was_enabled: bool) -> int:
+    """Give the collector back as ``hold_gc`` found it and let it run once; returns what it found."""
+    gc.unfreeze()
+    if was_enabled:
+        gc.enable()
+    return gc.collect()
+
+
 @dataclass
 class Pacer:
     dt: float
@@ -106,18 +124,13 @@ class Pacer:
 
     def _hold_gc(self) -> None:
         if self.hold_gc and self._gc_was_enabled is None:
-            self._gc_was_enabled = gc.isenabled()
-            self.gc_collected += gc.collect()
-            gc.freeze()                          # what start-up built is never scanned again
-            gc.disable()
+            self._gc_was_enabled, collected = hold_gc()
+            self.gc_collected += collected
 
     def release(self) -> None:
         """The run is over: give the collector back as it was, and let it run once."""
         if self._gc_was_enabled is not None:
-            gc.unfreeze()
-            if self._gc_was_enabled:
-                gc.enable()
-            self.gc_collected += gc.collect()
+            self.gc_collected += release_gc(self._gc_was_enabled)
             self._gc_was_enabled = None
 
     def begin(self) -> None:

@@ -47,3 +47,58 @@ def test_home_cup_is_upright_and_lip_faces_the_bowl(robot_model, layout):
     kin = robot_model.kinematics(np.array(layout.home_q))
     np.testing.assert_allclose(kin.cup_rot[:, 2], [0, 0, 1], atol=2e-3)
     assert kin.lip_pos[1] < kin.sensor_pos[1]        # the lip is on the -y side, towards the bowl
+
+
+def test_mass_matrix_is_whole_and_agrees_with_inverse_dynamics(urdf, layout, rng):
+    """M(q) comes back whole, bit-symmetric (Pinocchio's Python crba mirrors its upper triangle; the model no
+    longer does), and M(q) a = RNEA(q, 0, a) - RNEA(q, 0, 0), a second algorithm, armature included.
+    and the armature adds to the diagonal alone. Catches: a crba that fills the upper triangle only (np.triu of
+    it: 1e-1 off), set_armature not reaching the model."""
+    import pinocchio as pin
+
+    from control.robot_model import RobotModel, ToolMount
+
+    robot_model = RobotModel(urdf, ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()))   # its own: the
+    bare = RobotModel(urdf, ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()))           # fixture is shared
+    armature = np.linspace(0.05, 0.3, 7)
+    robot_model.set_armature(armature)
+    data = robot_model.model.createData()
+    for _ in range(50):
+        q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.02, 0.98, 7)
+        mass = robot_model.mass_matrix(q)
+        assert np.array_equal(mass, mass.T)
+        a = rng.normal(size=7)
+        zero = np.zeros(7)
+        inverse = pin.rnea(robot_model.model, data, q, zero, a) - pin.rnea(robot_model.model, data, q, zero, zero)
+        np.testing.assert_allclose(mass @ a, inverse, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(mass - bare.mass_matrix(q), np.diag(armature), atol=1e-12)
+
+
+def test_kinematics_hands_out_its_arrays_laid_out(robot_model, rng):
+    """RobotModel.kinematics builds its Kinematics without the layout checks (Kinematics.laid_out): what it
+    hands out must be what the checked constructor would hold (the compiled stages round by the layout).
+    Catches: the rotation passed as the pose's strided view, a Jacobian or M(q) in a layout that changed."""
+    from control.compiled_stages import blas_layout
+    from control.robot_model import Kinematics
+
+    q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.1, 0.9, 7)
+    kin = robot_model.kinematics(q, mass=True)
+    checked = Kinematics(kin.lip_pos, kin.cup_rot, kin.sensor_pos, kin.jacobian, kin.mass)
+    for name in ("cup_rot", "jacobian", "mass"):
+        array = getattr(kin, name)
+        assert blas_layout(array) is array and getattr(checked, name) is array, name
+    assert kin.mass is not None and robot_model.kinematics(q).mass is None
+
+
+def test_tilt_angle_is_numpys_arctan2_bit_for_bit(rng):
+    """math.atan2 on the two entries against np.arctan2 (the tilt's former definition), on random rotations'
+    entries and the signed zeros. Catches another formula for the same angle (asin of the y entry, or
+    atan2 of the normalised axis: equal to ~1e-16, not in every bit)."""
+    from control.robot_model import tilt_angle
+
+    entries = np.vstack([rng.uniform(-1.0, 1.0, (20000, 2)), [[0.0, -0.0], [-0.0, 0.0], [0.0, 0.0], [-0.0, -0.0]]])
+    for y, z in entries:
+        rot = np.eye(3)
+        rot[1, 2], rot[2, 2] = y, z
+        got, want = tilt_angle(rot), float(np.arctan2(-rot[:, 2][1], rot[:, 2][2]))
+        assert np.float64(got).tobytes() == np.float64(want).tobytes(), (y, z)

@@ -161,8 +161,15 @@ def test_bench_qp_and_tick_write_their_rows(tmp_path):
         assert {"median_us", "p95_us", "p99_us", "n"} <= set(r) and r["n"] == 60
     assert rows["qp_step_osqp"]["c_api"] and not rows["qp_step_osqp_bindings"]["c_api"]
     assert rows["qp_step_osqp"]["fallbacks"] == 0 and "x_faster_than_pink" in rows["qp_step_osqp"]
+    import gc
+
+    frozen = gc.get_freeze_count()
     assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
-    names = [r["name"] for r in json.loads(out.read_text())["rows"]]
+    # the ticks ran with the collector held, as a paced run's (catches: not given back after the rows)
+    assert gc.isenabled() and gc.get_freeze_count() == frozen
+    tick_rows = json.loads(out.read_text())["rows"]
+    assert all(r["gc"] == "held" for r in tick_rows)
+    names = [r["name"] for r in tick_rows]
     assert names[:5] == ["robot_tick_no_replan", "robot_tick_with_replan", "robot_tick_async_all",
                          "robot_tick_async_plain", "robot_after_tick_async_all"]
     # whether the planner process answered within 400 unpaced ticks depends on the machine's load
