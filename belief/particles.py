@@ -31,6 +31,12 @@ def _normalise_log(logw: np.ndarray) -> np.ndarray:
     return logw - (m + np.log(np.sum(w)))
 
 
+def mass_within(beta: np.ndarray, weights: np.ndarray, center: float, rel: float) -> float:
+    """The mass of the weighted hypotheses with |beta - center| <= rel * center (of any belief's beta and
+    weights, or a copy of them: scenarios.runner computes it after the pour from copies taken in the loop)."""
+    return float(np.sum(weights[np.abs(beta - center) <= rel * center]))
+
+
 @dataclass(frozen=True)
 class BeliefSummary:
     mean: float
@@ -88,7 +94,7 @@ class _WeightedSet:
 
     def mass_within(self, center: float, rel: float) -> float:
         """Posterior mass with |beta - center| <= rel * center."""
-        return float(np.sum(self.weights[np.abs(self.beta - center) <= rel * center]))
+        return mass_within(self.beta, self.weights, center, rel)
 
     def summary(self) -> BeliefSummary:
         p05, p95 = self.quantiles((0.05, 0.95))

@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from belief.particles import mass_within
 from control.robot_model import ToolMount, panda_urdf_path
 from planner.pour_model import PourModelParams
 from scenarios.robot import RobotConfig, RobotStack
@@ -202,7 +203,7 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 recording.pour_starts.append((recording.ticks, t_global, fill, world.q.copy()))
         start = t_global
         interaction = work = 0.0
-        mass_t, mass_v = [], []
+        mass_t, targets, snapshots = [], [], []
         finished = False
         ticks = int(round(duration / dt))
         if pacer is not None:
@@ -233,12 +234,11 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
             if on_tick is not None and on_tick(world, robot, rd, info) is False:
                 stopped = True
                 break
-            if i % 100 == 0:
-                target = person.target_g(t_global - start)
+            if i % 100 == 0:                    # the record's belief, copied; what it shows, after the pour
                 mass_t.append(t_global)
-                mass_v.append(robot.belief.mass_within(target, 0.05))
+                targets.append(person.target_g(t_global - start))
+                snapshots.append(BeliefSnapshot(robot.belief.beta.copy(), robot.belief.weights.copy()))
                 b_times.append(t_global)
-                b_hist.append(_histogram(robot.belief, edges))
                 if progress is not None:
                     progress(k * duration + (i + 1) * dt, pours_n * duration)
                 finished = robot.pour_finished(t_global, quiet)
@@ -250,6 +250,8 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 break
         world.pour.land_all()
         target = person.target_g(t_global - start)
+        mass_v = [snapshot.mass_within(at, 0.05) for snapshot, at in zip(snapshots, targets)]
+        b_hist += [_histogram(snapshot, edges) for snapshot in snapshots]
         conv = _convergence(np.array(mass_t), np.array(mass_v))
         results.append(PourResult(index=k, start_s=start, end_s=t_global, target_g=target,
                                   poured_g=1000.0 * world.pour.bowl_kg, spill_g=1000.0 * world.pour.spill_kg,
@@ -262,6 +264,20 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                          wall_s=time.perf_counter() - wall0,
                          extra={"stalls": stalls.episodes, "realtime": None if pacer is None else pacer.summary(),
                                 "realtime_command_s": None if pacer is None else list(pacer.command_s)})
+
+
+@dataclass(frozen=True)
+class BeliefSnapshot:
+    """The belief's hypotheses and weights at one instant, copied in the loop (~10 us for 5000 particles), so
+    that what the run records of them (the histogram, the mass near the target: ~150 us together, once every
+    100 ticks) is computed after the pour instead of in the 1 kHz loop: in a paced run it had made the tick
+    after it miss its deadline (12 of 29 misses in one default run fell there, session 22)."""
+
+    beta: np.ndarray
+    weights: np.ndarray
+
+    def mass_within(self, center: float, rel: float) -> float:
+        return mass_within(self.beta, self.weights, center, rel)
 
 
 def _histogram(belief, edges: np.ndarray) -> np.ndarray:
