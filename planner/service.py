@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import pickle
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -117,6 +118,27 @@ class LockstepPlanner:
         pass
 
 
+_OBSERVATION_FIELDS = tuple(f.name for f in fields(Observation))
+
+
+def request_bytes(epoch: int, obs: Observation, belief: BeliefSnapshot) -> bytes:
+    """A plan request as the pipe carries it: the observation's fields and the compressed belief as plain
+    floats (``read_request`` rebuilds the same numbers). Pickled as an Observation and two numpy arrays it
+    took ~25 us warm and ~125 us in the loop here, against ~2 us warm as plain values: numpy arrays pickle
+    through their reduce protocol, whatever their size (session 22). A multiprocessing Connection's recv()
+    reads it, as it reads what send() wrote."""
+    values = tuple(getattr(obs, name) for name in _OBSERVATION_FIELDS)
+    return pickle.dumps(("plan", epoch, values, belief.betas.tolist(), belief.weights.tolist()),
+                        protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def read_request(msg: tuple) -> tuple[int, Observation, BeliefSnapshot]:
+    """(epoch, observation, belief) from a request as ``request_bytes`` wrote it."""
+    _, epoch, values, betas, weights = msg
+    obs = Observation(**dict(zip(_OBSERVATION_FIELDS, values)))
+    return epoch, obs, BeliefSnapshot(np.array(betas, float), np.array(weights, float))
+
+
 def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: float) -> None:
     """The planner process: answer ("plan", epoch, obs, belief) with (epoch, plan, planner stats, MPC counts,
     the solve times added since the last answer) until "quit". Answers stay small (a few hundred bytes):
@@ -134,7 +156,7 @@ def _serve(conn: Any, model: PourModelParams, params: MPCParams, skill_weight: f
         if msg[0] == "forget":
             planner.last = None
             continue
-        _, epoch, obs, belief = msg
+        epoch, obs, belief = read_request(msg)
         plan = planner.plan(belief, obs)
         if plan.observation is not None and plan.observation.pace_sample is not None:
             # the joint sample (joint_stream_cap, ~6 kB) went one way; the robot side has the belief it came from
@@ -188,7 +210,7 @@ class ProcessPlanner:
         self.busy = True
         self._asked_t, self._asked_wall = obs.t, time.perf_counter()
         try:
-            self._conn.send(("plan", self._epoch, obs, snapshot))
+            self._conn.send_bytes(request_bytes(self._epoch, obs, snapshot))
         except (OSError, ValueError):          # the process is gone: the next take() stops the pour
             self._broken = True
 

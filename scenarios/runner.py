@@ -237,7 +237,7 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
             if i % 100 == 0:                    # the record's belief, copied; what it shows, after the pour
                 mass_t.append(t_global)
                 targets.append(person.target_g(t_global - start))
-                snapshots.append(BeliefSnapshot(robot.belief.beta.copy(), robot.belief.weights.copy()))
+                snapshots.append(BeliefRecord(robot.belief.beta.copy(), robot.belief.weights.copy()))
                 b_times.append(t_global)
                 if progress is not None:
                     progress(k * duration + (i + 1) * dt, pours_n * duration)
@@ -267,7 +267,7 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
 
 
 @dataclass(frozen=True)
-class BeliefSnapshot:
+class BeliefRecord:
     """The belief's hypotheses and weights at one instant, copied in the loop (~10 us for 5000 particles), so
     that what the run records of them (the histogram, the mass near the target: ~150 us together, once every
     100 ticks) is computed after the pour instead of in the 1 kHz loop: in a paced run it had made the tick

@@ -393,3 +393,25 @@ def test_the_wait_spins_with_a_cpu_to_spare_and_sleeps_on_one(spin):
         assert slept == []
     else:
         assert len(slept) == 2 and all(s == pytest.approx(4e-4, abs=2e-5) for s in slept)
+
+
+def test_a_plan_request_reaches_the_planner_process_as_it_was_sent():
+    """The request's wire form (planner.service.request_bytes: the observation's fields and the compressed
+    belief as plain floats) read back as the process reads it (a Connection's recv is pickle.loads): the same
+    observation, every field set off its default, and the same belief bit for bit. Catches: fields paired with
+    the wrong names (an order of its own), betas and weights swapped, floats rounded on the way."""
+    import pickle
+
+    from planner.service import BeliefSnapshot, read_request, request_bytes
+
+    rng = np.random.default_rng(3)
+    obs = Observation(t=1.25, poured_g=41.0 + 1e-13, cup_g=359.0, tilt=1.1, stalled=True,
+                      skill_prior={"pour": 0.7, "shake": 0.2, "tap": 0.1}, flow_gain=1.07, approach_s=6.5,
+                      slowest_g_s=3.25, volume_scale=0.93, watch=0.9, pace_sample=rng.normal(size=(3, 256)),
+                      stream_ceiling_g_s=12.5)
+    belief = BeliefSnapshot(np.sort(rng.uniform(50.0, 350.0, 12)), rng.dirichlet(np.ones(12)))
+    epoch, got, got_belief = read_request(pickle.loads(request_bytes(7, obs, belief)))
+    assert epoch == 7 and got == obs
+    assert got.pace_sample.tobytes() == obs.pace_sample.tobytes()       # compare=False in the dataclass
+    assert got_belief.betas.tobytes() == belief.betas.tobytes()
+    assert got_belief.weights.tobytes() == belief.weights.tobytes()

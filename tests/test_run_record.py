@@ -1,5 +1,5 @@
 """What a run records of the robot's belief (its histogram every 100 ticks, the mass near the target behind
-convergence_s) is computed after the pour from copies taken in the loop (scenarios.runner.BeliefSnapshot),
+convergence_s) is computed after the pour from copies taken in the loop (scenarios.runner.BeliefRecord),
 off the 1 kHz loop. Independent truth: the same quantities computed live, from the belief itself, at the
 ticks the copies were taken."""
 
@@ -10,7 +10,7 @@ import pytest
 
 from belief.particles import GridBelief, ParticleBelief
 from belief.point import FixedGuess, PointEstimate
-from scenarios.runner import BeliefSnapshot, EpisodeHooks, _histogram, run_episode
+from scenarios.runner import BeliefRecord, EpisodeHooks, _histogram, run_episode
 from scenarios.schema import default_scenario_path, load
 
 
@@ -44,7 +44,7 @@ def test_the_recorded_belief_is_the_belief_at_the_tick_it_was_taken():
     lambda rng: FixedGuess(50.0, 350.0),
 ])
 def test_a_snapshots_mass_near_a_target_is_the_beliefs_own(make):
-    """BeliefSnapshot.mass_within on copies of beta and the weights against each belief's own mass_within
+    """BeliefRecord.mass_within on copies of beta and the weights against each belief's own mass_within
     (the point beliefs compute theirs from their one value), after a few updates, at centres on and off the
     hypotheses. Catches a snapshot whose mass uses another window (rel against the centre's square, say)."""
     from belief.observation import MODELS
@@ -54,7 +54,7 @@ def test_a_snapshots_mass_near_a_target_is_the_beliefs_own(make):
     model = MODELS["sigmoid"]()
     for action, x_e in (("more", 120.0), ("less", 160.0), ("more", 150.0)):
         belief.update(model, action, x_e)
-    snapshot = BeliefSnapshot(belief.beta.copy(), belief.weights.copy())
+    snapshot = BeliefRecord(belief.beta.copy(), belief.weights.copy())
     for center in (60.0, 130.0, 150.0, 155.5, 170.0, 340.0, float(np.asarray(belief.beta)[0])):
         for rel in (0.0, 0.05, 0.2):
             assert snapshot.mass_within(center, rel) == belief.mass_within(center, rel), (center, rel)
