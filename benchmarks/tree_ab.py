@@ -32,11 +32,13 @@ def extract(rev: str) -> Path:
     sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", rev], check=True, capture_output=True,
                          text=True).stdout.strip()
     where = Path(tempfile.gettempdir()) / f"phri-pour-at-{sha[:12]}"
-    if not (where / "scenarios").is_dir():
+    if not where.is_dir():                       # extracted beside it, then renamed: never half there
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", sha, *PACKAGES], check=True,
                                  capture_output=True).stdout
+        part = Path(tempfile.mkdtemp(dir=where.parent, prefix=where.name + ".part-"))
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-            tar.extractall(where)
+            tar.extractall(part)
+        part.rename(where)
     return where
 
 
@@ -54,6 +56,10 @@ def import_tree(root: Path) -> dict:
     try:
         import scenarios.runner as runner
         import scenarios.schema as schema
+        strays = [name for name, module in sys.modules.items() if _ours(name)
+                  and not Path(getattr(module, "__file__", None) or root).resolve().is_relative_to(root.resolve())]
+        if strays:                               # a module the copy lacks came from this tree (its install)
+            raise RuntimeError(f"{root} lacks {', '.join(sorted(strays))}: not a whole tree")
         return {"build": runner.build, "load": schema.load, "scenario": schema.default_scenario_path()}
     finally:
         sys.path.remove(str(root))

@@ -58,8 +58,8 @@ class Kinematics:
     @classmethod
     def laid_out(cls, lip_pos: np.ndarray, cup_rot: np.ndarray, sensor_pos: np.ndarray, jacobian: np.ndarray,
                  mass: np.ndarray | None) -> "Kinematics":
-        """One from arrays already in ``blas_layout`` (RobotModel.kinematics: Pinocchio's poses and Jacobians
-        come C-contiguous, the rotation copied so), without the checks (~3 us of the 1 kHz tick)."""
+        """One from arrays already in ``blas_layout`` (RobotModel.kinematics, where its Pinocchio build hands
+        out contiguous Jacobians and M(q), the rotation laid out by it), without the checks (~2 us a tick)."""
         kin = cls.__new__(cls)
         kin.lip_pos, kin.cup_rot, kin.sensor_pos, kin.jacobian, kin.mass = lip_pos, cup_rot, sensor_pos, jacobian, mass
         return kin
@@ -86,6 +86,17 @@ class RobotModel:
         # Franka Panda datasheet joint acceleration limits (rad/s^2).
         self.ddq_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
         self.tau_max = self.model.effortLimit.copy()
+        self._contiguous = self._hands_out_contiguous()
+
+    def _hands_out_contiguous(self) -> bool:
+        """Whether this Pinocchio build hands out its Jacobians and M(q) as contiguous arrays (eigenpy copies
+        each into a fresh array, in one order per build): then ``kinematics`` needs no layout check for them
+        (Kinematics.laid_out), only for the rotation it views in a pose."""
+        q = pin.neutral(self.model)
+        pin.computeJointJacobians(self.model, self.data, q)
+        arrays = (pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED),
+                  self.mass_matrix(q))
+        return all(a.dtype == np.float64 and (a.flags.c_contiguous or a.flags.f_contiguous) for a in arrays)
 
     def set_armature(self, armature: np.ndarray) -> None:
         """Reflected rotor inertia of each joint (it adds to the mass matrix diagonal)."""
@@ -116,8 +127,10 @@ class RobotModel:
         cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
         lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
         jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
-        return Kinematics.laid_out(lip[:3, 3], np.ascontiguousarray(cup[:3, :3]), cup[:3, 3], jac,
-                                   self.mass_matrix(q) if mass else None)
+        mass_q = self.mass_matrix(q) if mass else None
+        if self._contiguous:
+            return Kinematics.laid_out(lip[:3, 3], blas_layout(cup[:3, :3]), cup[:3, 3], jac, mass_q)
+        return Kinematics(lip_pos=lip[:3, 3], cup_rot=cup[:3, :3], sensor_pos=cup[:3, 3], jacobian=jac, mass=mass_q)
 
 
 def tilt_angle(cup_rot: np.ndarray) -> float:

@@ -34,6 +34,7 @@ from sim.world import SensorFaults, World
 CONTACT_FORCE_N = 1.0
 CONTACT_TORQUE_NM = 0.1
 BELIEF_BINS = 60
+RECORD_TICKS = 100          # the run records the belief every this many ticks (belief_times, convergence_s)
 
 
 @dataclass
@@ -203,7 +204,8 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 recording.pour_starts.append((recording.ticks, t_global, fill, world.q.copy()))
         start = t_global
         interaction = work = 0.0
-        mass_t, targets, snapshots = [], [], []
+        mass_t, mass_v = [], []
+        pending: tuple[BeliefRecord, float] | None = None    # the last record taken, not yet computed
         finished = False
         ticks = int(round(duration / dt))
         if pacer is not None:
@@ -234,10 +236,13 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
             if on_tick is not None and on_tick(world, robot, rd, info) is False:
                 stopped = True
                 break
-            if i % 100 == 0:                    # the record's belief, copied; what it shows, after the pour
+            if i % RECORD_TICKS == RECORD_TICKS // 2 and pending is not None:
+                _settle(pending, edges, mass_v, b_hist)      # half-way to the next: not that tick's load
+                pending = None
+            if i % RECORD_TICKS == 0:           # the record's belief, copied; what it shows, computed later
                 mass_t.append(t_global)
-                targets.append(person.target_g(t_global - start))
-                snapshots.append(BeliefRecord(robot.belief.beta.copy(), robot.belief.weights.copy()))
+                pending = (BeliefRecord(robot.belief.beta.copy(), robot.belief.weights.copy()),
+                           person.target_g(t_global - start))
                 b_times.append(t_global)
                 if progress is not None:
                     progress(k * duration + (i + 1) * dt, pours_n * duration)
@@ -250,8 +255,8 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 break
         world.pour.land_all()
         target = person.target_g(t_global - start)
-        mass_v = [snapshot.mass_within(at, 0.05) for snapshot, at in zip(snapshots, targets)]
-        b_hist += [_histogram(snapshot, edges) for snapshot in snapshots]
+        if pending is not None:
+            _settle(pending, edges, mass_v, b_hist)
         conv = _convergence(np.array(mass_t), np.array(mass_v))
         results.append(PourResult(index=k, start_s=start, end_s=t_global, target_g=target,
                                   poured_g=1000.0 * world.pour.bowl_kg, spill_g=1000.0 * world.pour.spill_kg,
@@ -270,14 +275,23 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
 class BeliefRecord:
     """The belief's hypotheses and weights at one instant, copied in the loop (~10 us for 5000 particles), so
     that what the run records of them (the histogram, the mass near the target: ~150 us together, once every
-    100 ticks) is computed after the pour instead of in the 1 kHz loop: in a paced run it had made the tick
-    after it miss its deadline (12 of 29 misses in one default run fell there, session 22)."""
+    ``RECORD_TICKS``) is computed half-way to the next record (``_settle``) instead of at its own tick, which
+    also asks the planner for a plan: together they had made the tick after them miss its deadline in a paced
+    run (12 of 29 misses in one default run, session 22). One record waits at a time: memory O(particles)."""
 
     beta: np.ndarray
     weights: np.ndarray
 
     def mass_within(self, center: float, rel: float) -> float:
         return mass_within(self.beta, self.weights, center, rel)
+
+
+def _settle(pending: tuple[BeliefRecord, float], edges: np.ndarray, mass_v: list[float],
+            hist: list[np.ndarray]) -> None:
+    """What a record shows: the mass within 5 % of the person's target then, and the histogram."""
+    record, target = pending
+    mass_v.append(record.mass_within(target, 0.05))
+    hist.append(_histogram(record, edges))
 
 
 def _histogram(belief, edges: np.ndarray) -> np.ndarray:

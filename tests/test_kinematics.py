@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -76,24 +78,42 @@ def test_mass_matrix_is_whole_and_agrees_with_inverse_dynamics(urdf, layout, rng
 
 def test_kinematics_hands_out_its_arrays_laid_out(robot_model, rng):
     """RobotModel.kinematics builds its Kinematics without the layout checks (Kinematics.laid_out): what it
-    hands out must be what the checked constructor would hold (the compiled stages round by the layout).
-    Catches: the rotation passed as the pose's strided view, a Jacobian or M(q) in a layout that changed."""
-    from control.compiled_stages import blas_layout
+    hands out must be what the checked constructor makes of Pinocchio's raw outputs (the pose's strided view
+    of the rotation, the Jacobian, M(q)), values and memory order (the compiled stages round by the order).
+    Catches: the rotation passed as the pose's view, or copied in the other order (np.asfortranarray)."""
+    import pinocchio as pin
+
     from control.robot_model import Kinematics
 
     q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.1, 0.9, 7)
     kin = robot_model.kinematics(q, mass=True)
-    checked = Kinematics(kin.lip_pos, kin.cup_rot, kin.sensor_pos, kin.jacobian, kin.mass)
-    for name in ("cup_rot", "jacobian", "mass"):
-        array = getattr(kin, name)
-        assert blas_layout(array) is array and getattr(checked, name) is array, name
-    assert kin.mass is not None and robot_model.kinematics(q).mass is None
+    model, data = robot_model.model, robot_model.data
+    cup = pin.updateFramePlacement(model, data, robot_model.cup_frame).homogeneous
+    lip = pin.updateFramePlacement(model, data, robot_model.lip_frame).homogeneous
+    jac = pin.getFrameJacobian(model, data, robot_model.lip_frame, pin.LOCAL_WORLD_ALIGNED)
+    checked = Kinematics(lip[:3, 3], cup[:3, :3], cup[:3, 3], jac, robot_model.mass_matrix(q))
+    for name in ("lip_pos", "cup_rot", "sensor_pos", "jacobian", "mass"):
+        got, want = getattr(kin, name), getattr(checked, name)
+        assert np.array_equal(got, want), name
+        assert (got.flags.c_contiguous, got.flags.f_contiguous) == (want.flags.c_contiguous,
+                                                                      want.flags.f_contiguous), name
+    assert robot_model.kinematics(q).mass is None
+    robot_model._contiguous = False            # a build handing out other layouts: the checked constructor
+    try:
+        slow = robot_model.kinematics(q, mass=True)
+    finally:
+        robot_model._contiguous = True
+    for name in ("lip_pos", "cup_rot", "sensor_pos", "jacobian", "mass"):
+        got, want = getattr(slow, name), getattr(kin, name)
+        assert np.array_equal(got, want) and got.flags.c_contiguous == want.flags.c_contiguous, name
 
 
-def test_tilt_angle_is_numpys_arctan2_bit_for_bit(rng):
-    """math.atan2 on the two entries against np.arctan2 (the tilt's former definition), on random rotations'
-    entries and the signed zeros. Catches another formula for the same angle (asin of the y entry, or
-    atan2 of the normalised axis: equal to ~1e-16, not in every bit)."""
+def test_tilt_angle_is_numpys_arctan2_to_one_ulp(rng):
+    """math.atan2 on the two entries against np.arctan2 (the tilt's former definition) on random rotations'
+    entries and the signed zeros: bit for bit where numpy's float64 arctan2 is libm's (AVX2 machines, this
+    project's AMD VM: 2.2 M pairs, none differed), within one ulp where numpy dispatches it to SVML (AVX-512).
+    Catches a lost sign, swapped arguments, and another formula for the angle (asin of the y entry: equal
+    for a unit axis, not on these entries)."""
     from control.robot_model import tilt_angle
 
     entries = np.vstack([rng.uniform(-1.0, 1.0, (20000, 2)), [[0.0, -0.0], [-0.0, 0.0], [0.0, 0.0], [-0.0, -0.0]]])
@@ -101,4 +121,4 @@ def test_tilt_angle_is_numpys_arctan2_bit_for_bit(rng):
         rot = np.eye(3)
         rot[1, 2], rot[2, 2] = y, z
         got, want = tilt_angle(rot), float(np.arctan2(-rot[:, 2][1], rot[:, 2][2]))
-        assert np.float64(got).tobytes() == np.float64(want).tobytes(), (y, z)
+        assert abs(got - want) <= np.spacing(abs(want)) and math.copysign(1.0, got) == math.copysign(1.0, want), (y, z)

@@ -14,27 +14,38 @@ from scenarios.runner import BeliefRecord, EpisodeHooks, _histogram, run_episode
 from scenarios.schema import default_scenario_path, load
 
 
-def test_the_recorded_belief_is_the_belief_at_the_tick_it_was_taken():
-    """A short default run whose belief the test moves itself (an evidence update every 0.3 s, so that every
-    snapshot differs): each recorded histogram equals the live one at its tick. Catches: snapshots taken at
-    the wrong tick, or all computed from the belief as it ends (the record of a whole pour then shows its
-    last belief)."""
+def test_the_recorded_belief_is_the_belief_at_the_tick_it_was_taken(monkeypatch):
+    """A short default run whose belief the test moves itself at every tick (a "more" at a rising amount), so
+    that no two ticks' beliefs are alike: each recorded histogram equals the live one at its tick, and the
+    mass near the person's target that convergence_s is computed from equals the live one. Catches: a record
+    computed from the belief when it is settled (50 ticks later) instead of the copy, a mass repeated from an
+    earlier record. (The default person keeps one target, so a mass against the wrong tick's target would pass.)"""
+    from scenarios import runner
+
     s = load(default_scenario_path()).replace("", duration_s=2.0)
-    live: dict[float, np.ndarray] = {}
+    live: dict[float, tuple[np.ndarray, float]] = {}
     edges = np.linspace(s["robot"]["prior_min_g"], s["robot"]["prior_max_g"], 61)
+    people = []
+    seen = []
+    convergence = runner._convergence
+    monkeypatch.setattr(runner, "_convergence", lambda times, mass: seen.append((times, mass)) or
+                        convergence(times, mass))
 
     def on_tick(world, robot, rd, info):
-        if round(rd.t * 1000) % 300 == 0:
-            robot.belief.update(robot.learn.obs_model, "more", 60.0 + 100.0 * rd.t)
-        live[round(rd.t, 9)] = _histogram(robot.belief, edges)
+        robot.belief.update(robot.learn.obs_model, "more", 50.0 + 100.0 * rd.t)
+        live[round(rd.t, 9)] = (_histogram(robot.belief, edges),
+                                robot.belief.mass_within(people[0].target_g(rd.t), 0.05))
 
-    res = run_episode(s, hooks=EpisodeHooks(on_tick=on_tick))
-    assert len(res.belief_times) >= 15
-    assert np.array_equal(res.belief_edges, edges)
-    recorded = dict(zip(np.round(res.belief_times, 9), res.belief_hist))
-    assert len({h.tobytes() for h in recorded.values()}) >= 5       # the belief did move
-    for t, hist in recorded.items():
-        assert np.array_equal(hist, live[t]), t
+    res = run_episode(s, hooks=EpisodeHooks(on_build=lambda world, robot, person: people.append(person),
+                                            on_tick=on_tick))
+    assert len(res.belief_times) >= 15 and np.array_equal(res.belief_edges, edges)
+    assert len({h.tobytes() for h in res.belief_hist}) == len(res.belief_hist)     # all unlike
+    for t, hist in zip(np.round(res.belief_times, 9), res.belief_hist):
+        assert np.array_equal(hist, live[t][0]), t
+    (times, mass), = seen
+    assert np.array_equal(times, res.belief_times)
+    assert mass.tolist() == [live[t][1] for t in np.round(times, 9)]
+    assert len(set(mass.tolist())) > 3                                          # the mass moved too
 
 
 @pytest.mark.parametrize("make", [

@@ -147,7 +147,7 @@ def test_bench_compare_flags_a_slower_median(tmp_path):
     assert main(["compare", str(tmp_path / "bad.json"), str(tmp_path / "old.json")]) == 2
 
 
-def test_bench_qp_and_tick_write_their_rows(tmp_path):
+def test_bench_qp_and_tick_write_their_rows(tmp_path, monkeypatch):
     """A short `pour bench qp` / `pour bench tick` run writes the documented rows and keys (no timing is
     asserted: speed figures live in benchmarks/, not in tests)."""
     import json
@@ -163,9 +163,16 @@ def test_bench_qp_and_tick_write_their_rows(tmp_path):
     assert rows["qp_step_osqp"]["fallbacks"] == 0 and "x_faster_than_pink" in rows["qp_step_osqp"]
     import gc
 
+    from scenarios.robot import RobotStack
+
+    collector_on = []
+    tick = RobotStack.tick
+    monkeypatch.setattr(RobotStack, "tick", lambda self, *a: collector_on.append(gc.isenabled()) or tick(self, *a))
     frozen = gc.get_freeze_count()
     assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
-    # the ticks ran with the collector held, as a paced run's (catches: not given back after the rows)
+    # the ticks ran with the collector held, as a paced run's, and it is given back after the rows (catches:
+    # no hold, no release)
+    assert len(collector_on) == 800 and not any(collector_on)
     assert gc.isenabled() and gc.get_freeze_count() == frozen
     tick_rows = json.loads(out.read_text())["rows"]
     assert all(r["gc"] == "held" for r in tick_rows)
