@@ -206,6 +206,7 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
         interaction = work = 0.0
         mass_t, mass_v = [], []
         pending: tuple[BeliefRecord, float] | None = None    # the last record taken, not yet computed
+        settle_at, asked_last = 0, False
         finished = False
         ticks = int(round(duration / dt))
         if pacer is not None:
@@ -216,6 +217,7 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
             frame = io.read()
             rd = sim_io.truth
             t_global = frame.t
+            asks = robot.counters.replans
             if pacer is None:
                 info = robot.tick(t_global, frame.q, frame.dq, frame.ft, frame.scale_g)
             else:
@@ -236,13 +238,18 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
             if on_tick is not None and on_tick(world, robot, rd, info) is False:
                 stopped = True
                 break
-            if i % RECORD_TICKS == RECORD_TICKS // 2 and pending is not None:
-                _settle(pending, edges, mass_v, b_hist)      # half-way to the next: not that tick's load
+            asked = robot.counters.replans != asks            # this tick asked for a plan (after its command)
+            if pending is not None and i >= settle_at and not asked and not asked_last:
+                _settle(pending, edges, mass_v, b_hist)      # not on a tick that asks, nor the one after it
                 pending = None
+            asked_last = asked
             if i % RECORD_TICKS == 0:           # the record's belief, copied; what it shows, computed later
                 mass_t.append(t_global)
+                if pending is not None:                      # none free since the last record: now, then
+                    _settle(pending, edges, mass_v, b_hist)
                 pending = (BeliefRecord(robot.belief.beta.copy(), robot.belief.weights.copy()),
                            person.target_g(t_global - start))
+                settle_at = i + RECORD_TICKS // 4
                 b_times.append(t_global)
                 if progress is not None:
                     progress(k * duration + (i + 1) * dt, pours_n * duration)
@@ -275,9 +282,11 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
 class BeliefRecord:
     """The belief's hypotheses and weights at one instant, copied in the loop (~10 us for 5000 particles), so
     that what the run records of them (the histogram, the mass near the target: ~150 us together, once every
-    ``RECORD_TICKS``) is computed half-way to the next record (``_settle``) instead of at its own tick, which
-    also asks the planner for a plan: together they had made the tick after them miss its deadline in a paced
-    run (12 of 29 misses in one default run, session 22). One record waits at a time: memory O(particles)."""
+    ``RECORD_TICKS``) is computed (``_settle``) a quarter of the way to the next record or later, on a tick
+    that neither asks the planner for a plan (~300-400 us of a paced loop after the command) nor follows one
+    that did, instead of at its own tick: a paced run's plan requests can fall on the tick before a record,
+    and the two in a row had made the next tick miss its deadline (12 of 29 misses in one default run,
+    session 22). One record waits at a time: memory O(particles)."""
 
     beta: np.ndarray
     weights: np.ndarray
