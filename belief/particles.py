@@ -33,7 +33,7 @@ def _normalise_log(logw: np.ndarray) -> np.ndarray:
 
 def mass_within(beta: np.ndarray, weights: np.ndarray, center: float, rel: float) -> float:
     """The mass of the weighted hypotheses with |beta - center| <= rel * center (of any belief's beta and
-    weights, or a copy of them: scenarios.runner computes it after the pour from copies taken in the loop)."""
+    weights, or copies of them: scenarios.runner computes its record from copies, off the record's tick)."""
     return float(np.sum(weights[np.abs(beta - center) <= rel * center]))
 
 

@@ -205,7 +205,8 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
         start = t_global
         interaction = work = 0.0
         mass_t, mass_v = [], []
-        pending: tuple[BeliefRecord, float] | None = None    # the last record taken, not yet computed
+        pending: tuple[np.ndarray, np.ndarray, float] | None = None   # the last record's (beta, weights,
+                                                                     # target), copied, not yet computed
         settle_at, asked_last = 0, False
         finished = False
         ticks = int(round(duration / dt))
@@ -247,8 +248,7 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                 mass_t.append(t_global)
                 if pending is not None:                      # none free since the last record: now, then
                     _settle(pending, edges, mass_v, b_hist)
-                pending = (BeliefRecord(robot.belief.beta.copy(), robot.belief.weights.copy()),
-                           person.target_g(t_global - start))
+                pending = (robot.belief.beta.copy(), robot.belief.weights.copy(), person.target_g(t_global - start))
                 settle_at = i + RECORD_TICKS // 4
                 b_times.append(t_global)
                 if progress is not None:
@@ -278,32 +278,20 @@ def _run(s: Scenario, world: World, robot: RobotStack, person: Person, progress,
                                 "realtime_command_s": None if pacer is None else list(pacer.command_s)})
 
 
-@dataclass(frozen=True)
-class BeliefRecord:
-    """The belief's hypotheses and weights at one instant, copied in the loop (~10 us for 5000 particles), so
-    that what the run records of them (the histogram, the mass near the target: ~150 us together, once every
-    ``RECORD_TICKS``) is computed (``_settle``) a quarter of the way to the next record or later, on a tick
-    that neither asks the planner for a plan (~300-400 us of a paced loop after the command) nor follows one
-    that did, instead of at its own tick: a paced run's plan requests can fall on the tick before a record,
-    and the two in a row had made the next tick miss its deadline (12 of 29 misses in one default run,
-    session 22). One record waits at a time: memory O(particles)."""
-
-    beta: np.ndarray
-    weights: np.ndarray
-
-    def mass_within(self, center: float, rel: float) -> float:
-        return mass_within(self.beta, self.weights, center, rel)
-
-
-def _settle(pending: tuple[BeliefRecord, float], edges: np.ndarray, mass_v: list[float],
+def _settle(pending: tuple[np.ndarray, np.ndarray, float], edges: np.ndarray, mass_v: list[float],
             hist: list[np.ndarray]) -> None:
-    """What a record shows: the mass within 5 % of the person's target then, and the histogram."""
-    record, target = pending
-    mass_v.append(record.mass_within(target, 0.05))
-    hist.append(_histogram(record, edges))
+    """What a belief record shows: the mass within 5 % of the person's target then, and the histogram. The
+    loop copies the belief's beta and weights at the record's tick (~10 us for 5000 particles) and calls this
+    (~150 us) a quarter of the way to the next record or later, on a tick that neither asks the planner for a
+    plan (~300-400 us of a paced loop after the command) nor follows one that did: a paced run's requests can
+    fall on the tick before a record, and the two in a row had made the next tick miss its deadline (12 of 29
+    misses in one default run, session 22). One record waits at a time: memory O(particles)."""
+    beta, weights, target = pending
+    mass_v.append(mass_within(beta, weights, target, 0.05))
+    hist.append(_histogram(beta, weights, edges))
 
 
-def _histogram(belief, edges: np.ndarray) -> np.ndarray:
-    h, _ = np.histogram(np.clip(belief.beta, edges[0], edges[-1]), bins=edges, weights=belief.weights)
+def _histogram(beta: np.ndarray, weights: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    h, _ = np.histogram(np.clip(beta, edges[0], edges[-1]), bins=edges, weights=weights)
     return h
 

@@ -1,6 +1,6 @@
 """What a run records of the robot's belief (its histogram every 100 ticks, the mass near the target behind
-convergence_s) is computed after the pour from copies taken in the loop (scenarios.runner.BeliefRecord),
-off the 1 kHz loop. Independent truth: the same quantities computed live, from the belief itself, at the
+convergence_s) is computed from copies of beta and the weights taken at its tick, on a later tick
+(scenarios.runner._settle). Independent truth: the same quantities computed live, from the belief itself, at the
 ticks the copies were taken."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from belief.particles import GridBelief, ParticleBelief
+from belief.particles import GridBelief, ParticleBelief, mass_within
 from belief.point import FixedGuess, PointEstimate
-from scenarios.runner import BeliefRecord, EpisodeHooks, _histogram, run_episode
+from scenarios.runner import EpisodeHooks, _histogram, run_episode
 from scenarios.schema import default_scenario_path, load
 
 
@@ -33,7 +33,7 @@ def test_the_recorded_belief_is_the_belief_at_the_tick_it_was_taken(monkeypatch)
 
     def on_tick(world, robot, rd, info):
         robot.belief.update(robot.learn.obs_model, "more", 50.0 + 100.0 * rd.t)
-        live[round(rd.t, 9)] = (_histogram(robot.belief, edges),
+        live[round(rd.t, 9)] = (_histogram(robot.belief.beta, robot.belief.weights, edges),
                                 robot.belief.mass_within(people[0].target_g(rd.t), 0.05))
 
     res = run_episode(s, hooks=EpisodeHooks(on_build=lambda world, robot, person: people.append(person),
@@ -54,10 +54,10 @@ def test_the_recorded_belief_is_the_belief_at_the_tick_it_was_taken(monkeypatch)
     lambda rng: PointEstimate(50.0, 350.0),
     lambda rng: FixedGuess(50.0, 350.0),
 ])
-def test_a_snapshots_mass_near_a_target_is_the_beliefs_own(make):
-    """BeliefRecord.mass_within on copies of beta and the weights against each belief's own mass_within
+def test_the_mass_of_copies_near_a_target_is_the_beliefs_own(make):
+    """belief.particles.mass_within on copies of beta and the weights against each belief's own mass_within
     (the point beliefs compute theirs from their one value), after a few updates, at centres on and off the
-    hypotheses. Catches a snapshot whose mass uses another window (rel against the centre's square, say)."""
+    hypotheses. Catches a record's mass that uses another window (rel against the centre's square, say)."""
     from belief.observation import MODELS
 
     rng = np.random.default_rng(7)
@@ -65,7 +65,7 @@ def test_a_snapshots_mass_near_a_target_is_the_beliefs_own(make):
     model = MODELS["sigmoid"]()
     for action, x_e in (("more", 120.0), ("less", 160.0), ("more", 150.0)):
         belief.update(model, action, x_e)
-    snapshot = BeliefRecord(belief.beta.copy(), belief.weights.copy())
+    beta, weights = belief.beta.copy(), belief.weights.copy()
     for center in (60.0, 130.0, 150.0, 155.5, 170.0, 340.0, float(np.asarray(belief.beta)[0])):
         for rel in (0.0, 0.05, 0.2):
-            assert snapshot.mass_within(center, rel) == belief.mass_within(center, rel), (center, rel)
+            assert mass_within(beta, weights, center, rel) == belief.mass_within(center, rel), (center, rel)
