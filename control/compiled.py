@@ -14,9 +14,13 @@ the lot.
 - ``osqp_tick`` / ``osqp_resume``: OSQP's C API, called through the functions' addresses (``call_c``).
 - ``hot_solve``: the hot-started OSQP solve of ``control/osqp_path.py``.
 - ``qp_tick``: all of it fused, one call from Python per tick.
+- ``command_pre`` / ``command_within`` / ``command_post``: the joint command's steps around the QP
+  (scenarios/command.py), and ``command_tick``: those and ``qp_tick`` fused, the joint command's one call.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from llvmlite import ir
@@ -453,3 +457,140 @@ def qp_tick(J, twist, q, dq_prev, dt, rot, has_band, s, dq, v_cmd, w_cmd):
     if code != 0 or not np.all(np.isfinite(dq)):
         return CHECK_FAILED, clamps
     return OK, clamps
+
+
+# ------------------------------------------------------------------------------ the joint command around the QP
+# scenarios.command ``JointCommand.step``'s steps before and after the QP, and the whole of it fused with
+# ``qp_tick``. They take their products from BLAS through np.dot, as numpy's matmul does, so that they equal the
+# readable ``JointCommand.step_reference`` bit for bit where numba's and numpy's BLAS agree
+# (control.compiled_stages.agrees_with_numpy). ``_norm`` and ``_clip`` are copies of compiled_stages's: a
+# compiled function inlines what it calls and numba's cache checks only its own file's timestamp (above), so
+# the two files share no compiled code.
+
+
+@njit(cache=True, error_model="numpy")
+def _norm(v) -> float:
+    return math.sqrt(np.dot(v, v))
+
+
+@njit(cache=True, error_model="numpy")
+def _clip(x, lo, hi) -> float:
+    """np.clip of one array element, special values included (a NaN anywhere gives NaN; a tie keeps the
+    bound, np.clip(-0.0, 0.0, 1.0) on an array is +0.0)."""
+    if x != x or lo != lo or hi != hi:
+        return math.nan
+    m = x if x > lo else lo
+    return m if m < hi else hi
+
+
+@njit(cache=True, error_model="numpy")
+def _finite_sum(v) -> bool:
+    """math.isfinite(v.sum()) for a short vector (numpy sums fewer than 8 numbers in order)."""
+    s = 0.0
+    for i in range(v.shape[0]):
+        s += v[i]
+    return np.isfinite(s)
+
+
+@njit(cache=True, error_model="numpy")
+def command_pre(jacobian, dq, dq_last, last_give, has_last, ur, uh, v_max, w_max, reading, give, asked) -> int:
+    """The joint command's first steps (scenarios.command ``JointCommand.step``): the servos' give
+    J (dq - dq_last) into ``reading``, extrapolated (``SpeedGuard.predicted_give``) into ``give``, and
+    ``asked`` = u_r + u_h. Returns bit 0: the reading is finite (it becomes the last give); bit 1: the speed
+    guard's ``target`` leaves ``asked`` as it is (the give is not finite, or each part plus the give is
+    within its limit), else the caller asks ``SpeedGuard.target``."""
+    diff = np.empty(dq.shape[0])
+    for j in range(dq.shape[0]):
+        diff[j] = dq[j] - dq_last[j]
+    reading[:] = np.dot(jacobian, diff)
+    flags = 1 if _finite_sum(reading) else 0
+    for i in range(6):
+        give[i] = reading[i] if not has_last else 2.0 * reading[i] - last_give[i]
+        asked[i] = ur[i] + uh[i]
+    if not _finite_sum(give):
+        return flags | 2
+    both = np.empty(6)
+    for i in range(6):
+        both[i] = asked[i] + give[i]
+    if _norm(both[:3]) <= v_max and _norm(both[3:]) <= w_max:
+        flags |= 2
+    return flags
+
+
+@njit(cache=True, error_model="numpy")
+def command_within(jacobian, dq_cmd, give, v_max, w_max, realised) -> bool:
+    """``SpeedGuard.limit``'s common case: J dq_cmd into ``realised``; True if the command is sent as it is
+    (the twist ahead, J dq_cmd + give, is not finite or within both limits), else the caller asks
+    ``SpeedGuard.limit``."""
+    realised[:] = np.dot(jacobian, dq_cmd)
+    ahead = np.empty(6)
+    for i in range(6):
+        ahead[i] = realised[i] + give[i]
+    if not _finite_sum(ahead):
+        return True
+    return _norm(ahead[:3]) <= v_max and _norm(ahead[3:]) <= w_max
+
+
+@njit(cache=True, error_model="numpy")
+def command_post(q, dq_cmd, dq_last, dt, band, q_lo, q_hi, mass, tau_max, q_ref, tau_ff) -> None:
+    """The joint command's last steps: q_ref follows q within the band and the position limit's inner line
+    (in place), and the feed-forward M(q) (dq_cmd - dq_last) / dt clamped to the torque limits into ``tau_ff``
+    (``mass``: the mirrored mass matrix, ``RobotModel.feedforward_torque``)."""
+    n = q.shape[0]
+    ddq = np.empty(n)
+    for j in range(n):
+        x = q_ref[j] + dq_cmd[j] * dt
+        x = _clip(x, q[j] - band, q[j] + band)
+        q_ref[j] = _clip(x, q_lo[j], q_hi[j])
+        ddq[j] = (dq_cmd[j] - dq_last[j]) / dt
+    tau = np.dot(mass, ddq)
+    for j in range(n):
+        tau_ff[j] = _clip(tau[j], -tau_max[j], tau_max[j])
+
+
+# JointCommand.step's stages (``command_tick``'s return value): where the fused call stopped; the caller goes on
+# from there in Python (the rare cases: each is a branch of JointCommand.step_reference).
+GUARD_TARGET = 0        # a part of u + give is over its limit: SpeedGuard.target shapes u; nothing else ran
+QP_FAILED = 1           # the QP ran and did not give a command (qp code in the result): the brake fallback
+GUARD_LIMIT = 2         # the QP's command would carry the hand too fast with the give: SpeedGuard.limit
+SENT = 3                # the command, q_ref and the feed-forward are done
+BLIND = 4               # a NaN or infinity in q: nothing ran (the caller brakes, JointCommand.blind)
+
+
+@structref.register
+class FusedCommandType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class FusedCommand(structref.StructRefProxy):
+    """The joint command's constants by name (scenarios.command ``JointCommand``): ``qp`` (the QP's
+    FusedQP), the speed guard's ``v_max``/``w_max``, the QP's post-check speeds ``v_cmd``/``w_cmd``, ``dt``,
+    the tracking ``band``, the position limit's inner line ``q_lo``/``q_hi``, ``tau_max``."""
+
+
+FUSED_COMMAND_FIELDS = ("qp", "v_max", "w_max", "v_cmd", "w_cmd", "dt", "band", "q_lo", "q_hi", "tau_max")
+structref.define_proxy(FusedCommand, FusedCommandType, list(FUSED_COMMAND_FIELDS))
+
+
+@njit(cache=True, error_model="numpy")
+def command_tick(J, dq, q, ur, uh, dq_last, last_give, has_last, dq_prev, rot, has_band, mass, k, reading,
+                 give, asked, dq_cmd, realised, q_ref, tau_ff):
+    """``JointCommand.step`` in one call where nothing rare happens: command_pre, qp_tick on u = u_r + u_h
+    (into ``dq_cmd``), command_within, command_post (``q_ref`` in place, ``tau_ff``), the same calls in the
+    same order as the step-by-step path. Stops at the first rare case and says where (GUARD_TARGET,
+    QP_FAILED, GUARD_LIMIT; BLIND before anything for a q that is not finite; else SENT). Returns (stage,
+    command_pre's flags, the QP's code, its speed clamps)."""
+    for j in range(q.shape[0]):
+        if not np.isfinite(q[j]):
+            return BLIND, 0, OK, 0
+    flags = command_pre(J, dq, dq_last, last_give, has_last, ur, uh, k.v_max, k.w_max, reading, give, asked)
+    if not flags & 2:
+        return GUARD_TARGET, flags, OK, 0
+    code, clamps = qp_tick(J, asked, q, dq_prev, k.dt, rot, has_band, k.qp, dq_cmd, k.v_cmd, k.w_cmd)
+    if code != OK:
+        return QP_FAILED, flags, code, clamps
+    if not command_within(J, dq_cmd, give, k.v_max, k.w_max, realised):
+        return GUARD_LIMIT, flags, code, clamps
+    command_post(q, dq_cmd, dq_last, k.dt, k.band, k.q_lo, k.q_hi, mass, k.tau_max, q_ref, tau_ff)
+    return SENT, flags, code, clamps

@@ -74,7 +74,7 @@ class SpeedGuard:
 
     def keep_give(self, reading: np.ndarray | None) -> None:
         """Remember this tick's reading as ``predicted_give`` does (the compiled joint command extrapolates
-        itself, control.compiled_stages.command_pre); None: it was not finite."""
+        itself, control.compiled.command_pre); None: it was not finite."""
         self._last_give = reading
 
     def predicted_give(self, give: np.ndarray) -> np.ndarray:

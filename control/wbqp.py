@@ -117,6 +117,7 @@ class WholeBodyQP:
         mask[self.n:] = True
         self._a_cols, self._a_rows = np.nonzero(mask.T)            # column-major = CSC order
         self._tick = None                    # the fused compiled tick, once the OSQP workspace exists
+        self._fused = None
         self.osqp = OsqpPath(self.n, self.m, (self._p_rows, self._p_cols), (self._a_rows, self._a_cols), self.p.osqp)
         self.last_problem: tuple[np.ndarray, ...] | None = None
         self.keep_problem = False            # tests set it to read back the exact problem solved
@@ -251,6 +252,32 @@ class WholeBodyQP:
                                   cup_rot is not None, self._fused, dq, self.v_cmd_max, self.w_cmd_max)
         return self._conclude(dq if code == compiled.OK else None, clamps, t0, dt,
                               count_failure=code != compiled.NOT_FINITE)
+
+    @property
+    def dq_prev(self) -> np.ndarray:
+        """The last command sent (the acceleration box is about it): read, do not write."""
+        return self._dq_prev
+
+    def fused(self) -> "compiled.FusedQP | None":
+        """The fused tick's struct for a caller that runs ``compiled.qp_tick`` inside its own compiled call
+        (scenarios.command: the joint command in one call), then hands the outcome to ``conclude_fused``; None
+        until the first clean solve has bound it, on the dense path, and while tests read back problems."""
+        return self._fused if self._tick is not None and self.fast and not self.keep_problem else None
+
+    def conclude_fused(self, code: int, clamps: int, dq: np.ndarray, t0: float, dt: float) -> QPResult:
+        """The end of ``solve`` for a ``qp_tick`` run inside another compiled call (``fused``): the same
+        counters, the command or the counted fallback. ``t0``: when that call began."""
+        self.stats.solves += 1
+        return self._conclude(dq if code == compiled.OK else None, clamps, t0, dt,
+                              count_failure=code != compiled.NOT_FINITE)
+
+    def accept_fused(self, dq: np.ndarray, clamps: int, t0: float) -> None:
+        """``conclude_fused`` for a command the fused call has checked (qp_tick's OK: finite, within every
+        row): the counters and the last command, no result built."""
+        self.stats.solves += 1
+        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
+        self.stats.speed_clamps += clamps
+        self._dq_prev = dq
 
     def _solve_backend(self, P, c, A, l, u) -> np.ndarray | None:
         """The dense problem through qpsolvers (``backend`` names the solver): the cross-check path."""

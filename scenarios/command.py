@@ -9,12 +9,13 @@ within every joint limit, the position reference q_ref and the feed-forward torq
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from control import compiled_stages
+from control import compiled, compiled_stages
 from control.robot_model import Kinematics, RobotModel
 from control.shared_control import (FIRM_TWIST, LIP_BAND_M, LIP_FREE_M, hold_against_more, hold_lip_near,
                                     yield_to_push)
@@ -121,10 +122,44 @@ class JointCommand:
         self.dq_last = np.zeros(7)
         # off: step_reference, the readable Python (the reference); None: on where the twins are exact
         self.compiled = compiled_stages.use_twins(compiled)
+        self._fused: compiled.FusedCommand | None = None    # command_tick's constants, once the QP's are bound
 
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
         q, dq = np.asarray(q, float), np.asarray(dq, float)
+        fused = self._fused_command() if self.compiled and kin.mass is not None else None
+        if fused is None:
+            return self._step_by_step(q, dq, kin, ur, uh, pushed)
+        guard, qp = self.speed_guard, self.qp
+        last = guard.last_give
+        reading, give, asked, realised = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+        dq_cmd, q_ref, tau_ff = np.empty(7), self.q_ref.copy(), np.empty(7)
+        t0 = time.perf_counter()
+        # the Jacobian and the rotation as they are: the QP's loops read any layout, and np.dot hands BLAS
+        # the same layout as the readable path's matmul
+        stage, flags, code, clamps = compiled.command_tick(
+            kin.jacobian, dq, q, ur, uh, self.dq_last, _NO_GIVE if last is None else last, last is not None,
+            qp.dq_prev, kin.cup_rot, True, kin.mass, fused, reading, give, asked, dq_cmd, realised, q_ref, tau_ff)
+        if stage == compiled.BLIND:
+            return self.blind()
+        guard.keep_give(reading if flags & 1 else None)
+        if stage == compiled.GUARD_TARGET:                # the guard shapes u first (nothing else ran)
+            res = qp.solve(q, kin.jacobian, guard.target(asked, give), self.dt, cup_rot=kin.cup_rot)
+            return self._after_qp(q, dq, kin, res, give, asked, pushed)
+        if stage != compiled.SENT:        # GUARD_LIMIT: the answer slowed by the guard; QP_FAILED: the brake
+            return self._after_qp(q, dq, kin, qp.conclude_fused(code, clamps, dq_cmd, t0, self.dt), give, asked,
+                                  pushed)
+        qp.accept_fused(dq_cmd, clamps, t0)
+        if not pushed:
+            self.tracking.commanded(asked, realised)
+        self.q_ref = q_ref
+        self.dq_last = dq_cmd
+        return JointCommandOut(dq_cmd, tau_ff, False)
+
+    def _step_by_step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
+                      pushed: bool) -> JointCommandOut:
+        """``step`` one compiled piece at a time (before the QP's first clean solve has fused it, or without
+        M(q) in ``kin``), or the readable reference (``compiled`` off)."""
         if not all_finite(q):
             return self.blind()
         if not self.compiled:
@@ -132,15 +167,37 @@ class JointCommand:
         jac, guard = kin.jacobian, self.speed_guard
         reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
         last = guard.last_give
-        flags = compiled_stages.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last,
-                                            last is not None, ur, uh, guard.v_max, guard.w_max, reading, give, asked)
+        flags = compiled.command_pre(jac, dq, self.dq_last, _NO_GIVE if last is None else last, last is not None,
+                                     ur, uh, guard.v_max, guard.w_max, reading, give, asked)
         guard.keep_give(reading if flags & 1 else None)
         u = asked if flags & 2 else guard.target(asked, give)
-        res = self.qp.solve(q, jac, u, self.dt, cup_rot=kin.cup_rot)
+        return self._after_qp(q, dq, kin, self.qp.solve(q, jac, u, self.dt, cup_rot=kin.cup_rot), give, asked,
+                              pushed)
+
+    def _fused_command(self) -> "compiled.FusedCommand | None":
+        """The joint command's constants for ``compiled.command_tick``, bound once the QP's fused tick is
+        (``WholeBodyQP.fused``); None before that."""
+        if self._fused is None:
+            qp_struct = self.qp.fused()
+            if qp_struct is None:
+                return None
+            pos, guard = self.qp.joint_limits[1], self.speed_guard
+            self._fused = compiled.FusedCommand(qp_struct, guard.v_max, guard.w_max, self.qp.v_cmd_max,
+                                                self.qp.w_cmd_max, self.dt, self.band, pos.lo_q, pos.hi_q,
+                                                np.asarray(self.model.tau_max, float))
+        elif self.qp.fused() is None:          # a test reads back the QP's problems: the step-by-step path
+            return None
+        return self._fused
+
+    def _after_qp(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, res, give: np.ndarray,
+                     asked: np.ndarray, pushed: bool) -> JointCommandOut:
+        """The joint command from the QP's result on: the guard's limit on the answer, the tracking log,
+        q_ref and the feed-forward (JointCommand.step_reference's lines, compiled where they are common)."""
+        jac, guard = kin.jacobian, self.speed_guard
         dq_cmd = res.dq
         realised = np.empty(6)
         if not res.fallback:               # the give must not carry the hand too fast
-            if not compiled_stages.command_within(jac, dq_cmd, give, guard.v_max, guard.w_max, realised):
+            if not compiled.command_within(jac, dq_cmd, give, guard.v_max, guard.w_max, realised):
                 dq_cmd = guard.limit(res.dq, jac, dq, self.dq_last, self.qp.rows(), give)
                 if dq_cmd is not res.dq:
                     self.qp.reset(dq_cmd)
@@ -149,8 +206,8 @@ class JointCommand:
             self.tracking.commanded(asked, realised)
         q_ref, tau_ff = self.q_ref.copy(), np.empty(7)
         mass = kin.mass if kin.mass is not None else compiled_stages.blas_layout(self.model.mass_matrix(q))
-        compiled_stages.command_post(q, dq_cmd, self.dq_last, self.dt, self.band, self._q_ref_lo, self._q_ref_hi,
-                                     mass, self.model.tau_max, q_ref, tau_ff)
+        compiled.command_post(q, dq_cmd, self.dq_last, self.dt, self.band, self._q_ref_lo, self._q_ref_hi, mass,
+                              self.model.tau_max, q_ref, tau_ff)
         self.q_ref = q_ref
         self.dq_last = dq_cmd
         return JointCommandOut(dq_cmd, tau_ff, res.fallback)

@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from control import compiled_stages
+from control import compiled, compiled_stages
 from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEstimator
 from control.reflex import OverloadReflex
 from scenarios.command import HoldGains, SharedControl
@@ -147,29 +147,54 @@ def _kin(h: np.ndarray):
 
 
 @exact_here
-def test_joint_command_is_its_reference_bit_for_bit(rng):
+def test_joint_command_is_its_reference_bit_for_bit(rng, monkeypatch):
     """Two stacks, one with the compiled command and one without, driven alike: the same joint commands,
-    feed-forward, q_ref and speed-guard counters, through twists that the guard must scale (a part over its
-    limit) and ones it leaves alone."""
+    feed-forward, q_ref, speed-guard and QP counters, through twists that the guard must scale (a part over
+    its limit) and ones it leaves alone, a NaN Jacobian (the QP's brake) and a NaN joint reading. Every stage
+    of the fused call (compiled.command_tick) is reached. Mutations caught (tried): command_tick going on to
+    command_post where the guard must slow the QP's answer (GUARD_LIMIT); the QP's answer accepted without
+    its counters (accept_fused); command_tick without its check of q (BLIND)."""
     scenario = load(default_scenario_path()).replace("robot", policy="admittance_only")
     _, fast, _ = build(scenario)
     _, slow, _ = build(scenario)
     fast.command.compiled, slow.command.compiled = True, False
+    stages: list[int] = []
+    fused = compiled.command_tick
+
+    def spy(*args):
+        out = fused(*args)
+        stages.append(out[0])
+        return out
+
+    monkeypatch.setattr(compiled, "command_tick", spy)
     q = fast.command.q_ref.copy()
     dq = np.zeros(7)
     for k in range(1500):
-        kin = fast.model.kinematics(q)
+        kin, kin_slow = fast.model.kinematics(q, mass=True), slow.model.kinematics(q, mass=True)
+        q_in = q
+        if k % 97 == 50:                                                  # the QP cannot take it: brake
+            kin.jacobian[2, 3] = kin_slow.jacobian[2, 3] = np.nan
+        elif k % 97 == 70:                                                # a NaN joint reading
+            q_in = q.copy()
+            q_in[4] = np.nan
         big = 1.0 if (k // 100) % 2 else 0.05
         ur, uh = rng.normal(size=6) * big * 0.3, rng.normal(size=6) * big * 0.3
-        a = fast.command.step(q, dq, kin, ur, uh, bool(k % 2))
-        kin_slow = slow.model.kinematics(q)
-        b = slow.command.step(q, dq, kin_slow, ur, uh, bool(k % 2))
+        along = 1100 <= k < 1400      # 0.2 m/s asked for 250 ticks, then a stop: with a pull along the motion
+        if along:                     # the stop is within the limit, the QP's slowing answer is over it
+            ur, uh = (np.array([0.2, 0, 0, 0, 0, 0]) if k < 1350 else np.zeros(6)), np.zeros(6)
+        a = fast.command.step(q_in, dq, kin, ur, uh, bool(k % 2))
+        b = slow.command.step(q_in, dq, kin_slow, ur, uh, bool(k % 2))
         assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.tau_ff, b.tau_ff), k
         assert a.fallback == b.fallback and same_bits(fast.command.q_ref, slow.command.q_ref)
-        dq = a.dq_cmd + rng.normal(size=7) * 0.4 * big                    # the servos' give (a pull)
+        # the servos' give (a pull)
+        dq = (a.dq_cmd * (1.6 if k >= 1349 else 1.0) if along else a.dq_cmd + rng.normal(size=7) * 0.4 * big)
         q = q + dq * 0.001
     assert dataclasses.asdict(fast.speed_guard.stats) == dataclasses.asdict(slow.speed_guard.stats)
-    assert fast.speed_guard.stats.scaled_ticks > 0                           # the rare path ran too
+    qp_fast, qp_slow = dataclasses.asdict(fast.qp.stats), dataclasses.asdict(slow.qp.stats)
+    assert len(qp_fast.pop("solve_us")) == len(qp_slow.pop("solve_us")) and qp_fast == qp_slow
+    assert fast.speed_guard.stats.scaled_ticks > 0 and fast.qp.stats.fallbacks > 0   # the rare paths ran too
+    assert set(stages) == {compiled.GUARD_TARGET, compiled.QP_FAILED, compiled.GUARD_LIMIT, compiled.SENT,
+                           compiled.BLIND}
     assert len(fast.tracking.qp_gap) == len(slow.tracking.qp_gap) > 0
     assert all(np.array_equal(x, y) for x, y in zip(fast.tracking.qp_gap, slow.tracking.qp_gap))
     fast.close(), slow.close()
@@ -236,7 +261,7 @@ def test_the_commands_ends_are_the_readable_ones_on_any_numbers(rng):
         ref_q = np.clip(np.clip(q_ref + dq_cmd * dt, q - band, q + band), lo, hi)
         ref_tau = np.clip(mass @ ((dq_cmd - dq_last) / dt), -tau_max, tau_max)
         out_q, out_tau = q_ref.copy(), np.empty(7)
-        compiled_stages.command_post(q, dq_cmd, dq_last, dt, band, lo, hi, mass, tau_max, out_q, out_tau)
+        compiled.command_post(q, dq_cmd, dq_last, dt, band, lo, hi, mass, tau_max, out_q, out_tau)
         assert same_bits(out_q, ref_q) and same_bits(out_tau, ref_tau), k
         clamped += bool(np.any(np.abs(ref_tau) == tau_max))
         limited += bool(np.any((ref_q == lo) | (ref_q == hi)))
@@ -245,7 +270,7 @@ def test_the_commands_ends_are_the_readable_ones_on_any_numbers(rng):
             dq[3] = np.nan
         reading, give, asked = np.empty(6), np.empty(6), np.empty(6)
         ur, uh, last = rng.normal(size=6) * 0.2, rng.normal(size=6) * 0.2, rng.normal(size=6) * 0.01
-        flags = compiled_stages.command_pre(jac, dq, dq_last, last, k % 2 == 1, ur, uh, 0.25, 1.0, reading, give,
+        flags = compiled.command_pre(jac, dq, dq_last, last, k % 2 == 1, ur, uh, 0.25, 1.0, reading, give,
                                             asked)
         ref_reading = jac @ (dq - dq_last)
         ref_give = ref_reading if k % 2 == 0 else 2.0 * ref_reading - last
