@@ -127,7 +127,7 @@ class JointCommand:
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
         q, dq = np.asarray(q, float), np.asarray(dq, float)
-        fused = self._fused_command() if self.compiled and kin.mass is not None else None
+        fused = self._fused_command(kin) if self.compiled and kin.mass is not None else None
         if fused is None:
             return self._step_by_step(q, dq, kin, ur, uh, pushed)
         guard, qp = self.speed_guard, self.qp
@@ -171,20 +171,32 @@ class JointCommand:
                                      ur, uh, guard.v_max, guard.w_max, reading, give, asked)
         guard.keep_give(reading if flags & 1 else None)
         u = asked if flags & 2 else guard.target(asked, give)
-        return self._after_qp(q, dq, kin, self.qp.solve(q, jac, u, self.dt, cup_rot=kin.cup_rot), give, asked,
-                              pushed)
+        out = self._after_qp(q, dq, kin, self.qp.solve(q, jac, u, self.dt, cup_rot=kin.cup_rot), give, asked,
+                             pushed)
+        # bound in the tick the QP fused in (a paced run's start-up tick): the struct's constructor is compiled
+        # on its first call (~0.2 s, numba caches no structref constructor) and command_tick is loaded from
+        # numba's cache, neither of which the next tick may wait for
+        self._fused_command(kin)
+        return out
 
-    def _fused_command(self) -> "compiled.FusedCommand | None":
+    def _fused_command(self, kin: Kinematics) -> "compiled.FusedCommand | None":
         """The joint command's constants for ``compiled.command_tick``, bound once the QP's fused tick is
-        (``WholeBodyQP.fused``); None before that."""
+        (``WholeBodyQP.fused``); None before that. Binding also loads command_tick from numba's cache for this
+        tick's array layouts (~35-80 ms, the QP's ``_fuse`` does the same): a NaN q returns BLIND before it
+        writes anything."""
         if self._fused is None:
             qp_struct = self.qp.fused()
-            if qp_struct is None:
+            if qp_struct is None or kin.mass is None:
                 return None
             pos, guard = self.qp.joint_limits[1], self.speed_guard
             self._fused = compiled.FusedCommand(qp_struct, guard.v_max, guard.w_max, self.qp.v_cmd_max,
                                                 self.qp.w_cmd_max, self.dt, self.band, pos.lo_q, pos.hi_q,
                                                 np.asarray(self.model.tau_max, float))
+            v6, v7 = np.zeros(6), np.zeros(7)
+            stage = compiled.command_tick(kin.jacobian, v7, np.full(7, np.nan), v6, v6, v7, _NO_GIVE, False, v7,
+                                          kin.cup_rot, True, kin.mass, self._fused, v6.copy(), v6.copy(), v6.copy(),
+                                          v7.copy(), v6.copy(), v7.copy(), v7.copy())[0]
+            assert stage == compiled.BLIND
         elif self.qp.fused() is None:          # a test reads back the QP's problems: the step-by-step path
             return None
         return self._fused

@@ -404,3 +404,31 @@ def test_a_nan_joint_reading_in_the_loop_brakes_once_and_the_robot_still_reads_p
         assert robot.counters.blind_ticks == int(fault) and robot.qp.stats.fallbacks == int(fault)
         robot.close()
     assert pushed[False] > 200 and pushed[True] > 0.8 * pushed[False]
+
+
+@exact_here
+def test_the_fused_command_is_ready_after_the_first_tick(monkeypatch):
+    """The joint command's compiled call is bound and loaded once the run's first tick is done, for the
+    layouts the second tick calls it with: a paced run's deadlines start after the first tick
+    (scenarios.pacing), and the struct's constructor (~0.2 s, not cached by numba) and the load of
+    command_tick from numba's cache (~35-80 ms) made the second tick's command 212 / 34 ms late
+    (`pour bench realtime`, session 23). Mutations caught (tried, in a process of its own): the bind at the
+    end of the step-by-step path removed; the bind without its loading call."""
+    world, robot, _ = build(load(default_scenario_path()))
+    assert robot.command._fused is None
+    readings = world.step(world.q, np.zeros(7), np.zeros(7), False)
+    robot.tick(world.dt, readings.q, readings.dq, readings.ft, readings.scale_g)
+    assert robot.qp.fused() is not None and robot.command._fused is not None
+    loaded = set(compiled.command_tick.signatures)
+    called: list[tuple] = []
+    real = compiled.command_tick
+
+    def spy(*args):
+        called.append(tuple(real.typeof_pyval(a) for a in args))
+        return real(*args)
+
+    monkeypatch.setattr(compiled, "command_tick", spy)
+    readings = world.step(robot.q_ref, np.zeros(7), np.zeros(7), False)
+    robot.tick(2 * world.dt, readings.q, readings.dq, readings.ft, readings.scale_g)
+    assert len(called) == 1 and called[0] in loaded
+    robot.close()
