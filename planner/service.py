@@ -183,14 +183,13 @@ class ProcessPlanner:
                                  name="pour-planner")
         self._proc.start()
         child.close()
-        try:
-            ready = self._conn.poll(READY_TIMEOUT_S) and self._conn.recv() == "ready"
-        except (EOFError, OSError):
-            ready = False
+        ready = self._wait_ready()
         if not ready:
+            self._proc.join(1.0)
+            code = self._proc.exitcode
             self.close()
-            raise RuntimeError(f"the planner process did not start (no answer within {READY_TIMEOUT_S:.0f} s, "
-                               f"exit code {self._proc.exitcode})")
+            why = f"no answer within {READY_TIMEOUT_S:.0f} s" if code is None else f"it exited with code {code}"
+            raise RuntimeError(f"the planner process did not start ({why}; its error, if any, is above)")
         self.k = k
         self.model = model
         self.stats_into = stats_into
@@ -213,6 +212,21 @@ class ProcessPlanner:
             self._conn.send_bytes(request_bytes(self._epoch, obs, snapshot))
         except (OSError, ValueError):          # the process is gone: the next take() stops the pour
             self._broken = True
+
+    def _wait_ready(self) -> bool:
+        """Wait for the process's "ready" (it imports CasADi and builds its NLPs), or for it to exit: its exit
+        code is asked of the OS (waitpid), since a process that dies can leave its pipe, and its sentinel,
+        open in a process it started, and the pipe alone then waited the whole timeout."""
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        try:
+            while time.monotonic() < deadline:
+                if self._conn.poll(0.05):
+                    return self._conn.recv() == "ready"
+                if self._proc.exitcode is not None:
+                    return False
+        except (EOFError, OSError):
+            pass
+        return False
 
     def poll(self) -> None:
         """Receive an answer that has arrived, if any (never waits): the unpickling (~0.1 ms) then happens

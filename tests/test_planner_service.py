@@ -415,3 +415,41 @@ def test_a_plan_request_reaches_the_planner_process_as_it_was_sent():
     assert got.pace_sample.tobytes() == obs.pace_sample.tobytes()       # compare=False in the dataclass
     assert got_belief.betas.tobytes() == belief.betas.tobytes()
     assert got_belief.weights.tobytes() == belief.weights.tobytes()
+
+
+def _exit_leaving_the_pipe_open(pid_file: str):
+    """Unpickled in the planner process (as its pour model): fork a grandchild that holds the process's
+    end of the pipe for a minute, then exit with code 3 before serving."""
+    if os.fork() == 0:
+        with open(pid_file, "w") as f:
+            f.write(str(os.getpid()))
+        time.sleep(60.0)
+        os._exit(0)
+    os._exit(3)
+
+
+class _DiesAtStart:
+    def __init__(self, pid_file: str) -> None:
+        self.pid_file = pid_file
+
+    def __reduce__(self):
+        return _exit_leaving_the_pipe_open, (self.pid_file,)
+
+
+def test_a_planner_process_that_dies_at_start_is_reported_at_once(model, tmp_path, monkeypatch):
+    """A planner process that exits before it answers is reported when it exits, with its exit code, not
+    when the start-up timeout runs out: its pipe can stay open after it (here a grandchild holds it).
+    Mutation caught (tried): waiting on the pipe alone (as before session 23: the whole timeout)."""
+    monkeypatch.setattr(service_mod, "READY_TIMEOUT_S", 45.0)
+    pid_file = tmp_path / "grandchild.pid"
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(RuntimeError, match="exited with code 3"):
+            ProcessPlanner(_DiesAtStart(str(pid_file)), MPCParams(), 0.3, 4, Planner(model, MPCParams()))
+        assert time.monotonic() - t0 < 30.0
+    finally:
+        for _ in range(100):                      # the grandchild, once it has written its pid
+            if pid_file.exists() and pid_file.read_text():
+                os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                break
+            time.sleep(0.05)
