@@ -69,14 +69,18 @@ def import_tree(root: Path) -> dict:
 
 
 def interleaved_ticks(pairs: dict, steps: int) -> tuple[dict[str, list[float]], bool]:
-    """Tick each (world, robot) of ``pairs`` in turn, ``steps`` times: each robot's tick times (us; replan
-    ticks and the first 300 left out) and whether every tick's commands agreed bit for bit."""
+    """Tick each (world, robot) of ``pairs`` in turn, ``steps`` times, the order rotated each step (the robot
+    ticked first had the worse tail: p99 388 against 356 us for the same two trees, 305 against 342 with
+    the order swapped, session 23): each robot's tick times (us; replan ticks and the first 300 left out)
+    and whether every tick's commands agreed bit for bit."""
     state = {name: [world.q, np.zeros(7), np.zeros(7), False] for name, (world, _) in pairs.items()}
     times: dict[str, list[float]] = {name: [] for name in pairs}
+    names = list(pairs)
     same = True
     for i in range(steps):
         commands = []
-        for name, (world, robot) in pairs.items():
+        for name in names[i % len(names):] + names[:i % len(names)]:
+            world, robot = pairs[name]
             q_ref, dq_ref, tau_ff, brake = state[name]
             reading = world.step(q_ref, dq_ref, tau_ff, brake)
             replans = robot.counters.replans

@@ -535,7 +535,7 @@ def command_within(jacobian, dq_cmd, give, v_max, w_max, realised) -> bool:
 def command_post(q, dq_cmd, dq_last, dt, band, q_lo, q_hi, mass, tau_max, q_ref, tau_ff) -> None:
     """The joint command's last steps: q_ref follows q within the band and the position limit's inner line
     (in place), and the feed-forward M(q) (dq_cmd - dq_last) / dt clamped to the torque limits into ``tau_ff``
-    (``mass``: the mirrored mass matrix, ``RobotModel.feedforward_torque``)."""
+    (``mass``: M(q), ``RobotModel.feedforward_torque``; a NaN entry gives no feed-forward there, as there)."""
     n = q.shape[0]
     ddq = np.empty(n)
     for j in range(n):
@@ -545,7 +545,8 @@ def command_post(q, dq_cmd, dq_last, dt, band, q_lo, q_hi, mass, tau_max, q_ref,
         ddq[j] = (dq_cmd[j] - dq_last[j]) / dt
     tau = np.dot(mass, ddq)
     for j in range(n):
-        tau_ff[j] = _clip(tau[j], -tau_max[j], tau_max[j])
+        x = _clip(tau[j], -tau_max[j], tau_max[j])
+        tau_ff[j] = x if x == x else 0.0          # never a NaN torque (a NaN M(q)): no feed-forward there
 
 
 # JointCommand.step's stages (``command_tick``'s return value): where the fused call stopped; the caller goes on

@@ -110,8 +110,10 @@ class RobotModel:
         return pin.crba(self.model, self.data, q)
 
     def feedforward_torque(self, q: np.ndarray, ddq: np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
-        """M(q) ddq of the arm (gravity is compensated elsewhere), clamped to the joint torque limits."""
-        return np.clip(self.mass_matrix(q) @ ddq, -self.tau_max, self.tau_max)
+        """M(q) ddq of the arm (gravity is compensated elsewhere), clamped to the joint torque limits; never a
+        NaN (a joint whose torque is NaN gets no feed-forward)."""
+        tau = np.clip(self.mass_matrix(q) @ ddq, -self.tau_max, self.tau_max)
+        return np.where(np.isnan(tau), 0.0, tau)
 
     @property
     def nv(self) -> int:

@@ -60,7 +60,8 @@ class QPStats:
     failures: int = 0
     fallbacks: int = 0
     speed_clamps: int = 0
-    solve_us: list[float] = field(default_factory=list)
+    solve_us: list[float] = field(default_factory=list)   # the QP's call per tick; on the joint command's fused
+    # ticks (scenarios.command) its one call, compiled.command_tick, which adds its steps around the QP (~1-2 us)
 
 
 @dataclass(frozen=True)
@@ -224,13 +225,17 @@ class WholeBodyQP:
                   count_failure: bool = True) -> QPResult:
         """Common end of a tick: timing and counters, then the command, or (no answer, or not finite) the
         counted safe fallback."""
-        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-        self.stats.speed_clamps += clamps
+        self._record(clamps, t0)
         if dq is None or not all_finite(dq):
             self.stats.failures += count_failure
             return self.brake(dt)
         self._dq_prev = dq
         return QPResult(dq=dq, ok=True, fallback=False)
+
+    def _record(self, clamps: int, t0: float) -> None:
+        """A tick's solve time and the post-checks' speed clamps."""
+        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
+        self.stats.speed_clamps += clamps
 
     def _fuse(self) -> None:
         """Bind the fused compiled tick (control/compiled.py) to this QP's constants and buffers."""
@@ -250,6 +255,11 @@ class WholeBodyQP:
         dq = np.empty(self.n)
         code, clamps = self._tick(jacobian, np.asarray(twist, float), np.asarray(q, float), self._dq_prev, dt, rot,
                                   cup_rot is not None, self._fused, dq, self.v_cmd_max, self.w_cmd_max)
+        return self._conclude_code(code, clamps, dq, t0, dt)
+
+    def _conclude_code(self, code: int, clamps: int, dq: np.ndarray, t0: float, dt: float) -> QPResult:
+        """The end of a fused tick by its code: the command on OK, else the fallback, counted as a failure
+        unless the inputs were not finite (a NaN reading is the caller's, not the solver's)."""
         return self._conclude(dq if code == compiled.OK else None, clamps, t0, dt,
                               count_failure=code != compiled.NOT_FINITE)
 
@@ -268,15 +278,13 @@ class WholeBodyQP:
         """The end of ``solve`` for a ``qp_tick`` run inside another compiled call (``fused``): the same
         counters, the command or the counted fallback. ``t0``: when that call began."""
         self.stats.solves += 1
-        return self._conclude(dq if code == compiled.OK else None, clamps, t0, dt,
-                              count_failure=code != compiled.NOT_FINITE)
+        return self._conclude_code(code, clamps, dq, t0, dt)
 
     def accept_fused(self, dq: np.ndarray, clamps: int, t0: float) -> None:
         """``conclude_fused`` for a command the fused call has checked (qp_tick's OK: finite, within every
         row): the counters and the last command, no result built."""
         self.stats.solves += 1
-        self.stats.solve_us.append((time.perf_counter() - t0) * 1e6)
-        self.stats.speed_clamps += clamps
+        self._record(clamps, t0)
         self._dq_prev = dq
 
     def _solve_backend(self, P, c, A, l, u) -> np.ndarray | None:

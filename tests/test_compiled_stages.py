@@ -19,6 +19,7 @@ handed (review of 0.4.7: a column-ordered rotation copied to C order rounded dif
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -146,58 +147,124 @@ def _kin(h: np.ndarray):
     return Kinematics(lip_pos=h[:3, 3], cup_rot=h[:3, :3], sensor_pos=h[:3, 3] + 0.01, jacobian=np.zeros((6, 7)))
 
 
+def _stage_spy(monkeypatch) -> list[tuple[int, tuple]]:
+    """compiled.command_tick, spied on: (stage, argument types) of each call, the binding's loading call
+    (a q of NaNs only) marked with stage -1."""
+    calls: list[tuple[int, tuple]] = []
+    real = compiled.command_tick
+
+    def spy(*args):
+        out = real(*args)
+        loading = bool(np.all(np.isnan(args[2])))
+        calls.append((-1 if loading else int(out[0]), tuple(real.typeof_pyval(a) for a in args)))
+        return out
+
+    monkeypatch.setattr(compiled, "command_tick", spy)
+    return calls
+
+
+def _drive_alike(fast, slow, steps: int, rng, phases) -> None:
+    """Step two stacks' joint commands alike (``phases(k, q, a)`` may override the twists and the give) and
+    compare every output bit for bit."""
+    q = fast.command.q_ref.copy()
+    dq = np.zeros(7)
+    for k in range(steps):
+        kin, kin_slow = fast.model.kinematics(q, mass=True), slow.model.kinematics(q, mass=True)
+        big = 1.0 if (k // 100) % 2 else 0.05
+        ur, uh = rng.normal(size=6) * big * 0.3, rng.normal(size=6) * big * 0.3
+        q_in, give_of = q, None
+        over = phases(k, kin, kin_slow)
+        if over is not None:
+            ur, uh, q_in, give_of = over.get("ur", ur), over.get("uh", uh), over.get("q", q), over.get("give")
+        a = fast.command.step(q_in, dq, kin, ur, uh, bool(k % 2))
+        b = slow.command.step(q_in, dq, kin_slow, ur, uh, bool(k % 2))
+        assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.tau_ff, b.tau_ff), k
+        assert a.fallback == b.fallback and same_bits(fast.command.q_ref, slow.command.q_ref), k
+        # the servos' give: a random pull, or the phase's
+        dq = a.dq_cmd * give_of if give_of is not None else a.dq_cmd + rng.normal(size=7) * 0.4 * big
+        q = q + dq * 0.001
+
+
+def _same_counters(fast, slow) -> None:
+    assert dataclasses.asdict(fast.speed_guard.stats) == dataclasses.asdict(slow.speed_guard.stats)
+    qp_fast, qp_slow = dataclasses.asdict(fast.qp.stats), dataclasses.asdict(slow.qp.stats)
+    assert len(qp_fast.pop("solve_us")) == len(qp_slow.pop("solve_us")) and qp_fast == qp_slow
+    assert len(fast.tracking.qp_gap) == len(slow.tracking.qp_gap) > 0
+    assert all(np.array_equal(x, y) for x, y in zip(fast.tracking.qp_gap, slow.tracking.qp_gap))
+
+
 @exact_here
 def test_joint_command_is_its_reference_bit_for_bit(rng, monkeypatch):
     """Two stacks, one with the compiled command and one without, driven alike: the same joint commands,
-    feed-forward, q_ref, speed-guard and QP counters, through twists that the guard must scale (a part over
-    its limit) and ones it leaves alone, a NaN Jacobian (the QP's brake) and a NaN joint reading. Every stage
-    of the fused call (compiled.command_tick) is reached. Mutations caught (tried): command_tick going on to
-    command_post where the guard must slow the QP's answer (GUARD_LIMIT); the QP's answer accepted without
-    its counters (accept_fused); command_tick without its check of q (BLIND)."""
+    feed-forward, q_ref, speed-guard and QP counters and tracking log, through twists the guard must scale
+    (a part over its limit) and ones it leaves alone, a pull along a motion the robot is asked to stop (the
+    guard slows the QP's answer), a give against a fast twist (within the limit with the give, the QP's
+    answer at the speed polytope), a sustained yaw into the pour-plane band, torque limits small enough to clamp the feed-forward,
+    a NaN Jacobian (the QP's brake), a NaN in each joint of q in turn, and a stretch with the QP's problems
+    read back (the step-by-step path). Every stage of the fused call (compiled.command_tick) is reached by
+    the tick's own calls. Mutations caught (tried): command_tick going on to command_post where the guard
+    must slow the QP's answer (GUARD_LIMIT); command_tick's check of q skipping the last joint; the band left out of the fused call (has_band False); the QP's
+    post-check speeds 5 % over; the torque limits 10x; the fused path taken while the QP's problems are
+    read back."""
     scenario = load(default_scenario_path()).replace("robot", policy="admittance_only")
     _, fast, _ = build(scenario)
     _, slow, _ = build(scenario)
     fast.command.compiled, slow.command.compiled = True, False
-    stages: list[int] = []
-    fused = compiled.command_tick
+    for robot in (fast, slow):
+        robot.model.tau_max *= 0.02                  # in place: the command's struct binds this array
+    calls = _stage_spy(monkeypatch)
+    direction = np.array([0.6, -0.5, 0.62, 0.0, 0.0, 0.0]) / np.linalg.norm([0.6, -0.5, 0.62])
+    zero = np.zeros(6)
 
-    def spy(*args):
-        out = fused(*args)
-        stages.append(out[0])
-        return out
-
-    monkeypatch.setattr(compiled, "command_tick", spy)
-    q = fast.command.q_ref.copy()
-    dq = np.zeros(7)
-    for k in range(1500):
-        kin, kin_slow = fast.model.kinematics(q, mass=True), slow.model.kinematics(q, mass=True)
-        q_in = q
+    def phases(k, kin, kin_slow):
         if k % 97 == 50:                                                  # the QP cannot take it: brake
             kin.jacobian[2, 3] = kin_slow.jacobian[2, 3] = np.nan
         elif k % 97 == 70:                                                # a NaN joint reading
-            q_in = q.copy()
-            q_in[4] = np.nan
-        big = 1.0 if (k // 100) % 2 else 0.05
-        ur, uh = rng.normal(size=6) * big * 0.3, rng.normal(size=6) * big * 0.3
-        along = 1100 <= k < 1400      # 0.2 m/s asked for 250 ticks, then a stop: with a pull along the motion
-        if along:                     # the stop is within the limit, the QP's slowing answer is over it
-            ur, uh = (np.array([0.2, 0, 0, 0, 0, 0]) if k < 1350 else np.zeros(6)), np.zeros(6)
-        a = fast.command.step(q_in, dq, kin, ur, uh, bool(k % 2))
-        b = slow.command.step(q_in, dq, kin_slow, ur, uh, bool(k % 2))
-        assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.tau_ff, b.tau_ff), k
-        assert a.fallback == b.fallback and same_bits(fast.command.q_ref, slow.command.q_ref)
-        # the servos' give (a pull)
-        dq = (a.dq_cmd * (1.6 if k >= 1349 else 1.0) if along else a.dq_cmd + rng.normal(size=7) * 0.4 * big)
-        q = q + dq * 0.001
-    assert dataclasses.asdict(fast.speed_guard.stats) == dataclasses.asdict(slow.speed_guard.stats)
-    qp_fast, qp_slow = dataclasses.asdict(fast.qp.stats), dataclasses.asdict(slow.qp.stats)
-    assert len(qp_fast.pop("solve_us")) == len(qp_slow.pop("solve_us")) and qp_fast == qp_slow
+            q_nan = fast.command.q_ref.copy()
+            q_nan[(k // 97) % 7] = np.nan
+            return {"q": q_nan}
+        if 1100 <= k < 1400:          # 0.2 m/s asked for 250 ticks, then a stop, with a pull along the motion
+            return {"ur": direction * 0.2 if k < 1350 else zero, "uh": zero, "give": 1.6 if k >= 1349 else 1.0}
+        if 1500 <= k < 1700:          # 0.3 m/s asked, the give against it: within the limit, the QP's answer not
+            return {"ur": direction * 0.3, "uh": zero, "give": 0.5}
+        if 1700 <= k < 1900:          # a sustained yaw: the cup leans out of the pour plane into the band
+            return {"ur": np.array([0, 0, 0, 0, 0, 0.6]), "uh": zero, "give": 1.0}
+        if 1950 < k <= 1990:                    # every tick of the stretch solved step by step, its problem kept
+            assert fast.qp.last_problem is not None, k
+        fast.qp.keep_problem = slow.qp.keep_problem = 1950 <= k < 1990
+        if 1950 <= k < 1990:
+            fast.qp.last_problem = None
+            return {"ur": direction * 0.05, "uh": zero, "give": 1.0}
+        return None
+
+    _drive_alike(fast, slow, 2100, rng, phases)
+    _same_counters(fast, slow)
     assert fast.speed_guard.stats.scaled_ticks > 0 and fast.qp.stats.fallbacks > 0   # the rare paths ran too
-    assert set(stages) == {compiled.GUARD_TARGET, compiled.QP_FAILED, compiled.GUARD_LIMIT, compiled.SENT,
-                           compiled.BLIND}
-    assert len(fast.tracking.qp_gap) == len(slow.tracking.qp_gap) > 0
-    assert all(np.array_equal(x, y) for x, y in zip(fast.tracking.qp_gap, slow.tracking.qp_gap))
+    stages = {stage for stage, _ in calls if stage >= 0}
+    assert stages == {compiled.GUARD_TARGET, compiled.QP_FAILED, compiled.GUARD_LIMIT, compiled.SENT,
+                      compiled.BLIND}
+    assert fast.command._fused is not None
     fast.close(), slow.close()
+
+
+def test_the_fused_calls_outcomes_are_counted_as_the_qps_own():
+    """WholeBodyQP.conclude_fused / accept_fused (the QP run inside the joint command's fused call) count as
+    its own fused tick does: a solve each, the speed clamps, a failure for a solver that failed but not for
+    inputs that were not finite, a fallback for both, and the command kept as the last one on OK. (The
+    inscribed speed polytope makes a clamp rare in a run, and the default run's QP never fails: counted
+    here.) Mutations caught (tried): accept_fused without its clamp count; conclude_fused counting every
+    code as a failure / none."""
+    _, robot, _ = build(load(default_scenario_path()).replace("robot", policy="admittance_only"))
+    qp, t0, dq = robot.qp, time.perf_counter(), np.full(7, 0.01)
+    qp.accept_fused(dq, 2, t0)
+    assert (qp.stats.solves, qp.stats.speed_clamps, qp.stats.failures) == (1, 2, 0) and qp.dq_prev is dq
+    res = qp.conclude_fused(compiled.OK, 1, dq * 2, t0, 0.001)
+    assert not res.fallback and (qp.stats.solves, qp.stats.speed_clamps) == (2, 3)
+    res = qp.conclude_fused(compiled.NOT_SOLVED, 0, np.full(7, np.nan), t0, 0.001)
+    assert res.fallback and np.all(np.isfinite(res.dq)) and (qp.stats.failures, qp.stats.fallbacks) == (1, 1)
+    qp.conclude_fused(compiled.NOT_FINITE, 0, np.full(7, np.nan), t0, 0.001)
+    assert (qp.stats.failures, qp.stats.fallbacks, qp.stats.solves) == (1, 2, 4)
+    robot.close()
 
 
 def _all_python(world, robot, person) -> None:
@@ -249,7 +316,8 @@ def test_the_grip_shift_is_the_readable_one_for_any_rotation_layout(rng):
 def test_the_commands_ends_are_the_readable_ones_on_any_numbers(rng):
     """command_post (q_ref within its band and the position limit, the clamped feed-forward) and command_pre
     against the lines of JointCommand.step_reference, with commands far over the limits, q outside them,
-    a NaN joint reading and a NaN velocity."""
+    a NaN joint reading, a NaN velocity and a NaN row of M(q). Mutation caught (tried): command_post without
+    its NaN-torque guard (a NaN M(q) row sent a NaN torque)."""
     lo, hi, tau_max, band, dt = -np.ones(7), np.ones(7), np.array([87, 87, 87, 87, 12, 12, 12.0]), 0.02, 0.001
     clamped = limited = 0
     for k in range(800):
@@ -258,11 +326,14 @@ def test_the_commands_ends_are_the_readable_ones_on_any_numbers(rng):
         mass = mass @ mass.T
         if k % 50 == 0:
             q[k % 7] = np.nan
+        if k % 60 == 30:                      # a NaN M(q) row: no feed-forward on that joint, never a NaN torque
+            mass[k % 7] = np.nan
         ref_q = np.clip(np.clip(q_ref + dq_cmd * dt, q - band, q + band), lo, hi)
         ref_tau = np.clip(mass @ ((dq_cmd - dq_last) / dt), -tau_max, tau_max)
+        ref_tau = np.where(np.isnan(ref_tau), 0.0, ref_tau)       # RobotModel.feedforward_torque's
         out_q, out_tau = q_ref.copy(), np.empty(7)
         compiled.command_post(q, dq_cmd, dq_last, dt, band, lo, hi, mass, tau_max, out_q, out_tau)
-        assert same_bits(out_q, ref_q) and same_bits(out_tau, ref_tau), k
+        assert same_bits(out_q, ref_q) and same_bits(out_tau, ref_tau) and np.all(np.isfinite(out_tau)), k
         clamped += bool(np.any(np.abs(ref_tau) == tau_max))
         limited += bool(np.any((ref_q == lo) | (ref_q == hi)))
         jac, dq = rng.normal(size=(6, 7)), rng.normal(size=7)
@@ -412,23 +483,16 @@ def test_the_fused_command_is_ready_after_the_first_tick(monkeypatch):
     layouts the second tick calls it with: a paced run's deadlines start after the first tick
     (scenarios.pacing), and the struct's constructor (~0.2 s, not cached by numba) and the load of
     command_tick from numba's cache (~35-80 ms) made the second tick's command 212 / 34 ms late
-    (`pour bench realtime`, session 23). Mutations caught (tried, in a process of its own): the bind at the
-    end of the step-by-step path removed; the bind without its loading call."""
+    (`pour bench realtime`, session 23). Mutations caught (tried): the bind at the end of the step-by-step
+    path removed; the bind without its loading call."""
+    calls = _stage_spy(monkeypatch)
     world, robot, _ = build(load(default_scenario_path()))
     assert robot.command._fused is None
     readings = world.step(world.q, np.zeros(7), np.zeros(7), False)
     robot.tick(world.dt, readings.q, readings.dq, readings.ft, readings.scale_g)
     assert robot.qp.fused() is not None and robot.command._fused is not None
-    loaded = set(compiled.command_tick.signatures)
-    called: list[tuple] = []
-    real = compiled.command_tick
-
-    def spy(*args):
-        called.append(tuple(real.typeof_pyval(a) for a in args))
-        return real(*args)
-
-    monkeypatch.setattr(compiled, "command_tick", spy)
+    assert [stage for stage, _ in calls] == [-1]                      # tick 1: the loading call only
     readings = world.step(robot.q_ref, np.zeros(7), np.zeros(7), False)
     robot.tick(2 * world.dt, readings.q, readings.dq, readings.ft, readings.scale_g)
-    assert len(called) == 1 and called[0] in loaded
+    assert len(calls) == 2 and calls[1][0] == compiled.SENT and calls[1][1] == calls[0][1]
     robot.close()
