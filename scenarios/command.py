@@ -127,7 +127,7 @@ class JointCommand:
     def step(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, ur: np.ndarray, uh: np.ndarray,
              pushed: bool) -> JointCommandOut:
         q, dq = np.asarray(q, float), np.asarray(dq, float)
-        fused = self._fused_command(kin) if self.compiled and kin.mass is not None else None
+        fused = self._fused_command(kin) if self.compiled else None
         if fused is None:
             return self._step_by_step(q, dq, kin, ur, uh, pushed)
         guard, qp = self.speed_guard, self.qp
@@ -181,12 +181,14 @@ class JointCommand:
 
     def _fused_command(self, kin: Kinematics) -> "compiled.FusedCommand | None":
         """The joint command's constants for ``compiled.command_tick``, bound once the QP's fused tick is
-        (``WholeBodyQP.fused``); None before that. Binding also loads command_tick from numba's cache for this
-        tick's array layouts (~35-80 ms, the QP's ``_fuse`` does the same): a NaN q returns BLIND before it
-        writes anything."""
+        (``WholeBodyQP.fused``); None before that, for a ``kin`` without M(q), and while the QP's problems are
+        read back. Binding also loads command_tick from numba's cache for this tick's array layouts (~35-80 ms,
+        the QP's ``_fuse`` does the same): a NaN q returns BLIND before it writes anything."""
+        if kin.mass is None:
+            return None
         if self._fused is None:
             qp_struct = self.qp.fused()
-            if qp_struct is None or kin.mass is None:
+            if qp_struct is None:
                 return None
             pos, guard = self.qp.joint_limits[1], self.speed_guard
             self._fused = compiled.FusedCommand(qp_struct, guard.v_max, guard.w_max, self.qp.v_cmd_max,
@@ -197,12 +199,12 @@ class JointCommand:
                                           kin.cup_rot, True, kin.mass, self._fused, v6.copy(), v6.copy(), v6.copy(),
                                           v7.copy(), v6.copy(), v7.copy(), v7.copy())[0]
             assert stage == compiled.BLIND
-        elif self.qp.fused() is None:          # a test reads back the QP's problems: the step-by-step path
+        elif self.qp.keep_problem:             # a test reads back the QP's problems: the step-by-step path
             return None
         return self._fused
 
-    def _after_qp(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, res, give: np.ndarray,
-                     asked: np.ndarray, pushed: bool) -> JointCommandOut:
+    def _after_qp(self, q: np.ndarray, dq: np.ndarray, kin: Kinematics, res, give: np.ndarray, asked: np.ndarray,
+                  pushed: bool) -> JointCommandOut:
         """The joint command from the QP's result on: the guard's limit on the answer, the tracking log,
         q_ref and the feed-forward (JointCommand.step_reference's lines, compiled where they are common)."""
         jac, guard = kin.jacobian, self.speed_guard
