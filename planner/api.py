@@ -10,7 +10,6 @@ If a solve fails, the last good plan is kept (or stop, if there is none).
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -201,7 +200,13 @@ def hold_plan(t: float) -> Plan:
     return Plan(Hold(), t, 0.0, float("nan"))
 
 
-@dataclass
+# PourObserver's state slots: the floats (``PourObserver.state``) and the counts (``PourObserver.counts``), named
+# so that its compiled twin (scenarios/compiled_sense.py) reads and writes the same arrays in place.
+SCALE, FAST, SLOW, STALL_T, RATE, POURED, TILT, EXPECTED = range(8)
+DROPOUTS, HEAD, QUEUED = range(3)
+
+
+@dataclass(eq=False)
 class PourObserver:
     """The robot's estimate of the pour from the lagging, noisy scale (never the world's truth).
 
@@ -210,8 +215,10 @@ class PourObserver:
     noise. poured = fast average + rate * (fast_s + scale lag + time in flight). A stall is flagged
     when the stream the robot's model expected ``measure_delay_s`` ago (what should be arriving on the
     scale now) is at least ``stall_model_rate_g_s`` but the measured rate stays below ``stall_fraction``
-    of it for ``stall_s``. A NaN
-    reading (dropout) holds the last value and is counted.
+    of it for ``stall_s``. A NaN reading (dropout) holds the last value and is counted.
+
+    Its state is two small arrays and a ring of the expected streams (slots above), read through the
+    properties: the compiled sense stage updates the same arrays in place, bit for bit as ``update``.
     """
 
     model: PourModelParams
@@ -224,63 +231,103 @@ class PourObserver:
     stall_s: float = 0.4
     stall_model_rate_g_s: float = 1.5
     measure_delay_s: float = 0.45      # stream in flight + scale lag + rate filter: when a change shows
-    scale_g: float = 0.0
-    dropouts: int = 0
     flow_gain: float = 1.0              # the robot's estimate of real / nominal outflow (planner.flow_gain)
     volume_scale: float = 1.0           # real / nominal volume per gram (planner.volume_scale)
-    expected_g_s: float = 0.0           # nominal outflow of the material now reaching the scale
-    _fast: float = 0.0
-    _slow: float = 0.0
-    _stall_time: float = 0.0
-    _expected: deque = field(default_factory=deque)
-    _rate: float = field(default=0.0, init=False, repr=False)     # rate_g_s and poured_g as of the last
-    _poured: float = field(default=0.0, init=False, repr=False)   # reading (_derive): the tick reads them ~10 times
-    _tilt: float = field(default=0.0, init=False, repr=False)     # the last finite tilt (a NaN joint reading)
+    state: np.ndarray = field(init=False, repr=False)     # float slots SCALE .. EXPECTED
+    counts: np.ndarray = field(init=False, repr=False)    # DROPOUTS, and the ring's HEAD and QUEUED
+    queue: np.ndarray = field(init=False, repr=False)     # the streams expected, oldest at HEAD
 
     def __post_init__(self) -> None:
+        self.state = np.zeros(8)
+        self.counts = np.zeros(3, np.int64)
+        self.queue = np.zeros(0)
         self._derive()
+
+    def reserve(self, dt: float) -> None:
+        """Room in the ring for ticks of ``dt`` (it holds ``measure_delay_s`` of them): ``update`` grows a full
+        ring, the compiled twin cannot (it leaves a full ring to ``update``)."""
+        need = int(self.measure_delay_s / dt) + 2
+        if self.queue.shape[0] < need:
+            self._grow(need)
+
+    def _grow(self, size: int) -> None:
+        head, n, cap = int(self.counts[HEAD]), int(self.counts[QUEUED]), self.queue.shape[0]
+        queue = np.zeros(size)
+        if n:
+            queue[:n] = self.queue[(head + np.arange(n)) % cap]
+        self.queue = queue
+        self.counts[HEAD] = 0
 
     def _derive(self) -> None:
         """The rate and the poured estimate from the two averages, once per reading."""
-        self._rate = (self._fast - self._slow) / (self.slow_s - self.fast_s)
-        self._poured = self._fast + max(self._rate, 0.0) * (self.fast_s + self.scale_lag_s + self.flight_s)
+        s = self.state
+        s[RATE] = rate = (s[FAST] - s[SLOW]) / (self.slow_s - self.fast_s)
+        s[POURED] = s[FAST] + max(rate, 0.0) * (self.fast_s + self.scale_lag_s + self.flight_s)
 
     def update(self, scale_g: float, tilt: float, dt: float) -> None:
+        s, n = self.state, self.counts
         if not math.isfinite(scale_g):
-            self.dropouts += 1
-            scale_g = self.scale_g          # hold the last reading
+            n[DROPOUTS] += 1
+            scale_g = s[SCALE]              # hold the last reading
         if math.isfinite(tilt):
-            self._tilt = tilt
+            s[TILT] = tilt
         else:                               # a non-finite joint reading: the model's stream at the last tilt
-            tilt = self._tilt               # (the law's head table cannot take a NaN; review of session 20)
-        self.scale_g = scale_g
-        self._fast += dt / self.fast_s * (scale_g - self._fast)
-        self._slow += dt / self.slow_s * (scale_g - self._slow)
+            tilt = s[TILT]                  # (the law's head table cannot take a NaN; review of session 20)
+        s[SCALE] = scale_g
+        s[FAST] += dt / self.fast_s * (scale_g - s[FAST])
+        s[SLOW] += dt / self.slow_s * (scale_g - s[SLOW])
         self._derive()
         # Compare with what the model expected when the material now reaching the scale left the cup.
-        cup_g = self.cup_g                  # (effective_cup_kg, spelt out: one property chain fewer)
-        self._expected.append(1000.0 * float(mass_rate(self.model, self.volume_scale * cup_g / 1000.0, tilt, 0.0))
-                              / self.volume_scale if cup_g > 10.0 else 0.0)
-        if len(self._expected) * dt > self.measure_delay_s:
-            expected = self._expected.popleft()
-        else:
-            expected = 0.0
-        self.expected_g_s = expected
+        cup_g = self.cup_g
+        expected = self._delayed(1000.0 * float(mass_rate(self.model, self.volume_scale * cup_g / 1000.0, tilt, 0.0))
+                                 / self.volume_scale if cup_g > 10.0 else 0.0, dt)
+        s[EXPECTED] = expected
         expected *= self.flow_gain
-        starved = expected > self.stall_model_rate_g_s and self.rate_g_s < self.stall_fraction * expected
-        self._stall_time = self._stall_time + dt if starved else 0.0
+        starved = expected > self.stall_model_rate_g_s and s[RATE] < self.stall_fraction * expected
+        s[STALL_T] = s[STALL_T] + dt if starved else 0.0
+
+    def _delayed(self, expected_now: float, dt: float) -> float:
+        """Queue this tick's expected stream; the one queued ``measure_delay_s`` ago once the ring holds that
+        long (else 0)."""
+        n = self.counts
+        if n[QUEUED] >= self.queue.shape[0]:
+            self._grow(max(2 * self.queue.shape[0], 16))
+        cap = self.queue.shape[0]
+        self.queue[(n[HEAD] + n[QUEUED]) % cap] = expected_now
+        n[QUEUED] += 1
+        if n[QUEUED] * dt > self.measure_delay_s:
+            oldest = float(self.queue[n[HEAD]])
+            n[HEAD] = (n[HEAD] + 1) % cap
+            n[QUEUED] -= 1
+            return oldest
+        return 0.0
+
+    @property
+    def scale_g(self) -> float:
+        """The last scale reading (the one held through a dropout)."""
+        return float(self.state[SCALE])
+
+    @property
+    def dropouts(self) -> int:
+        return int(self.counts[DROPOUTS])
+
+    @property
+    def expected_g_s(self) -> float:
+        """Nominal outflow of the material now reaching the scale (the stream the model expected
+        ``measure_delay_s`` ago)."""
+        return float(self.state[EXPECTED])
 
     @property
     def rate_g_s(self) -> float:
-        return self._rate
+        return float(self.state[RATE])
 
     @property
     def poured_g(self) -> float:
-        return self._poured
+        return float(self.state[POURED])
 
     @property
     def cup_g(self) -> float:
-        return max(self.fill_g - self.poured_g, 0.0)
+        return max(self.fill_g - float(self.state[POURED]), 0.0)
 
     @property
     def effective_cup_kg(self) -> float:
@@ -289,11 +336,12 @@ class PourObserver:
 
     @property
     def stalled(self) -> bool:
-        return self._stall_time >= self.stall_s
+        return bool(self.state[STALL_T] >= self.stall_s)
 
     def refill(self, fill_g: float) -> None:
         self.fill_g = fill_g
-        self.scale_g = self._fast = self._slow = 0.0
+        s = self.state
+        s[SCALE] = s[FAST] = s[SLOW] = 0.0
         self._derive()
-        self._stall_time = 0.0
-        self._expected.clear()
+        s[STALL_T] = 0.0
+        self.counts[HEAD] = self.counts[QUEUED] = 0

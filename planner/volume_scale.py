@@ -75,6 +75,11 @@ class VolumeScaleEstimator:
         self._sxx = np.zeros(self.points)
         self.gain = self.prior_gain
 
+    @property
+    def next_t(self) -> float:
+        """When the next sample is taken: ``update`` before it changes nothing."""
+        return self._next_t
+
     def gains(self) -> np.ndarray:
         g = (self.prior_s * self.prior_gain + self._sxy) / (self.prior_s + self._sxx)
         return np.clip(g, self.gain_lo, self.gain_hi)

@@ -17,9 +17,11 @@ from control import compiled_stages
 from control.admittance import Payload, WrenchEstimator
 from control.robot_model import Kinematics, RobotModel, tilt_angle
 from planner.api import PourObserver
+from planner.compiled_flow import FloatPourModel
 from planner.flow_gain import FlowGainEstimator
 from planner.pour_model import PourModelParams
 from planner.volume_scale import VolumeScaleEstimator
+from scenarios import compiled_sense
 
 
 @dataclass
@@ -52,9 +54,31 @@ class SenseStage:
         self.cup_empty_kg = cup_empty_kg
         self.cup_com = cup_com
         self.dt = dt
-        self._prev_twist = np.zeros(6)
+        self._prev_twist = np.zeros(6)          # (both never rebound: the compiled call keeps them)
         self._accel = np.zeros(3)
         self._wrench_state = wrench_estimator.twin_state()
+        observer.reserve(dt)
+        self._fused: compiled_sense.FusedSense | None = None
+
+    def _fused_sense(self) -> compiled_sense.FusedSense | None:
+        """The stage's constants and state arrays for ``compiled_sense.sense_tick``, bound on first use (and
+        again after the observer's readable update took a reading: it may have grown its ring); None with the
+        twins off or a law the compiled one is not (``FloatPourModel.supports``)."""
+        if self._fused is None:
+            obs, p, w = self.observer, self.pour_model, self._wrench_state
+            if not (self.compiled and self.wrench_estimator.compiled and FloatPourModel.supports(p)
+                    and obs.model is p):
+                return None
+            adapt = (compiled_sense.ADAPT_VOLUME if self.volume is not None else
+                     compiled_sense.ADAPT_FLOW if self.adapt_flow else compiled_sense.ADAPT_NONE)
+            self._fused = compiled_sense.FusedSense(
+                *FloatPourModel(p)._args, obs.fast_s, obs.slow_s, obs.slow_s - obs.fast_s,
+                obs.fast_s + obs.scale_lag_s + obs.flight_s, obs.stall_fraction, obs.stall_s,
+                obs.stall_model_rate_g_s, obs.measure_delay_s, obs.state, obs.counts, obs.queue,
+                self.dt, adapt, float(self.cup_empty_kg), np.asarray(self.cup_com, float),
+                math.pi * p.cup_radius_m ** 2, -0.5 * p.cup_height_m, self._prev_twist, self._accel,
+                np.asarray(w[0], float), float(w[1]), float(w[2]), int(w[3]), *w[4:])
+        return self._fused
 
     def _contents(self) -> tuple[float, float]:
         """The estimated contents (kg) and the height of their centre of mass on the cup's axis (m)."""
@@ -77,13 +101,36 @@ class SenseStage:
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed:
         kin = self.model.kinematics(q, mass=True)      # M(q) for the joint command's feed-forward
+        fused = self._fused if self._fused is not None else self._fused_sense()
+        if fused is not None:
+            obs, volume = self.observer, self.volume
+            twist, wrench = np.empty(6), np.empty(6)
+            code, tilt = compiled_sense.sense_tick(
+                fused, kin.jacobian, np.asarray(dq, float), np.asarray(ft, float), kin.cup_rot,
+                kin.sensor_pos, kin.lip_pos, scale_g, t, volume.next_t if volume is not None else 0.0,
+                obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench)
+            if code == compiled_sense.SENSED:
+                return Sensed(t, kin, tilt, twist, wrench)
+            if code == compiled_sense.REFERENCE:
+                self._fused = None
+                obs.update(scale_g, tilt, self.dt)
+            self._adapt(t, tilt)
+            return Sensed(t, kin, tilt, *self._tail(dq, ft, kin))
         tilt = tilt_angle(kin.cup_rot)
+        self.observer.update(scale_g, tilt, self.dt)
+        self._adapt(t, tilt)
+        return Sensed(t, kin, tilt, *self._tail(dq, ft, kin))
+
+    def _adapt(self, t: float, tilt: float) -> None:
+        """The flow gain or the volume scale learns from the observer's reading."""
         obs = self.observer
-        obs.update(scale_g, tilt, self.dt)
         if self.volume is not None:
             obs.volume_scale, obs.flow_gain = self.volume.update(t, obs.rate_g_s, tilt, obs.cup_g, obs.stalled)
         elif self.adapt_flow:
             obs.flow_gain = self.flow_gain.update(obs.rate_g_s, obs.expected_g_s, obs.stalled, self.dt)
+
+    def _tail(self, dq: np.ndarray, ft: np.ndarray, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's measured twist (its acceleration low-passed) and the person's wrench at the lip."""
         if self.compiled and self.wrench_estimator.compiled:     # control.compiled_stages: the same numbers
             twist, wrench, com = np.empty(6), np.empty(6), np.empty(3)
             contents, com_z = self._contents()
@@ -92,20 +139,20 @@ class SenseStage:
                                        kin.cup_rot, kin.sensor_pos, kin.lip_pos,
                                        self.cup_empty_kg, self.cup_com, contents, com_z, *self._wrench_state,
                                        com, wrench)
-            self._prev_twist = twist
-            return Sensed(t, kin, tilt, twist, wrench)
+            self._prev_twist[:] = twist
+            return twist, wrench
         twist = kin.jacobian @ dq
         a_raw = (twist[:3] - self._prev_twist[:3]) / self.dt
         self._accel += 0.2 * (a_raw - self._accel)           # 5 ms low-pass: little lag at shake frequencies
-        self._prev_twist = twist
+        self._prev_twist[:] = twist
         wrench = self.wrench_estimator.estimate(ft, kin.cup_rot, kin.sensor_pos, kin.lip_pos, self.payload(),
                                                 self._accel)
-        return Sensed(t, kin, tilt, twist, wrench)
+        return twist, wrench
 
     def new_pour(self, fill_g: float) -> None:
         """The cup was refilled at rest: the observer starts from the new contents, the F/T bias is learnt
         again with the new load, the acceleration filter starts from rest."""
-        self._prev_twist = np.zeros(6)
-        self._accel = np.zeros(3)
+        self._prev_twist[:] = 0.0
+        self._accel[:] = 0.0
         self.observer.refill(fill_g)
         self.wrench_estimator.rebias()

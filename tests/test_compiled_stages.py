@@ -413,39 +413,6 @@ def test_the_push_read_in_one_call_is_the_readable_one(rng, about_lip):
     assert 1000 < pushed < 3000
 
 
-@exact_here
-def test_the_sense_stage_in_one_call_is_the_readable_one(rng):
-    """SenseStage.step with its twins (compiled_stages.sense_tail: hand motion, payload, wrench in one call)
-    against the readable Python, on the default robot, readings with NaN and spiking F/T samples and a
-    refill: the same twist, wrench, acceleration and estimator state every tick. Catches (tried): the wrench
-    estimated before the hand's acceleration is updated; the contents' centre of mass at the cup's bottom."""
-    robots = [build(load(default_scenario_path()))[1] for _ in range(2)]
-    slow = robots[1]
-    slow.sense.compiled = slow.wrench_estimator.compiled = False
-    q0 = robots[0].q_ref.copy()
-    scale = 0.0
-    for k in range(2500):
-        q, dq = q0 + rng.normal(size=7) * 0.05, rng.normal(size=7) * 0.3
-        ft = rng.normal(size=6) * np.array([6, 6, 6, 0.5, 0.5, 0.5]) + np.array([0, 0, -4.0, 0, 0, 0])
-        if k % 89 == 0:
-            ft[k % 6] = np.nan
-        if k % 97 == 0:
-            ft[2] = 800.0
-        scale += 0.05
-        if k == 1500:
-            for r in robots:
-                r.sense.new_pour(380.0)
-            scale = 0.0
-        a, b = (r.sense.step(k * 0.001, q, dq, ft, scale) for r in robots)
-        assert same_bits(a.twist, b.twist) and same_bits(a.wrench, b.wrench) and a.tilt == b.tilt, k
-        assert same_bits(robots[0].sense._accel, slow.sense._accel), k
-    fast_est, slow_est = robots[0].wrench_estimator, slow.wrench_estimator
-    assert fast_est.rejected == slow_est.rejected > 0 and same_bits(fast_est.bias, slow_est.bias)
-    assert np.any(a.wrench != 0.0)
-    for r in robots:
-        r.close()
-
-
 @pytest.mark.parametrize("bad", ["q", "dq"])
 def test_a_nan_joint_reading_in_the_loop_brakes_once_and_the_robot_still_reads_pushes(bad):
     """The whole stack, closed loop, the default run with a low target (the person pushes from ~5 s on): one

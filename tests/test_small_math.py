@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from control.vec3 import all_finite, any_nonzero
-from planner.api import PourObserver
+from planner.api import FAST, HEAD, QUEUED, SLOW, PourObserver
 from planner.cup_model import exact_cup_model, interp_float
 from planner.pour_model import PourModelParams, mass_rate
 
@@ -78,13 +78,14 @@ def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_r
         obs.update(np.nan if k % 97 == 0 else scale, tilt, 0.001)
         if obs.cup_g > 10.0:
             law = 1000.0 * float(mass_rate(model, obs.volume_scale * obs.cup_g / 1000.0, held, 0.0)) / obs.volume_scale
-            assert obs._expected[-1] == law, k
+            assert obs.queue[(obs.counts[HEAD] + obs.counts[QUEUED] - 1) % obs.queue.shape[0]] == law, k
             flowing += law > 0.0
         if k == 2000:
             obs.refill(350.0)
             assert obs.rate_g_s == 0.0 and obs.poured_g == 0.0 and obs.cup_g == 350.0
-        rate = (obs._fast - obs._slow) / (obs.slow_s - obs.fast_s)
-        poured = obs._fast + max(rate, 0.0) * (obs.fast_s + obs.scale_lag_s + obs.flight_s)
+        fast, slow = float(obs.state[FAST]), float(obs.state[SLOW])
+        rate = (fast - slow) / (obs.slow_s - obs.fast_s)
+        poured = fast + max(rate, 0.0) * (obs.fast_s + obs.scale_lag_s + obs.flight_s)
         assert obs.rate_g_s == rate and obs.poured_g == poured, k
         assert obs.cup_g == max(obs.fill_g - poured, 0.0)
     assert obs.dropouts > 0 and obs.poured_g > 10.0 and flowing > 1000
