@@ -15,29 +15,44 @@ import numpy as np
 
 @dataclass
 class TrackingLog:
-    """Raw 6-vectors per free-motion tick; norms and statistics only when asked (not in the 1 kHz tick)."""
+    """Raw 6-vectors per free-motion tick; their differences, norms and statistics only when asked (not in the
+    1 kHz tick: a numpy subtraction of two 6-vectors is ~0.5 us of it)."""
 
-    qp_gap: list[np.ndarray] = field(default_factory=list)
-    servo_gap: list[np.ndarray] = field(default_factory=list)
-    asked: list[np.ndarray] = field(default_factory=list)
+    asked: list[np.ndarray] = field(default_factory=list)       # the QP's twist input
+    realised: list[np.ndarray] = field(default_factory=list)    # J dq_cmd, the same ticks
+    _servo: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)   # (J dq measured, J dq_cmd before)
     _pending: np.ndarray | None = None
 
     def measured(self, twist_meas: np.ndarray) -> None:
         """The twist the joints produced this tick (closes last tick's servo gap)."""
         if self._pending is not None:
-            self.servo_gap.append(twist_meas - self._pending)
+            self._servo.append((twist_meas, self._pending))
         self._pending = None
 
     def commanded(self, asked: np.ndarray, realised_cmd: np.ndarray) -> None:
-        """``asked``: the QP's twist input; ``realised_cmd``: J dq_cmd (call on free-motion ticks only)."""
-        self.qp_gap.append(realised_cmd - asked)
+        """``asked``: the QP's twist input; ``realised_cmd``: J dq_cmd (call on free-motion ticks only). Both are
+        kept as they are: the caller hands over fresh arrays it does not change afterwards."""
         self.asked.append(asked)
+        self.realised.append(realised_cmd)
         self._pending = realised_cmd
 
+    @property
+    def qp_gap(self) -> list[np.ndarray]:
+        """J dq_cmd - the twist asked, per free-motion tick."""
+        return [r - a for r, a in zip(self.realised, self.asked)]
+
+    @property
+    def servo_gap(self) -> list[np.ndarray]:
+        """J dq measured one tick later - J dq_cmd, per free-motion tick with a next one."""
+        return [m - c for m, c in self._servo]
+
     def summary(self) -> dict[str, float | int]:
-        out: dict[str, float | int] = {"ticks": len(self.qp_gap)}
-        for name, rows in (("cmd", self.asked), ("qp", self.qp_gap), ("servo", self.servo_gap)):
-            v = np.asarray(rows) if rows else np.zeros((1, 6))
+        out: dict[str, float | int] = {"ticks": len(self.asked)}
+        asked, servo = np.asarray(self.asked), self._servo
+        gaps = {"cmd": asked, "qp": np.asarray(self.realised) - asked if self.asked else asked,
+                "servo": (np.asarray([m for m, _ in servo]) - np.asarray([c for _, c in servo])) if servo else None}
+        for name, v in gaps.items():
+            v = v if v is not None and len(v) else np.zeros((1, 6))
             for part, cols in (("lin", slice(0, 3)), ("ang", slice(3, 6))):
                 n = np.linalg.norm(v[:, cols], axis=1)
                 out[f"{name}_{part}_rms"] = round(float(np.sqrt(np.mean(n * n))), 5)

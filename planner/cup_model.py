@@ -82,7 +82,11 @@ class ExactCupModel:
         """Effective onset tilt (rad) for the contents' volume."""
         if _symbolic(volume_m3):
             return self._onset_spline(ca.fmin(ca.fmax(volume_m3 / self.capacity, 0.0), 1.0))
-        return interp_float(float(volume_m3) / self.capacity, *self._onset_lists)
+        return self.onset_float(float(volume_m3))
+
+    def onset_float(self, volume_m3: float) -> float:
+        """``onset`` for a float volume (m^3)."""
+        return interp_float(volume_m3 / self.capacity, *self._onset_lists)
 
 
 @lru_cache(maxsize=8)

@@ -91,20 +91,37 @@ def mass_rate_reference(p: PourModelParams, cup_kg: Any, tilt: Any, smooth: floa
 
 
 def onset_tilt(p: PourModelParams, cup_kg: Any) -> Any:
-    """Nominal onset tilt (rad) for contents ``cup_kg`` (float or CasADi symbol)."""
+    """Nominal onset tilt (rad) for contents ``cup_kg`` (float or CasADi symbol). On a plain number with the
+    exact cup: its float interpolation straight away (the same number as through ``cup_model.onset_tilt``,
+    without its dispatch and cache lookups: the tick asks once a tick)."""
+    if type(cup_kg) in _FLOATS and p.head_model == "exact":
+        cup = _LAST_CUP[1] if _LAST_CUP[0] is p else _cup_of(p)
+        return p.repose_rad + cup.onset_float(float(cup_kg / p.density_kg_m3))
     return cup_model.onset_tilt(p.head_model, cup_kg / p.density_kg_m3, p.cup_radius_m, p.cup_height_m,
                                 p.repose_rad)
 
 
+# The last parameters asked for an onset and their exact cup (as _LAST_FLOAT_MODEL, for the same reason).
+_LAST_CUP: list = [None, None]
+
+
+def _cup_of(p: PourModelParams) -> cup_model.ExactCupModel:
+    cup = cup_model.exact_cup_model(p.cup_radius_m, p.cup_height_m)
+    _LAST_CUP[:] = [p, cup]
+    return cup
+
+
 def approach_rate(p: PourModelParams, tilt: Any, target: Any) -> Any:
     """Tilt rate (rad/s) of the approach phase: saturated at ``tilt_rate_max``, first order near the target."""
+    if type(tilt) in _FLOATS and type(target) in _FLOATS:     # numpy's tanh, as fl.backend picks for them
+        return p.tilt_rate_max * np.tanh((target - tilt) / (p.tilt_rate_max * p.tilt_tau_s))
     ops = fl.backend(tilt) if not isinstance(tilt, (int, float)) else fl.backend(target)
     return p.tilt_rate_max * ops.tanh((target - tilt) / (p.tilt_rate_max * p.tilt_tau_s))
 
 
 def return_rate(p: PourModelParams, tilt: Any) -> Any:
     """Tilt rate (rad/s) of the return-upright phase."""
-    ops = fl.backend(tilt)
+    ops = np if type(tilt) in _FLOATS else fl.backend(tilt)
     return -p.return_rate_max * ops.tanh(tilt / (p.return_rate_max * p.return_tau_s))
 
 
