@@ -62,9 +62,10 @@ class OverloadReflex:
                                               self.tau_max)
         return float(np.max(np.abs(jacobian.T @ wrench) / self.tau_max))
 
-    def update(self, jacobian: np.ndarray, wrench: np.ndarray) -> bool:
-        """One tick: True while the brakes must be on."""
-        share = self.load(jacobian, wrench)
+    def update(self, jacobian: np.ndarray, wrench: np.ndarray, load: float | None = None) -> bool:
+        """One tick: True while the brakes must be on. ``load``: this tick's ``load(jacobian, wrench)`` where the
+        caller has worked it out already (the compiled sense stage: the twin's number)."""
+        share = self.load(jacobian, wrench) if load is None else load
         self.peak_share = max(self.peak_share, share)
         self._calm_s = self._calm_s + self.dt if share < self.p.release_share else 0.0
         self._steady_s = self._steady_s + self.dt if share < self.p.steady_share else 0.0

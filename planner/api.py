@@ -218,7 +218,8 @@ class PourObserver:
     of it for ``stall_s``. A NaN reading (dropout) holds the last value and is counted.
 
     Its state is two small arrays and a ring of the expected streams (slots above), read through the
-    properties: the compiled sense stage updates the same arrays in place, bit for bit as ``update``.
+    properties: the compiled sense stage (scenarios/compiled_sense.py) updates the same arrays in place, bit
+    for bit as ``update``. ``state`` and ``counts`` are never rebound; ``queue`` is when it grows.
     """
 
     model: PourModelParams
@@ -238,6 +239,10 @@ class PourObserver:
     queue: np.ndarray = field(init=False, repr=False)     # the streams expected, oldest at HEAD
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.fast_s < self.slow_s or not self.measure_delay_s > 0.0:
+            raise ValueError(f"PourObserver: need 0 < fast_s < slow_s and measure_delay_s > 0 (fast_s "
+                             f"{self.fast_s}, slow_s {self.slow_s}, measure_delay_s {self.measure_delay_s})")
+        self.fill_g = float(self.fill_g)
         self.state = np.zeros(8)
         self.counts = np.zeros(3, np.int64)
         self.queue = np.zeros(0)
@@ -245,7 +250,7 @@ class PourObserver:
 
     def reserve(self, dt: float) -> None:
         """Room in the ring for ticks of ``dt`` (it holds ``measure_delay_s`` of them): ``update`` grows a full
-        ring, the compiled twin cannot (it leaves a full ring to ``update``)."""
+        ring (a new array: a compiled binding of the old one must bind again), the compiled twin cannot."""
         need = int(self.measure_delay_s / dt) + 2
         if self.queue.shape[0] < need:
             self._grow(need)
@@ -261,10 +266,13 @@ class PourObserver:
     def _derive(self) -> None:
         """The rate and the poured estimate from the two averages, once per reading."""
         s = self.state
-        s[RATE] = rate = (s[FAST] - s[SLOW]) / (self.slow_s - self.fast_s)
-        s[POURED] = s[FAST] + max(rate, 0.0) * (self.fast_s + self.scale_lag_s + self.flight_s)
+        fast = float(s[FAST])
+        s[RATE] = rate = (fast - float(s[SLOW])) / (self.slow_s - self.fast_s)
+        s[POURED] = fast + max(rate, 0.0) * (self.fast_s + self.scale_lag_s + self.flight_s)
 
     def update(self, scale_g: float, tilt: float, dt: float) -> None:
+        """One scale reading and the cup's tilt, ``dt`` after the last (Python floats throughout, as the
+        compiled twin's doubles: a division by zero raises here)."""
         s, n = self.state, self.counts
         if not math.isfinite(scale_g):
             n[DROPOUTS] += 1
@@ -272,10 +280,12 @@ class PourObserver:
         if math.isfinite(tilt):
             s[TILT] = tilt
         else:                               # a non-finite joint reading: the model's stream at the last tilt
-            tilt = s[TILT]                  # (the law's head table cannot take a NaN; review of session 20)
+            tilt = float(s[TILT])           # (the law's head table cannot take a NaN; review of session 20)
+        scale_g = float(scale_g)
+        fast, slow = float(s[FAST]), float(s[SLOW])
         s[SCALE] = scale_g
-        s[FAST] += dt / self.fast_s * (scale_g - s[FAST])
-        s[SLOW] += dt / self.slow_s * (scale_g - s[SLOW])
+        s[FAST] = fast + dt / self.fast_s * (scale_g - fast)
+        s[SLOW] = slow + dt / self.slow_s * (scale_g - slow)
         self._derive()
         # Compare with what the model expected when the material now reaching the scale left the cup.
         cup_g = self.cup_g
@@ -283,8 +293,8 @@ class PourObserver:
                                  / self.volume_scale if cup_g > 10.0 else 0.0, dt)
         s[EXPECTED] = expected
         expected *= self.flow_gain
-        starved = expected > self.stall_model_rate_g_s and s[RATE] < self.stall_fraction * expected
-        s[STALL_T] = s[STALL_T] + dt if starved else 0.0
+        starved = expected > self.stall_model_rate_g_s and float(s[RATE]) < self.stall_fraction * expected
+        s[STALL_T] = float(s[STALL_T]) + dt if starved else 0.0
 
     def _delayed(self, expected_now: float, dt: float) -> float:
         """Queue this tick's expected stream; the one queued ``measure_delay_s`` ago once the ring holds that
@@ -293,13 +303,12 @@ class PourObserver:
         if n[QUEUED] >= self.queue.shape[0]:
             self._grow(max(2 * self.queue.shape[0], 16))
         cap = self.queue.shape[0]
-        self.queue[(n[HEAD] + n[QUEUED]) % cap] = expected_now
-        n[QUEUED] += 1
-        if n[QUEUED] * dt > self.measure_delay_s:
-            oldest = float(self.queue[n[HEAD]])
-            n[HEAD] = (n[HEAD] + 1) % cap
-            n[QUEUED] -= 1
-            return oldest
+        head, queued = int(n[HEAD]), int(n[QUEUED]) + 1
+        self.queue[(head + queued - 1) % cap] = expected_now
+        if queued * dt > self.measure_delay_s:
+            n[HEAD], n[QUEUED] = (head + 1) % cap, queued - 1
+            return float(self.queue[head])
+        n[QUEUED] = queued
         return 0.0
 
     @property
@@ -339,7 +348,7 @@ class PourObserver:
         return bool(self.state[STALL_T] >= self.stall_s)
 
     def refill(self, fill_g: float) -> None:
-        self.fill_g = fill_g
+        self.fill_g = float(fill_g)
         s = self.state
         s[SCALE] = s[FAST] = s[SLOW] = 0.0
         self._derive()

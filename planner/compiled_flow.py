@@ -82,6 +82,11 @@ class FloatPourModel:
                       float(p.beverloo_c), float(p.beverloo_k), float(p.grain_diameter_m), float(fl.G))
         self.smooth = float(p.smooth_m)
 
+    @property
+    def args(self) -> tuple:
+        """``mass_rate_exact``'s arguments before the contents, the tilt, the smoothing and the gain."""
+        return self._args
+
     @staticmethod
     def supports(p) -> bool:
         return p.head_model == "exact"

@@ -77,7 +77,8 @@ class VolumeScaleEstimator:
 
     @property
     def next_t(self) -> float:
-        """When the next sample is taken: ``update`` before it changes nothing."""
+        """When the next sample is taken: ``update`` before it changes nothing of its own and hands back its
+        (scale, gain) as they are."""
         return self._next_t
 
     def gains(self) -> np.ndarray:

@@ -4,7 +4,9 @@ The cup's tilt, the scale's observer (``planner.api.PourObserver.update``, with 
 from planner/compiled_flow.py), the contents' centre of mass (``SenseStage._contents``) and the hand's
 motion, payload and wrench (``control.compiled_stages.sense_tail``): the same operations in the same order,
 equal to the readable path bit for bit (tests/test_compiled_sense.py). In Python they were ~25 us of the
-tick's flow (session 24's `/work/diag/sense_lines.py`): a dozen small calls, each converting its arguments.
+tick's flow (a timer between SenseStage.step's lines, session 24): a dozen small calls, each converting its
+arguments. The stage's settings (dt, the cup, the learner, the observer's constants) are bound with its
+state arrays on the first tick (``SenseStage._fused_sense``).
 
 It spans two rooms (planner's observer and law, control's wrench), so it lives here and its disk cache is
 stamped with both files (scenarios.numba_cache). It stops where the rare or the learnt part begins and says
@@ -21,16 +23,17 @@ from numba import njit, types
 from numba.experimental import structref
 
 from control import compiled_stages
-from control.compiled_stages import sense_tail
+from control.compiled_stages import joint_load, sense_tail
 from planner import api, compiled_flow
 from planner.compiled_flow import mass_rate_exact
 from scenarios.numba_cache import cached_with
 
 # sense_tick's codes: how far it went
-SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's twist and wrench written)
+SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's twist and wrench written), the load
 OBSERVED = 1     # the observer's reading is in; the flow gain or the volume scale learns next (Python), then the rest
 REFERENCE = 2    # nothing written: the observer's readable update must take this reading (a full ring or contents
                  # the compiled law does not take); the caller runs the readable path and binds again
+BLIND = 3        # a NaN or infinity in q or dq: nothing written (the tick brakes, RobotStack._blind)
 
 # which learner follows the observer (``FusedSense.adapt``)
 ADAPT_NONE, ADAPT_FLOW, ADAPT_VOLUME = 0, 1, 2
@@ -49,18 +52,20 @@ class FusedSenseType(types.StructRef):
 class FusedSense(structref.StructRefProxy):
     """The sense stage's constants and the arrays of its state, by name (one pointer to unbox per call):
     the nominal law's table and constants (planner.compiled_flow.FloatPourModel's, in its order), the
-    observer's time constants and its ``state`` / ``counts`` / ``queue`` arrays, the stage's ``dt``, its
+    observer's constants and its ``state`` / ``counts`` / ``queue`` arrays, the stage's ``dt``, its
     ``adapt`` learner, the cup's mass, centre of mass and cross-section, the hand's last twist and
-    acceleration, the wrench estimator's constants and state arrays. The arrays are the Python objects' own."""
+    acceleration, the wrench estimator's constants and state arrays, the joints' torque limits (the
+    overload reflex's load). The arrays are the Python objects' own."""
 
 
 FUSED_SENSE_FIELDS = (
     "values", "t0", "t1", "capacity", "d_fill", "d_tilt", "density", "repose", "granular", "discharge_coeff",
     "lip_width", "beverloo_c", "beverloo_k", "grain_d", "g",
-    "fast_s", "slow_s", "rate_span_s", "lead_s", "stall_fraction", "stall_s", "stall_rate", "delay_s",
+    "fast_s", "slow_s", "rate_span_s", "lead_s", "stall_fraction", "stall_rate", "delay_s",
     "state", "counts", "queue",
     "dt", "adapt", "cup_kg", "cup_com", "cup_area", "com_base", "prev_twist", "accel",
-    "gravity", "spike_force", "spike_torque", "bias_samples", "bias", "bias_sum", "wrench_counts", "last_good")
+    "gravity", "spike_force", "spike_torque", "bias_samples", "bias", "bias_sum", "wrench_counts", "last_good",
+    "tau_max")
 structref.define_proxy(FusedSense, FusedSenseType, list(FUSED_SENSE_FIELDS))
 
 
@@ -80,6 +85,8 @@ def _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
         scale_g = s[_SCALE]
     if not np.isfinite(tilt):
         tilt = s[_TILT]
+        if not np.isfinite(tilt):       # only if written from outside: the head table's index needs a number
+            return False
     fast = s[_FAST] + dt / k.fast_s * (scale_g - s[_FAST])
     slow = s[_SLOW] + dt / k.slow_s * (scale_g - s[_SLOW])
     rate = (fast - slow) / k.rate_span_s
@@ -91,7 +98,7 @@ def _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
     now = 0.0
     if cup_g > 10.0:
         cup_kg = volume_scale * cup_g / 1000.0
-        if not np.isfinite(cup_kg):
+        if not np.isfinite(cup_kg) or volume_scale == 0.0:     # (the readable update raises on the zero)
             return False
         now = 1000.0 * mass_rate_exact(k.values, k.t0, k.t1, k.capacity, k.d_fill, k.d_tilt, k.density, k.repose,
                                        k.granular, k.discharge_coeff, k.lip_width, k.beverloo_c, k.beverloo_k,
@@ -120,16 +127,23 @@ def _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
     return True
 
 
-def _sense_tick(k, jacobian, dq, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, volume_due_t, fill_g,
+def _sense_tick(k, q, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, volume_due_t, fill_g,
                 volume_scale, flow_gain, twist, wrench):
-    """``SenseStage.step`` after the kinematics: the tilt, the observer, then (unless a learner is due:
-    OBSERVED) the contents and ``sense_tail`` (``twist`` and ``wrench`` written, the last twist kept).
-    Returns (code, tilt)."""
+    """``SenseStage.step`` after the kinematics: a joint reading that is not finite stops it (BLIND); then the
+    tilt, the observer and (unless a learner is due: OBSERVED) the contents, ``sense_tail`` (``twist`` and
+    ``wrench`` written, the last twist kept) and the push's joint load (``OverloadReflex.load``). Returns
+    (code, tilt, load); the load is NaN where the call stopped before it."""
+    for j in range(q.shape[0]):
+        if not np.isfinite(q[j]):
+            return BLIND, np.nan, np.nan
+    for j in range(dq.shape[0]):
+        if not np.isfinite(dq[j]):
+            return BLIND, np.nan, np.nan
     tilt = math.atan2(-cup_rot[1, 2], cup_rot[2, 2])
     if not _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
-        return REFERENCE, tilt
+        return REFERENCE, tilt, np.nan
     if k.adapt == ADAPT_FLOW or (k.adapt == ADAPT_VOLUME and not t < volume_due_t):
-        return OBSERVED, tilt
+        return OBSERVED, tilt, np.nan
     contents = _max0(fill_g - k.state[_POURED]) / 1000.0
     h = volume_scale * contents / k.density / k.cup_area
     com = np.empty(3)
@@ -137,7 +151,7 @@ def _sense_tick(k, jacobian, dq, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, 
                k.cup_com, contents, k.com_base + 0.5 * h, k.gravity, k.spike_force, k.spike_torque,
                k.bias_samples, k.bias, k.bias_sum, k.wrench_counts, k.last_good, com, wrench)
     k.prev_twist[:] = twist
-    return SENSED, tilt
+    return SENSED, tilt, joint_load(jacobian, wrench, k.tau_max)
 
 
 sense_tick = cached_with(njit(error_model="numpy")(_sense_tick), compiled_stages, compiled_flow, api)

@@ -27,7 +27,6 @@ from control.admittance import Admittance, AdmittanceParams, Payload, WrenchEsti
 from control.reflex import OverloadReflex
 from control.robot_model import RobotModel, ToolMount, tilt_angle
 from control.speed_guard import SpeedGuard
-from control.vec3 import all_finite
 from control.tracking import TrackingLog
 from control.wbqp import QPParams, WholeBodyQP
 from planner.api import Observation, Plan, Planner, PourObserver
@@ -323,13 +322,13 @@ class RobotStack:
             self.plan_client.background()
         self._background_done = False
         q, dq = np.asarray(q, float), np.asarray(dq, float)
-        if not (all_finite(q) and all_finite(dq)):
-            return self._blind(q)
         sensed = self.sense.step(t, q, dq, ft, scale_g)
+        if sensed is None:                       # a NaN or infinite joint reading
+            return self._blind(q)
         kin, tilt = sensed.kin, sensed.tilt
         self._last_tilt = tilt
         self.tracking.measured(sensed.twist)
-        if self.reflex.update(kin.jacobian, sensed.wrench):
+        if self.reflex.update(kin.jacobian, sensed.wrench, sensed.load):
             return self._brake(t, q, tilt)
         learnt = self.learn.step(sensed)
         if self.admittance.disturbance:

@@ -16,6 +16,7 @@ import numpy as np
 from control import compiled_stages
 from control.admittance import Payload, WrenchEstimator
 from control.robot_model import Kinematics, RobotModel, tilt_angle
+from control.vec3 import all_finite
 from planner.api import PourObserver
 from planner.compiled_flow import FloatPourModel
 from planner.flow_gain import FlowGainEstimator
@@ -33,6 +34,8 @@ class Sensed:
     tilt: float              # rad, the cup's tilt from upright
     twist: np.ndarray        # the hand's measured twist J(q) dq (world frame, at the lip)
     wrench: np.ndarray       # the person's wrench at the lip, payload compensated (world frame)
+    load: float | None = None    # the wrench's largest share of a joint's torque limit (OverloadReflex.load),
+                                 # where the compiled call worked it out (else the reflex does)
 
 
 class SenseStage:
@@ -44,7 +47,7 @@ class SenseStage:
                  compiled: bool | None = None) -> None:
         self.model = model
         # off: the readable numpy (the reference of control.compiled_stages); None: on where the twins are exact
-        self.compiled = compiled_stages.use_twins(compiled)
+        self._compiled = compiled_stages.use_twins(compiled)
         self.pour_model = pour_model
         self.observer = observer
         self.wrench_estimator = wrench_estimator
@@ -59,25 +62,51 @@ class SenseStage:
         self._wrench_state = wrench_estimator.twin_state()
         observer.reserve(dt)
         self._fused: compiled_sense.FusedSense | None = None
+        self._bound: tuple = ()             # the observer's arrays in the binding (checked each tick: a grown ring)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the stage runs its compiled twins (off: the readable Python). Set, it also drops the
+        compiled call's binding, so that the next tick binds the stage as it is then."""
+        return self._compiled
+
+    @compiled.setter
+    def compiled(self, on: bool) -> None:
+        self._compiled = on
+        self.rebind()
+
+    def rebind(self) -> None:
+        """Bind the compiled call afresh on the next tick: after a change to the stage's settings (dt, the cup,
+        the learner, the observer's constants), which the binding holds from the tick it was made."""
+        self._fused = None
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_fused"], state["_bound"] = None, ()      # a numba structref does not copy: bound again
+        return state
 
     def _fused_sense(self) -> compiled_sense.FusedSense | None:
-        """The stage's constants and state arrays for ``compiled_sense.sense_tick``, bound on first use (and
-        again after the observer's readable update took a reading: it may have grown its ring); None with the
-        twins off or a law the compiled one is not (``FloatPourModel.supports``)."""
-        if self._fused is None:
-            obs, p, w = self.observer, self.pour_model, self._wrench_state
-            if not (self.compiled and self.wrench_estimator.compiled and FloatPourModel.supports(p)
-                    and obs.model is p):
-                return None
-            adapt = (compiled_sense.ADAPT_VOLUME if self.volume is not None else
-                     compiled_sense.ADAPT_FLOW if self.adapt_flow else compiled_sense.ADAPT_NONE)
-            self._fused = compiled_sense.FusedSense(
-                *FloatPourModel(p)._args, obs.fast_s, obs.slow_s, obs.slow_s - obs.fast_s,
-                obs.fast_s + obs.scale_lag_s + obs.flight_s, obs.stall_fraction, obs.stall_s,
-                obs.stall_model_rate_g_s, obs.measure_delay_s, obs.state, obs.counts, obs.queue,
-                self.dt, adapt, float(self.cup_empty_kg), np.asarray(self.cup_com, float),
-                math.pi * p.cup_radius_m ** 2, -0.5 * p.cup_height_m, self._prev_twist, self._accel,
-                np.asarray(w[0], float), float(w[1]), float(w[2]), int(w[3]), *w[4:])
+        """The stage's settings and state arrays for ``compiled_sense.sense_tick``, bound on first use and
+        again after ``rebind`` or once the observer's arrays are not the bound ones (its readable update grew
+        its ring); None with the twins off (the stage's or the wrench estimator's) or a law the compiled one
+        is not (``FloatPourModel.supports``)."""
+        obs, bound = self.observer, self._bound
+        if self._fused is not None and bound[0] is obs.state and bound[1] is obs.counts and bound[2] is obs.queue:
+            return self._fused
+        p, w = self.pour_model, self._wrench_state
+        if not (self._compiled and self.wrench_estimator.compiled and FloatPourModel.supports(p) and obs.model is p):
+            self._fused = None
+            return None
+        adapt = (compiled_sense.ADAPT_VOLUME if self.volume is not None else
+                 compiled_sense.ADAPT_FLOW if self.adapt_flow else compiled_sense.ADAPT_NONE)
+        self._fused = compiled_sense.FusedSense(
+            *FloatPourModel(p).args, obs.fast_s, obs.slow_s, obs.slow_s - obs.fast_s,
+            obs.fast_s + obs.scale_lag_s + obs.flight_s, obs.stall_fraction, obs.stall_model_rate_g_s,
+            obs.measure_delay_s, obs.state, obs.counts, obs.queue, self.dt, adapt, float(self.cup_empty_kg),
+            np.asarray(self.cup_com, float), math.pi * p.cup_radius_m ** 2, -0.5 * p.cup_height_m,
+            self._prev_twist, self._accel, np.asarray(w[0], float), float(w[1]), float(w[2]), int(w[3]), *w[4:],
+            np.asarray(self.model.tau_max, float))
+        self._bound = (obs.state, obs.counts, obs.queue)
         return self._fused
 
     def _contents(self) -> tuple[float, float]:
@@ -99,25 +128,34 @@ class SenseStage:
         com = (self.cup_empty_kg * self.cup_com + contents * com_contents) / total
         return Payload(total, com)
 
-    def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed:
-        kin = self.model.kinematics(q, mass=True)      # M(q) for the joint command's feed-forward
-        fused = self._fused if self._fused is not None else self._fused_sense()
-        if fused is not None:
-            obs, volume = self.observer, self.volume
-            twist, wrench = np.empty(6), np.empty(6)
-            code, tilt = compiled_sense.sense_tick(
-                fused, kin.jacobian, np.asarray(dq, float), np.asarray(ft, float), kin.cup_rot,
-                kin.sensor_pos, kin.lip_pos, scale_g, t, volume.next_t if volume is not None else 0.0,
-                obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench)
-            if code == compiled_sense.SENSED:
-                return Sensed(t, kin, tilt, twist, wrench)
-            if code == compiled_sense.REFERENCE:
-                self._fused = None
-                obs.update(scale_g, tilt, self.dt)
+    def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed | None:
+        """This tick's readings sensed; None for a joint reading (q or dq) that is not finite, with nothing
+        changed (the tick brakes)."""
+        fused = self._fused_sense()
+        if fused is None:
+            if not (all_finite(q) and all_finite(dq)):
+                return None
+            kin = self.model.kinematics(q, mass=True)      # M(q) for the joint command's feed-forward
+            tilt = tilt_angle(kin.cup_rot)
+            self.observer.update(scale_g, tilt, self.dt)
             self._adapt(t, tilt)
             return Sensed(t, kin, tilt, *self._tail(dq, ft, kin))
-        tilt = tilt_angle(kin.cup_rot)
-        self.observer.update(scale_g, tilt, self.dt)
+        kin = self.model.kinematics(q, mass=True)          # (Pinocchio takes a NaN; the call then stops)
+        obs, volume = self.observer, self.volume
+        # the volume scale's sample is due, or its (scale, gain) are not the observer's (set from outside):
+        # the readable assignment must run this tick
+        due_t = -math.inf if volume is None or obs.volume_scale != volume.scale or obs.flow_gain != volume.gain \
+            else volume.next_t
+        twist, wrench = np.empty(6), np.empty(6)
+        code, tilt, load = compiled_sense.sense_tick(
+            fused, q, dq, kin.jacobian, np.asarray(ft, float), kin.cup_rot, kin.sensor_pos, kin.lip_pos,
+            float(scale_g), t, due_t, obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench)
+        if code == compiled_sense.SENSED:
+            return Sensed(t, kin, tilt, twist, wrench, load)
+        if code == compiled_sense.BLIND:
+            return None
+        if code == compiled_sense.REFERENCE:
+            obs.update(scale_g, tilt, self.dt)
         self._adapt(t, tilt)
         return Sensed(t, kin, tilt, *self._tail(dq, ft, kin))
 

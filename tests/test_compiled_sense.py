@@ -1,12 +1,15 @@
 """scenarios.compiled_sense: the sense stage as one compiled call is the readable stage bit for bit (the cup's
-tilt, the scale's observer, the flow gain or the volume scale after it, the hand's motion and the wrench)."""
+tilt, the scale's observer, the flow gain or the volume scale after it, the hand's motion, the wrench and its
+joint load)."""
 
 from __future__ import annotations
 
 import collections
+import inspect
 
 import numpy as np
 import pytest
+from numba.core.registry import CPUDispatcher
 
 from planner import api
 from scenarios import compiled_sense
@@ -23,9 +26,19 @@ def _queued(obs: api.PourObserver) -> np.ndarray:
     return obs.queue[(head + np.arange(n)) % cap]
 
 
+def _full_ring_turned(obs: api.PourObserver, head: int) -> None:
+    """The observer's ring as it is, in an array just as long, its oldest entry at ``head``: full, so the
+    next reading goes to the readable update, which grows it from there."""
+    fifo = _queued(obs)
+    ring = np.empty(len(fifo))
+    ring[(head + np.arange(len(fifo))) % len(fifo)] = fifo
+    obs.queue = ring
+    obs.counts[api.HEAD] = head
+
+
 def _scale_and_tilt(k: int, scale: float, rng) -> tuple[float, float]:
     """A pour as the scale sees it: upright, a stream while tilting, a jam (no stream at a pour tilt), a fast
-    stream, then (after the refill at 3000) a small cup poured out; a NaN reading now and then."""
+    stream, then (after the refill at 3000) a small cup poured out."""
     if k < 300:
         tilt, rate = 0.2, 0.0
     elif k < 1500:
@@ -39,18 +52,8 @@ def _scale_and_tilt(k: int, scale: float, rng) -> tuple[float, float]:
     return scale + rate + rng.normal(0.0, 0.01), tilt
 
 
-@exact_here
-@pytest.mark.parametrize("adapt", list(ADAPT))
-def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adapt):
-    """SenseStage.step through compiled_sense.sense_tick against the readable Python (twins off), robots with
-    each learner after the observer: a pour with a jam, NaN scale readings, NaN and spiking F/T samples, a
-    refill and a cup poured out; the fused robot's ring starts too small, so its readable update takes over
-    and it binds again. Every tick: twist, wrench, tilt, the hand's acceleration, the observer's arrays and
-    ring, the learnt gains. Catches (tried): the ring's delay one tick short (>= for >); the volume scale's
-    sample skipped (its due time ignored); a dropout not counted; the last twist not kept (the acceleration
-    from zero); the contents' height without the volume scale, or at the cup's bottom; in sense_tail (another
-    file: the call's cache is stamped with it) the wrench estimated before the hand's acceleration."""
-    codes = collections.Counter()
+def _spy_codes(monkeypatch) -> collections.Counter:
+    codes: collections.Counter = collections.Counter()
     tick = compiled_sense.sense_tick
 
     def spy(*args):
@@ -59,13 +62,50 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
         return out
 
     monkeypatch.setattr(compiled_sense, "sense_tick", spy)
+    return codes
+
+
+def _no_tilt_at(robot, ticks: set[int], clock: list[int]) -> None:
+    """The robot's kinematics hand over a cup rotation whose tilt is NaN on ``ticks`` (of ``clock[0]``)."""
+    kinematics = robot.model.kinematics
+
+    def kin(q, mass=False):
+        out = kinematics(q, mass)
+        if clock[0] in ticks:
+            out.cup_rot = out.cup_rot.copy()
+            out.cup_rot[1, 2] = np.nan
+        return out
+
+    robot.model.kinematics = kin
+
+
+@exact_here
+@pytest.mark.parametrize("adapt", list(ADAPT))
+def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adapt):
+    """SenseStage.step through compiled_sense.sense_tick against the readable Python (twins off), robots with
+    each learner after the observer: a pour with a jam, NaN scale readings, NaN tilts, NaN and spiking F/T
+    samples, the gains set from outside, a refill and a cup poured out. The fused robot's ring starts too
+    small, and mid-pour (21 ticks) is left full with its oldest entry mid-array, so the readable update takes
+    readings and grows it, and the call binds again. Every tick: twist, wrench, its joint load, tilt, the hand's
+    acceleration, the observer's arrays and ring in order, the learnt gains. Catches (tried): the ring's delay
+    one tick short (>= for >); the volume scale's sample skipped (its due time ignored); a dropout not counted;
+    the last twist not kept (the acceleration from zero); the contents' height without the volume scale, or at
+    the cup's bottom; in sense_tail (another file: the call's cache is stamped with it) the wrench estimated
+    before the hand's acceleration; the joint load from the raw reading; the held tilt not used for a NaN one;
+    the ring grown from index 0 whatever its head; the learner skipped after the readable update; gains set
+    from outside ignored by the volume learner's in-between ticks."""
+    codes = _spy_codes(monkeypatch)
     scenario = load(default_scenario_path()).replace("robot", **ADAPT[adapt])
     fast, slow = (build(scenario)[1] for _ in range(2))
     slow.sense.compiled = slow.wrench_estimator.compiled = False
+    clock = [0]
+    for r in (fast, slow):
+        _no_tilt_at(r, {1210, 1777, 2345, 3333}, clock)
     fast.observer.queue = np.zeros(4)                    # too small a ring: the readable update grows it
     q0 = fast.q_ref.copy()
-    scale, stalled, expected = 0.0, 0, 0
+    scale, stalled, expected, loads = 0.0, 0, 0, 0
     for k in range(4500):
+        clock[0] = k
         scale, tilt = _scale_and_tilt(k, scale, rng)
         q, dq = q0 + rng.normal(size=7) * 0.01, rng.normal(size=7) * 0.3
         q[6] += tilt
@@ -74,13 +114,21 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
             ft[k % 6] = np.nan
         if k % 97 == 0:
             ft[2] = 800.0
+        if k == 1905 or 2800 <= k < 2820:          # mid-jam, and over a volume sample in the fast stream
+            _full_ring_turned(fast.observer, head=123 + k % 50)
+        if k == 2222:
+            for r in (fast, slow):
+                r.observer.flow_gain, r.observer.volume_scale = 1.3, 0.95
         if k == 3000:
             for r in (fast, slow):
                 r.sense.new_pour(60.0)
             scale = 0.0
         reading = np.nan if k % 113 == 0 else scale
         a, b = (r.sense.step(k * 0.001, q, dq, ft, reading) for r in (fast, slow))
-        assert same_bits(a.twist, b.twist) and same_bits(a.wrench, b.wrench) and a.tilt == b.tilt, k
+        assert same_bits(a.twist, b.twist) and same_bits(a.wrench, b.wrench) and same_bits(a.tilt, b.tilt), k
+        if a.load is not None:                               # the reflex's own number, compiled and readable
+            assert same_bits(a.load, slow.reflex.load(b.kin.jacobian, b.wrench)), k
+            loads += 1
         assert same_bits(fast.sense._accel, slow.sense._accel), k
         fo, so = fast.observer, slow.observer
         assert same_bits(fo.state, so.state) and same_bits(_queued(fo), _queued(so)), k
@@ -94,10 +142,118 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     reached = {compiled_sense.REFERENCE}
     reached |= {compiled_sense.OBSERVED} if adapt != "none" else set()
     reached |= {compiled_sense.SENSED} if adapt != "flow" else set()
-    assert set(codes) == reached and codes[compiled_sense.REFERENCE] == 6, codes     # grown 4 -> 16 .. 512
+    assert set(codes) == reached and codes[compiled_sense.REFERENCE] == 27, codes  # 4 -> 16 .. 512, 1 + 20 mid-pour
+    assert loads == codes[compiled_sense.SENSED]
     if adapt == "volume":
-        assert fast.volume.samples > 0 and fast.observer.volume_scale != 1.0
+        assert fast.volume.samples > 0 and fast.observer.volume_scale != 0.95
     if adapt == "flow":
-        assert fast.flow_gain.samples > 0 and fast.observer.flow_gain != 1.0
+        assert fast.flow_gain.samples > 0 and fast.observer.flow_gain != 1.3
     for r in (fast, slow):
         r.close()
+
+
+@exact_here
+def test_readings_that_overflow_the_averages_are_followed_bit_for_bit(rng):
+    """Scale readings of +-1.79e308 in turn drive the observer's averages to infinities and then NaN (Python's
+    max(NaN, 0.0) is NaN, and a NaN contents asks the readable law, which takes no NaN: the fused call leaves
+    those readings to it); the fused stage follows the readable one bit for bit throughout. Catches (tried):
+    the fused call's max(x, 0) taking a NaN to 0."""
+    fast, slow = (build(load(default_scenario_path()).replace("robot", adapt_volume=False))[1] for _ in range(2))
+    slow.sense.compiled = slow.wrench_estimator.compiled = False
+    q = fast.q_ref.copy()
+    q[6] += 1.75
+    ft, scale = np.array([0.0, 0.0, -4.0, 0.0, 0.0, 0.0]), 0.0
+    for k in range(700):
+        scale += 0.04
+        reading = (1.79e308 if k % 2 else -1.79e308) if 400 <= k < 430 else scale
+        try:
+            a = fast.sense.step(k * 0.001, q, np.zeros(7), ft, reading)
+        except ValueError:                   # the readable law's head table on a NaN contents
+            with pytest.raises(ValueError):
+                slow.sense.step(k * 0.001, q, np.zeros(7), ft, reading)
+            break
+        b = slow.sense.step(k * 0.001, q, np.zeros(7), ft, reading)
+        assert same_bits(a.wrench, b.wrench) and same_bits(fast.observer.state, slow.observer.state), k
+        assert same_bits(_queued(fast.observer), _queued(slow.observer)), k
+    assert not np.all(np.isfinite(fast.observer.state))
+    for r in (fast, slow):
+        r.close()
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_joint_reading_that_is_not_finite_is_sensed_as_nothing_and_changes_nothing(compiled):
+    """A NaN or an infinity in any joint of q or dq: SenseStage.step returns None and leaves the observer, the
+    hand's filter and the wrench estimator as they were (the tick then brakes, RobotStack._blind), fused and
+    readable alike; the next finite reading is sensed as if the bad one never came. Catches (tried): the
+    fused call's check of dq removed; its check of q skipping the last joint."""
+    robot = build(load(default_scenario_path()))[1]
+    twin = build(load(default_scenario_path()))[1]
+    for r in (robot, twin):
+        r.sense.compiled = r.wrench_estimator.compiled = compiled
+    q0 = robot.q_ref.copy()
+    ft = np.array([0.5, -0.3, -4.0, 0.02, 0.01, 0.0])
+    step = 0
+    for k in range(60):
+        q, dq = q0 + 0.001 * k, np.full(7, 0.01 * k)
+        good = [r.sense.step(step * 0.001, q, dq, ft, 1.0 + 0.1 * k) for r in (robot, twin)]
+        step += 1
+        assert same_bits(good[0].twist, good[1].twist) and same_bits(good[0].wrench, good[1].wrench), k
+        bad_q, bad_dq = q.copy(), dq.copy()
+        (bad_q if k % 2 else bad_dq)[k % 7] = (np.nan, np.inf, -np.inf)[k % 3]
+        before = (robot.observer.state.copy(), robot.observer.counts.copy(), robot.sense._accel.copy(),
+                  robot.wrench_estimator.bias.copy(), robot.wrench_estimator._counts.copy())
+        assert robot.sense.step(step * 0.001, bad_q, bad_dq, ft, 1.0 + 0.1 * k) is None, k
+        after = (robot.observer.state, robot.observer.counts, robot.sense._accel, robot.wrench_estimator.bias,
+                 robot.wrench_estimator._counts)
+        assert all(same_bits(x, y) for x, y in zip(before, after)), k
+    for r in (robot, twin):
+        r.close()
+
+
+@exact_here
+def test_a_run_binds_once_and_leaves_no_reading_to_the_readable_update(monkeypatch):
+    """The default run's stage binds on its first tick and keeps that binding: its ring was reserved for its
+    dt (no reading goes to the readable update); a stage whose cup model has no compiled law never binds and
+    senses through the readable path. Catches (tried): the ring not reserved at construction; the law's
+    check (FloatPourModel.supports) skipped (the side-wall cup then ran the exact cup's table)."""
+    codes = _spy_codes(monkeypatch)
+    robot = build(load(default_scenario_path()))[1]
+    q, ft = robot.q_ref.copy(), np.array([0.0, 0.0, -4.0, 0.0, 0.0, 0.0])
+    q[6] += 1.5
+    robot.sense.step(0.0, q, np.zeros(7), ft, 0.0)
+    fused = robot.sense._fused
+    for k in range(1, 1500):
+        robot.sense.step(k * 0.001, q, np.zeros(7), ft, 0.02 * k)
+        assert robot.sense._fused is fused
+    assert set(codes) == {compiled_sense.SENSED, compiled_sense.OBSERVED} and robot.observer.expected_g_s > 0.0
+    robot.close()
+    side_wall = build(load(default_scenario_path()).replace("cup", head_model="side_wall"))[1]
+    for k in range(50):
+        assert side_wall.sense.step(k * 0.001, q, np.zeros(7), ft, 0.02 * k) is not None
+    assert side_wall.sense._fused is None and sum(codes.values()) == 1500
+    side_wall.close()
+
+
+def _compiled_callee_files(dispatcher) -> set[str]:
+    """The files of every compiled function ``dispatcher``'s code refers to, followed through this file's own
+    uncached helpers (what the call inlines)."""
+    files, seen, todo = set(), set(), [dispatcher]
+    while todo:
+        d = todo.pop()
+        if id(d) in seen:
+            continue
+        seen.add(id(d))
+        files.add(inspect.getfile(d.py_func))
+        names = d.py_func.__code__.co_names
+        todo += [v for k, v in d.py_func.__globals__.items() if k in names and isinstance(v, CPUDispatcher)]
+    return files
+
+
+def test_the_sense_calls_cache_is_stamped_with_every_file_it_inlines():
+    """The disk cache's freshness covers every file whose compiled functions sense_tick calls, directly or
+    through its helpers, and the file its slot numbers come from. Catches (tried): compiled_flow left out of
+    the stamp."""
+    stamped = set(compiled_sense.sense_tick._cache._impl.locator._paths)
+    own = inspect.getfile(compiled_sense)
+    callees = _compiled_callee_files(compiled_sense.sense_tick) - {own}
+    assert callees and callees <= stamped and inspect.getfile(api) in stamped

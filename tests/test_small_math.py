@@ -11,6 +11,8 @@ or derived after the expected stream is costed (review of session 20: it survive
 
 from __future__ import annotations
 
+import collections
+
 import math
 
 import numpy as np
@@ -66,26 +68,49 @@ def test_all_finite_and_any_nonzero_are_numpys_answers(rng):
 def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_reading_and_a_refill(rng):
     """rate = (fast - slow) / (slow_s - fast_s); poured = fast + max(rate, 0) (fast_s + scale lag + flight),
     read after each reading, a dropout and a refill (they are derived once per reading, not per read); the
-    stream it expects is the law's at this reading's contents, and at the last finite tilt for a NaN one."""
+    stream it expects is the law's at this reading's contents, and at the last finite tilt for a NaN one; the
+    expected stream it compares with is the one queued measure_delay_s ago (a deque here), and a stall is
+    that stream x the flow gain over stall_model_rate_g_s with the rate below stall_fraction of it for
+    stall_s; a refill empties the queue and the stall. Catches (tried): the refill keeping the stall time or
+    the queue; the expected stream reported with the flow gain in it. (Not: stalled on > for >=; a sum of
+    1 ms steps never lands on 0.4 s exactly.)"""
     model = PourModelParams(granular=True, density_kg_m3=850.0, cup_radius_m=0.035, cup_height_m=0.1)
     obs = PourObserver(model, 400.0)
+    obs.flow_gain = 1.25
+    dt = 0.001
     scale, held = 0.0, 0.0                       # the observer starts upright
-    flowing = 0
+    flowing, stalls = 0, 0
+    queue: collections.deque = collections.deque()
+    stall_t = 0.0
     for k in range(3000):
-        scale += max(rng.normal(0.05, 0.1), 0.0)
+        jam = 1200 <= k < 1900                   # the scale stops while the model expects a stream
+        scale += 0.0 if jam else max(rng.normal(0.05, 0.1), 0.0)
         tilt = np.nan if k % 89 == 0 else float(rng.uniform(0.8, 1.6))
         held = held if tilt != tilt else tilt
-        obs.update(np.nan if k % 97 == 0 else scale, tilt, 0.001)
+        obs.update(np.nan if k % 97 == 0 else scale, tilt, dt)
+        law = 0.0
         if obs.cup_g > 10.0:
             law = 1000.0 * float(mass_rate(model, obs.volume_scale * obs.cup_g / 1000.0, held, 0.0)) / obs.volume_scale
             assert obs.queue[(obs.counts[HEAD] + obs.counts[QUEUED] - 1) % obs.queue.shape[0]] == law, k
             flowing += law > 0.0
+        queue.append(law)
+        expected = queue.popleft() if len(queue) * dt > obs.measure_delay_s else 0.0
+        assert obs.expected_g_s == expected, k
+        starved = (expected * obs.flow_gain > obs.stall_model_rate_g_s
+                   and obs.rate_g_s < obs.stall_fraction * expected * obs.flow_gain)
+        stall_t = stall_t + dt if starved else 0.0
+        assert obs.stalled == (stall_t >= obs.stall_s), k
+        stalls += obs.stalled
         if k == 2000:
             obs.refill(350.0)
-            assert obs.rate_g_s == 0.0 and obs.poured_g == 0.0 and obs.cup_g == 350.0
+            queue.clear()
+            stall_t = 0.0
+            assert obs.rate_g_s == 0.0 and obs.poured_g == 0.0 and obs.cup_g == 350.0 and obs.scale_g == 0.0
+            assert not obs.stalled and obs.counts[QUEUED] == 0
         fast, slow = float(obs.state[FAST]), float(obs.state[SLOW])
         rate = (fast - slow) / (obs.slow_s - obs.fast_s)
         poured = fast + max(rate, 0.0) * (obs.fast_s + obs.scale_lag_s + obs.flight_s)
         assert obs.rate_g_s == rate and obs.poured_g == poured, k
         assert obs.cup_g == max(obs.fill_g - poured, 0.0)
+    assert stalls > 100
     assert obs.dropouts > 0 and obs.poured_g > 10.0 and flowing > 1000
