@@ -1,8 +1,10 @@
 """The sense stage as one compiled call (numba): ``SenseStage.step`` after Pinocchio's kinematics.
 
-The cup's tilt, the scale's observer (``planner.api.PourObserver.update``, with the nominal law's stream
-from planner/compiled_flow.py), the contents' centre of mass (``SenseStage._contents``) and the hand's
-motion, payload and wrench (``control.compiled_stages.sense_tail``): the same operations in the same order,
+The joint readings' check (RobotStack._blind's), the cup's tilt, the scale's observer
+(``planner.api.PourObserver.update``, with the nominal law's stream from planner/compiled_flow.py), the
+contents' centre of mass (``SenseStage._contents``), the hand's motion, payload and wrench
+(``control.compiled_stages.sense_tail``) and the wrench's joint load (``OverloadReflex.load``, the twin
+``joint_load``): the same operations in the same order,
 equal to the readable path bit for bit (tests/test_compiled_sense.py). In Python they were ~25 us of the
 tick's flow (a timer between SenseStage.step's lines, session 24): a dozen small calls, each converting its
 arguments. The stage's settings (dt, the cup, the learner, the observer's constants) are bound with its
@@ -31,8 +33,8 @@ from scenarios.numba_cache import cached_with
 # sense_tick's codes: how far it went
 SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's twist and wrench written), the load
 OBSERVED = 1     # the observer's reading is in; the flow gain or the volume scale learns next (Python), then the rest
-REFERENCE = 2    # nothing written: the observer's readable update must take this reading (a full ring or contents
-                 # the compiled law does not take); the caller runs the readable path and binds again
+REFERENCE = 2    # nothing written: the observer's readable update must take this reading (a full ring, contents
+                 # the compiled law does not take, a zero volume scale, a NaN held tilt), then the rest in Python
 BLIND = 3        # a NaN or infinity in q or dq: nothing written (the tick brakes, RobotStack._blind)
 
 # which learner follows the observer (``FusedSense.adapt``)
@@ -55,7 +57,8 @@ class FusedSense(structref.StructRefProxy):
     observer's constants and its ``state`` / ``counts`` / ``queue`` arrays, the stage's ``dt``, its
     ``adapt`` learner, the cup's mass, centre of mass and cross-section, the hand's last twist and
     acceleration, the wrench estimator's constants and state arrays, the joints' torque limits (the
-    overload reflex's load). The arrays are the Python objects' own."""
+    overload reflex's load). The arrays are the Python objects' own (SenseStage binds again when the
+    observer's are not the bound ones)."""
 
 
 FUSED_SENSE_FIELDS = (

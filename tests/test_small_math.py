@@ -114,3 +114,12 @@ def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_r
         assert obs.cup_g == max(obs.fill_g - poured, 0.0)
     assert stalls > 100
     assert obs.dropouts > 0 and obs.poured_g > 10.0 and flowing > 1000
+
+
+def test_an_observer_with_time_constants_out_of_order_is_refused():
+    """0 < fast_s < slow_s and measure_delay_s > 0, else a one-line ValueError naming them (not a NaN rate
+    from 0 / 0, nor a ZeroDivisionError on the first reading). Catches (tried): the check removed."""
+    model = PourModelParams(granular=True, density_kg_m3=850.0, cup_radius_m=0.035, cup_height_m=0.1)
+    for bad in ({"fast_s": 0.2}, {"fast_s": 0.0}, {"slow_s": 0.01}, {"measure_delay_s": 0.0}):
+        with pytest.raises(ValueError, match="fast_s .* slow_s .* measure_delay_s"):
+            PourObserver(model, 400.0, **bad)
