@@ -1,6 +1,6 @@
 """The sense stage as one compiled call (numba): ``SenseStage.step`` after Pinocchio's kinematics.
 
-The joint readings' check (RobotStack._blind's), the cup's tilt, the scale's observer
+The cup's tilt, the scale's observer
 (``planner.api.PourObserver.update``, with the nominal law's stream from planner/compiled_flow.py), the
 contents' centre of mass (``SenseStage._contents``), the hand's motion, payload and wrench
 (``control.compiled_stages.sense_tail``) and the wrench's joint load (``OverloadReflex.load``, the twin
@@ -31,11 +31,10 @@ from planner.compiled_flow import mass_rate_exact
 from scenarios.numba_cache import cached_with
 
 # sense_tick's codes: how far it went
-SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's twist and wrench written), the load
+SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's twist and wrench written), its load
 OBSERVED = 1     # the observer's reading is in; the flow gain or the volume scale learns next (Python), then the rest
 REFERENCE = 2    # nothing written: the observer's readable update must take this reading (a full ring, contents
                  # the compiled law does not take, a zero volume scale, a NaN held tilt), then the rest in Python
-BLIND = 3        # a NaN or infinity in q or dq: nothing written (the tick brakes, RobotStack._blind)
 
 # which learner follows the observer (``FusedSense.adapt``)
 ADAPT_NONE, ADAPT_FLOW, ADAPT_VOLUME = 0, 1, 2
@@ -130,18 +129,12 @@ def _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
     return True
 
 
-def _sense_tick(k, q, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, volume_due_t, fill_g,
+def _sense_tick(k, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, volume_due_t, fill_g,
                 volume_scale, flow_gain, twist, wrench):
-    """``SenseStage.step`` after the kinematics: a joint reading that is not finite stops it (BLIND); then the
-    tilt, the observer and (unless a learner is due: OBSERVED) the contents, ``sense_tail`` (``twist`` and
-    ``wrench`` written, the last twist kept) and the push's joint load (``OverloadReflex.load``). Returns
-    (code, tilt, load); the load is NaN where the call stopped before it."""
-    for j in range(q.shape[0]):
-        if not np.isfinite(q[j]):
-            return BLIND, np.nan, np.nan
-    for j in range(dq.shape[0]):
-        if not np.isfinite(dq[j]):
-            return BLIND, np.nan, np.nan
+    """``SenseStage.step`` after the kinematics: the tilt, the observer and (unless a learner is due:
+    OBSERVED) the contents, ``sense_tail`` (``twist`` and ``wrench`` written, the last twist kept) and the
+    push's joint load (``OverloadReflex.load``). Returns (code, tilt, load); the load is NaN where the call
+    stopped before it."""
     tilt = math.atan2(-cup_rot[1, 2], cup_rot[2, 2])
     if not _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
         return REFERENCE, tilt, np.nan

@@ -34,8 +34,8 @@ class Sensed:
     tilt: float              # rad, the cup's tilt from upright
     twist: np.ndarray        # the hand's measured twist J(q) dq (world frame, at the lip)
     wrench: np.ndarray       # the person's wrench at the lip, payload compensated (world frame)
-    load: float | None = None    # the wrench's largest share of a joint's torque limit (OverloadReflex.load),
-                                 # where the compiled call worked it out (else the reflex does)
+    load: float | None = None    # the wrench's largest share of a joint's torque limit (OverloadReflex.load,
+                                 # with the model's limits as bound), where the compiled call worked it out
 
 
 class SenseStage:
@@ -130,30 +130,29 @@ class SenseStage:
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed | None:
         """This tick's readings sensed; None for a joint reading (q or dq) that is not finite, with nothing
-        changed (the tick brakes)."""
+        changed, Pinocchio's data included (the tick brakes, RobotStack._blind)."""
+        if not (all_finite(q) and all_finite(dq)):
+            return None
+        kin = self.model.kinematics(q, mass=True)          # M(q) for the joint command's feed-forward
+        obs, volume = self.observer, self.volume
         fused = self._fused_sense()
-        if fused is None:
-            if not (all_finite(q) and all_finite(dq)):
-                return None
-            kin = self.model.kinematics(q, mass=True)      # M(q) for the joint command's feed-forward
+        # a fill or a gain set from outside as another type than float: this tick in the readable arithmetic
+        if fused is None or type(obs.fill_g) is not float or type(obs.volume_scale) is not float \
+                or type(obs.flow_gain) is not float:
             tilt = tilt_angle(kin.cup_rot)
-            self.observer.update(scale_g, tilt, self.dt)
+            obs.update(scale_g, tilt, self.dt)
             self._adapt(t, tilt)
             return Sensed(t, kin, tilt, *self._tail(dq, ft, kin))
-        kin = self.model.kinematics(q, mass=True)          # (Pinocchio takes a NaN; the call then stops)
-        obs, volume = self.observer, self.volume
         # the volume scale's sample is due, or its (scale, gain) are not the observer's (set from outside):
         # the readable assignment must run this tick
         due_t = -math.inf if volume is None or obs.volume_scale != volume.scale or obs.flow_gain != volume.gain \
             else volume.next_t
         twist, wrench = np.empty(6), np.empty(6)
         code, tilt, load = compiled_sense.sense_tick(
-            fused, q, dq, kin.jacobian, np.asarray(ft, float), kin.cup_rot, kin.sensor_pos, kin.lip_pos,
+            fused, dq, kin.jacobian, np.asarray(ft, float), kin.cup_rot, kin.sensor_pos, kin.lip_pos,
             float(scale_g), t, due_t, obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench)
         if code == compiled_sense.SENSED:
             return Sensed(t, kin, tilt, twist, wrench, load)
-        if code == compiled_sense.BLIND:
-            return None
         if code == compiled_sense.REFERENCE:
             obs.update(scale_g, tilt, self.dt)
         self._adapt(t, tilt)

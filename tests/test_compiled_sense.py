@@ -5,6 +5,7 @@ joint load)."""
 from __future__ import annotations
 
 import collections
+import copy
 import inspect
 
 import numpy as np
@@ -84,7 +85,8 @@ def _no_tilt_at(robot, ticks: set[int], clock: list[int]) -> None:
 def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adapt):
     """SenseStage.step through compiled_sense.sense_tick against the readable Python (twins off), robots with
     each learner after the observer: a pour with a jam, NaN scale readings, NaN tilts, NaN and spiking F/T
-    samples, the gains set from outside, a refill and a cup poured out. The fused robot's ring starts too
+    samples, the gains set from outside (together and the flow gain alone), the observer's arrays rebound from
+    outside, a refill and a cup poured out. The fused robot's ring starts too
     small, and mid-pour (21 ticks) is left full with its oldest entry mid-array, so the readable update takes
     readings and grows it, and the call binds again. Every tick: twist, wrench, its joint load, tilt, the hand's
     acceleration, the observer's arrays and ring in order, the learnt gains. Catches (tried): the ring's delay
@@ -93,7 +95,8 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     the cup's bottom; in sense_tail (another file: the call's cache is stamped with it) the wrench estimated
     before the hand's acceleration; the joint load from the raw reading; the held tilt not used for a NaN one;
     the ring grown from index 0 whatever its head; the learner skipped after the readable update; gains set
-    from outside ignored by the volume learner's in-between ticks."""
+    from outside ignored by the volume learner's in-between ticks (either gain); the binding kept when the
+    observer's state or counts are new arrays."""
     codes = _spy_codes(monkeypatch)
     scenario = load(default_scenario_path()).replace("robot", **ADAPT[adapt])
     fast, slow = (build(scenario)[1] for _ in range(2))
@@ -119,6 +122,12 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
         if k == 2222:
             for r in (fast, slow):
                 r.observer.flow_gain, r.observer.volume_scale = 1.3, 0.95
+        if k == 2301:
+            for r in (fast, slow):
+                r.observer.flow_gain = 1.2
+        if k == 2500:                                    # the observer's arrays rebound from outside
+            for r in (fast, slow):
+                r.observer.state, r.observer.counts = r.observer.state.copy(), r.observer.counts.copy()
         if k == 3000:
             for r in (fast, slow):
                 r.sense.new_pour(60.0)
@@ -183,9 +192,10 @@ def test_readings_that_overflow_the_averages_are_followed_bit_for_bit(rng):
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_joint_reading_that_is_not_finite_is_sensed_as_nothing_and_changes_nothing(compiled):
     """A NaN or an infinity in any joint of q or dq: SenseStage.step returns None and leaves the observer, the
-    hand's filter and the wrench estimator as they were (the tick then brakes, RobotStack._blind), fused and
-    readable alike; the next finite reading is sensed as if the bad one never came. Catches (tried): the
-    fused call's check of dq removed; its check of q skipping the last joint."""
+    hand's filter, the wrench estimator and Pinocchio's data as they were (the tick then brakes,
+    RobotStack._blind; the trace and the end-of-pour check read the last pose), fused and readable alike; the
+    next finite reading is sensed as if the bad one never came. Catches (tried): the check after the
+    kinematics (Pinocchio's data then holds the bad pose); the check of dq removed."""
     robot = build(load(default_scenario_path()))[1]
     twin = build(load(default_scenario_path()))[1]
     for r in (robot, twin):
@@ -200,11 +210,12 @@ def test_a_joint_reading_that_is_not_finite_is_sensed_as_nothing_and_changes_not
         assert same_bits(good[0].twist, good[1].twist) and same_bits(good[0].wrench, good[1].wrench), k
         bad_q, bad_dq = q.copy(), dq.copy()
         (bad_q if k % 2 else bad_dq)[k % 7] = (np.nan, np.inf, -np.inf)[k % 3]
+        pose = robot.model.data.oMf[robot.model.cup_frame]
         before = (robot.observer.state.copy(), robot.observer.counts.copy(), robot.sense._accel.copy(),
-                  robot.wrench_estimator.bias.copy(), robot.wrench_estimator._counts.copy())
+                  robot.wrench_estimator.bias.copy(), robot.wrench_estimator._counts.copy(), pose.homogeneous.copy())
         assert robot.sense.step(step * 0.001, bad_q, bad_dq, ft, 1.0 + 0.1 * k) is None, k
         after = (robot.observer.state, robot.observer.counts, robot.sense._accel, robot.wrench_estimator.bias,
-                 robot.wrench_estimator._counts)
+                 robot.wrench_estimator._counts, robot.model.data.oMf[robot.model.cup_frame].homogeneous)
         assert all(same_bits(x, y) for x, y in zip(before, after)), k
     for r in (robot, twin):
         r.close()
@@ -257,3 +268,61 @@ def test_the_sense_calls_cache_is_stamped_with_every_file_it_inlines():
     own = inspect.getfile(compiled_sense)
     callees = _compiled_callee_files(compiled_sense.sense_tick) - {own}
     assert callees and callees <= stamped and inspect.getfile(api) in stamped
+
+
+@exact_here
+def test_what_the_call_cannot_take_goes_the_readable_way(monkeypatch):
+    """Readings as ints or float32 and a fill or gain set from outside as another type: the same outputs as the
+    readable stage and no new compiled specialisation mid-run; a zero volume scale and a NaN held tilt raise
+    as the readable observer does (the call leaves them to it); switching the twins off drops the binding;
+    a deep copy of a bound stage steps as the stage does. Catches (tried): the readings not made floats (a
+    second specialisation); the gains' type check removed (float32 arithmetic differs); the call's zero-scale
+    and held-tilt checks removed (no error); the compiled switch keeping the binding; the copy keeping it (a
+    numba structref does not copy)."""
+    dispatcher = compiled_sense.sense_tick
+    codes = _spy_codes(monkeypatch)
+    fast, slow = (build(load(default_scenario_path()).replace("robot", adapt_volume=False))[1] for _ in range(2))
+    slow.sense.compiled = slow.wrench_estimator.compiled = False
+    q = fast.q_ref.copy()
+    q[6] += 1.75
+    ft = np.array([0.3, 0.0, -4.0, 0.0, 0.01, 0.0])
+    readings = [0.5 * k for k in range(40)] + [np.float32(20.0 + 0.5 * k) for k in range(40)] + list(range(40, 80))
+    for k, reading in enumerate(readings):
+        if k == 60:
+            for r in (fast, slow):
+                r.observer.flow_gain = np.float32(1.1)
+        a, b = (r.sense.step(k * 0.001, q, np.zeros(7), ft, reading) for r in (fast, slow))
+        assert same_bits(a.wrench, b.wrench) and same_bits(fast.observer.state, slow.observer.state), k
+        assert same_bits(_queued(fast.observer), _queued(slow.observer)), k
+        signatures = signatures if k else len(dispatcher.signatures)
+    assert len(dispatcher.signatures) == signatures and codes
+    clone = copy.deepcopy(fast.sense)
+    a, b = fast.sense.step(0.2, q, np.zeros(7), ft, 30.0), clone.step(0.2, q, np.zeros(7), ft, 30.0)
+    assert same_bits(a.wrench, b.wrench) and clone._fused is not fast.sense._fused
+    calls = sum(codes.values())
+    fast.sense.compiled = False
+    fast.sense.step(0.201, q, np.zeros(7), ft, 30.0)
+    assert sum(codes.values()) == calls and fast.sense._fused is None
+    fast.sense.compiled = True
+    for r in (fast, slow):
+        r.observer.volume_scale = 0.0
+    for r in (fast, slow):
+        with pytest.raises(ZeroDivisionError):
+            r.sense.step(0.202, q, np.zeros(7), ft, 30.0)
+    for r in (fast, slow):
+        r.observer.volume_scale, r.observer.state[api.TILT] = 1.0, np.nan
+        r.model.kinematics = _nan_tilt(r.model.kinematics)
+    for r in (fast, slow):
+        with pytest.raises(ValueError):
+            r.sense.step(0.203, q, np.zeros(7), ft, 30.0)
+    for r in (fast, slow):
+        r.close()
+
+
+def _nan_tilt(kinematics):
+    def kin(q, mass=False):
+        out = kinematics(q, mass)
+        out.cup_rot = out.cup_rot.copy()
+        out.cup_rot[1, 2] = np.nan
+        return out
+    return kin

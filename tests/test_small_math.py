@@ -118,8 +118,13 @@ def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_r
 
 def test_an_observer_with_time_constants_out_of_order_is_refused():
     """0 < fast_s < slow_s and measure_delay_s > 0, else a one-line ValueError naming them (not a NaN rate
-    from 0 / 0, nor a ZeroDivisionError on the first reading). Catches (tried): the check removed."""
+    from 0 / 0, nor a ZeroDivisionError on the first reading); a fill is kept as a float. Catches (tried): the
+    check removed; the fill kept as given."""
     model = PourModelParams(granular=True, density_kg_m3=850.0, cup_radius_m=0.035, cup_height_m=0.1)
     for bad in ({"fast_s": 0.2}, {"fast_s": 0.0}, {"slow_s": 0.01}, {"measure_delay_s": 0.0}):
         with pytest.raises(ValueError, match="fast_s .* slow_s .* measure_delay_s"):
             PourObserver(model, 400.0, **bad)
+    obs = PourObserver(model, 400)                       # an int fill is kept as a float (the compiled call's type)
+    assert type(obs.fill_g) is float
+    obs.refill(np.int64(300))
+    assert type(obs.fill_g) is float
