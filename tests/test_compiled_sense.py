@@ -66,18 +66,15 @@ def _spy_codes(monkeypatch) -> collections.Counter:
     return codes
 
 
-def _no_tilt_at(robot, ticks: set[int], clock: list[int]) -> None:
-    """The robot's kinematics hand over a cup rotation whose tilt is NaN on ``ticks`` (of ``clock[0]``)."""
-    kinematics = robot.model.kinematics
-
+def _nan_tilt(kinematics, now=lambda: True):
+    """``kinematics`` handing over a cup rotation whose tilt is NaN whenever ``now()``."""
     def kin(q, mass=False):
         out = kinematics(q, mass)
-        if clock[0] in ticks:
+        if now():
             out.cup_rot = out.cup_rot.copy()
             out.cup_rot[1, 2] = np.nan
         return out
-
-    robot.model.kinematics = kin
+    return kin
 
 
 @exact_here
@@ -103,7 +100,7 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     slow.sense.compiled = slow.wrench_estimator.compiled = False
     clock = [0]
     for r in (fast, slow):
-        _no_tilt_at(r, {1210, 1777, 2345, 3333}, clock)
+        r.model.kinematics = _nan_tilt(r.model.kinematics, lambda: clock[0] in (1210, 1777, 2345, 3333))
     fast.observer.queue = np.zeros(4)                    # too small a ring: the readable update grows it
     q0 = fast.q_ref.copy()
     scale, stalled, expected, loads = 0.0, 0, 0, 0
@@ -318,11 +315,3 @@ def test_what_the_call_cannot_take_goes_the_readable_way(monkeypatch):
     for r in (fast, slow):
         r.close()
 
-
-def _nan_tilt(kinematics):
-    def kin(q, mass=False):
-        out = kinematics(q, mass)
-        out.cup_rot = out.cup_rot.copy()
-        out.cup_rot[1, 2] = np.nan
-        return out
-    return kin
