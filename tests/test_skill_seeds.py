@@ -2,13 +2,15 @@
 taps do not free this rice, the person shakes a stalled stream), on every seed with a second jam after the
 person's first shake the robot shakes first and never taps again.
 
-Ten seeds in two worker processes (~1 min). Seeds with a single jam cannot show a switch; the test asks
-that most seeds have a second one, so it cannot pass by having nothing to judge."""
+Seeds 0-4, one after another in the test's own worker (~65 s on one core; pytest-xdist runs the other tests
+beside it). Seeds with a single jam cannot show a switch; the test asks that most seeds have a second one, so it
+cannot pass by having nothing to judge. The wider check is `python tests/test_skill_seeds.py 10` (seeds 0-9;
+at 0.4.9: seven learnt, 0-4, 6 and 9; three with a single jam, each believing shake).
+Catches: the skill belief not updated by the person's shake (every judged seed taps again)."""
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing
+import sys
 from pathlib import Path
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "rice_shaker_person.toml"
@@ -32,12 +34,20 @@ def _outcome(seed: int) -> tuple[int, str]:
     return seed, "learnt"
 
 
-def test_the_robot_switches_to_shaking_on_every_seed_that_gives_it_the_chance():
-    with cf.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        outcomes = dict(pool.map(_outcome, range(10)))
+def _judge(seeds: range) -> None:
+    outcomes = dict(_outcome(seed) for seed in seeds)
     learnt = [s for s, o in outcomes.items() if o == "learnt"]
     judged = [s for s, o in outcomes.items() if o in ("learnt", "not learnt")]
-    assert len(judged) >= 6, outcomes
+    assert len(judged) > len(seeds) // 2, outcomes
     assert learnt == judged, outcomes
     # Seeds that jam once: after the person's shake the robot's skill belief puts shake above tap.
     assert all(o.endswith("shake believed") for o in outcomes.values() if o.startswith("no second jam")), outcomes
+    print(outcomes)
+
+
+def test_the_robot_switches_to_shaking_on_every_seed_that_gives_it_the_chance():
+    _judge(range(5))
+
+
+if __name__ == "__main__":
+    _judge(range(int(sys.argv[1]) if len(sys.argv) > 1 else 10))
