@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from control import compiled_kinematics
 from control.compiled_stages import blas_layout
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -68,7 +69,10 @@ class Kinematics:
 class RobotModel:
     """Forward kinematics and Jacobians of the arm + cup."""
 
-    def __init__(self, urdf_path: str | Path, mount: ToolMount) -> None:
+    def __init__(self, urdf_path: str | Path, mount: ToolMount, compiled: bool | None = None) -> None:
+        """``compiled``: the tool frames' poses and the lip Jacobian by one compiled call
+        (control.compiled_kinematics) rather than Pinocchio's four; None: where it rounds as this Pinocchio
+        build does (``agrees_with_pinocchio``); False: Pinocchio's (the reference)."""
         full = pin.buildModelFromUrdf(str(urdf_path))
         locked = [full.getJointId(n) for n in full.names if "finger" in n]
         self.model = pin.buildReducedModel(full, locked, pin.neutral(full))
@@ -87,6 +91,67 @@ class RobotModel:
         self.ddq_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
         self.tau_max = self.model.effortLimit.copy()
         self._contiguous = self._hands_out_contiguous()
+        self._tables = self._serial_rz_tables()
+        self._cup_pose = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
+        if compiled and self._tables is None:
+            raise ValueError("compiled kinematics: the model is not a serial chain of revolute-z joints")
+        self.compiled = self._tables is not None and (self.agrees_with_pinocchio() if compiled is None else compiled)
+
+    def _serial_rz_tables(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The placements ``compiled_kinematics.serial_rz_kinematics`` takes (each joint's in its parent, the
+        cup's and the lip's in the last joint's), or None where the model is not what it computes: a serial
+        chain of revolute-z joints, both tool frames on the last one."""
+        m = self.model
+        serial = all(m.parents[i] == i - 1 for i in range(1, m.njoints))
+        rz = all(m.joints[i].shortname() == "JointModelRZ" for i in range(1, m.njoints))
+        on_last = all(m.frames[f].parentJoint == m.njoints - 1 for f in (self.cup_frame, self.lip_frame))
+        if not (serial and rz and on_last and m.nq == m.nv == m.njoints - 1):
+            return None
+
+        def table(placement: pin.SE3) -> np.ndarray:
+            return np.hstack([placement.rotation, placement.translation[:, None]])
+
+        joints = np.array([table(m.jointPlacements[i]) for i in range(1, m.njoints)])
+        frames = np.array([table(m.frames[f].placement) for f in (self.cup_frame, self.lip_frame)])
+        return joints, frames
+
+    def agrees_with_pinocchio(self, draws: int = 64) -> bool:
+        """Whether the compiled call gives this Pinocchio build's numbers bit for bit, on fixed random
+        configurations inside and outside the joint limits (its rounding was read off one build: another
+        compiler or SIMD width may sum in another order). Leaves Pinocchio's data at the neutral pose."""
+        if self._tables is None:
+            return False
+        rng = np.random.default_rng(20261224)
+        ok = True
+        for k in range(draws):
+            q = rng.uniform(self.q_min, self.q_max) if k % 2 else rng.uniform(-7.0, 7.0, self.model.nq)
+            mine = self._compiled_poses(q)
+            theirs = self._pinocchio_poses(q)
+            ok &= all(a.shape == b.shape and a.tobytes() == np.ascontiguousarray(b).tobytes()
+                      for a, b in zip(mine, theirs))
+        self._pinocchio_poses(pin.neutral(self.model))
+        return bool(ok)
+
+    def _compiled_poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(cup pose, lip pose, cup rotation, lip Jacobian) by the compiled call, in fresh arrays."""
+        cup, lip, rot, jac = np.empty((4, 4)), np.empty((4, 4)), np.empty((3, 3)), np.empty((6, 7))
+        compiled_kinematics.serial_rz_kinematics(q, self._tables[0], self._tables[1], cup, lip, rot, jac)
+        return cup, lip, rot, jac
+
+    def _pinocchio_poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The same four by Pinocchio (one pass of computeJointJacobians; only the two tool frames are
+        placed, each pose one fresh 4x4 array: ~2 us, a quarter of going through oMf)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
+        lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
+        jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
+        return cup, lip, blas_layout(cup[:3, :3]), jac
+
+    @property
+    def cup_rotation(self) -> np.ndarray:
+        """The cup frame's rotation at the last ``kinematics`` call (column-ordered, as Pinocchio's
+        ``data.oMf[cup_frame].rotation``, which the compiled call leaves as it was)."""
+        return np.asfortranarray(self._cup_pose[:3, :3])
 
     def _hands_out_contiguous(self) -> bool:
         """Whether this Pinocchio build hands out its Jacobians and M(q) as contiguous arrays (eigenpy copies
@@ -120,19 +185,16 @@ class RobotModel:
         return self.model.nv
 
     def kinematics(self, q: np.ndarray, mass: bool = False) -> Kinematics:
-        """FK and the lip Jacobian at ``q`` (one pass of computeJointJacobians; only the two tool frames are
-        placed, and each pose comes back as one fresh 4x4 array: ~2 us, a quarter of going through oMf);
-        with ``mass``, M(q) too (``mass_matrix``, the same numbers). Why here: CRBA straight after the
-        Jacobians finds Pinocchio's model and data in the cache; at the end of the tick it took ~24 us of
-        the loop against ~5 us warm (session 20)."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        cup = pin.updateFramePlacement(self.model, self.data, self.cup_frame).homogeneous
-        lip = pin.updateFramePlacement(self.model, self.data, self.lip_frame).homogeneous
-        jac = pin.getFrameJacobian(self.model, self.data, self.lip_frame, pin.LOCAL_WORLD_ALIGNED)
+        """FK and the lip Jacobian at ``q`` (the compiled call where ``compiled``, else Pinocchio's; the same
+        numbers); with ``mass``, M(q) too (``mass_matrix``, the same numbers). Why here: CRBA straight after
+        the kinematics finds Pinocchio's model and data in the cache; at the end of the tick it took ~24 us
+        of the loop against ~5 us warm (session 20)."""
+        cup, lip, rot, jac = self._compiled_poses(q) if self.compiled else self._pinocchio_poses(q)
+        self._cup_pose = cup
         mass_q = self.mass_matrix(q) if mass else None
         if self._contiguous:
-            return Kinematics.laid_out(lip[:3, 3], blas_layout(cup[:3, :3]), cup[:3, 3], jac, mass_q)
-        return Kinematics(lip_pos=lip[:3, 3], cup_rot=cup[:3, :3], sensor_pos=cup[:3, 3], jacobian=jac, mass=mass_q)
+            return Kinematics.laid_out(lip[:3, 3], rot, cup[:3, 3], jac, mass_q)
+        return Kinematics(lip_pos=lip[:3, 3], cup_rot=rot, sensor_pos=cup[:3, 3], jacobian=jac, mass=mass_q)
 
 
 def tilt_angle(cup_rot: np.ndarray) -> float:

@@ -409,7 +409,7 @@ class RobotStack:
     def pour_finished(self, t: float, quiet_s: float) -> bool:
         """The robot's own view that the pour is over: it chose to stop, the cup has been upright with no
         stream for ``quiet_s`` and nobody pushed meanwhile (so the person had time to object)."""
-        tilt = tilt_angle(self.model.data.oMf[self.model.cup_frame].rotation)
+        tilt = tilt_angle(self.model.cup_rotation)
         if self.planner is not None:       # our policy brings the cup upright itself
             resting = self.plan.name == "stop" and tilt < self.cfg.upright_rad
         else:                              # the baseline holds where the person left it: below the onset will do

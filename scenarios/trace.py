@@ -46,7 +46,7 @@ class Trace:
         row[0], row[1] = t, pour
         row[2:9], row[9:16] = rd.q, rd.dq
         # F/T in world axes at the sensor (what the robot's kinematics says the sensor frame is).
-        rot = robot.model.data.oMf[robot.model.cup_frame].rotation
+        rot = robot.model.cup_rotation
         row[16:19], row[19:22] = rot @ rd.ft[:3], rot @ rd.ft[3:]
         row[22:28], row[28:34] = info.uh, info.ur
         row[34:38] = rd.scale_g, rd.bowl_g, rd.cup_g, rd.spill_g

@@ -88,6 +88,7 @@ def test_kinematics_hands_out_its_arrays_laid_out(robot_model, rng):
     q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(0.1, 0.9, 7)
     kin = robot_model.kinematics(q, mass=True)
     model, data = robot_model.model, robot_model.data
+    pin.computeJointJacobians(model, data, q)      # (the compiled kinematics leaves Pinocchio's data as it was)
     cup = pin.updateFramePlacement(model, data, robot_model.cup_frame).homogeneous
     lip = pin.updateFramePlacement(model, data, robot_model.lip_frame).homogeneous
     jac = pin.getFrameJacobian(model, data, robot_model.lip_frame, pin.LOCAL_WORLD_ALIGNED)
@@ -95,8 +96,9 @@ def test_kinematics_hands_out_its_arrays_laid_out(robot_model, rng):
     for name in ("lip_pos", "cup_rot", "sensor_pos", "jacobian", "mass"):
         got, want = getattr(kin, name), getattr(checked, name)
         assert np.array_equal(got, want), name
-        assert (got.flags.c_contiguous, got.flags.f_contiguous) == (want.flags.c_contiguous,
-                                                                      want.flags.f_contiguous), name
+        assert (got.flags.c_contiguous, got.flags.f_contiguous, got.strides) == (want.flags.c_contiguous,
+                                                                                  want.flags.f_contiguous,
+                                                                                  want.strides), name
     assert robot_model.kinematics(q).mass is None
     robot_model._contiguous = False            # a build handing out other layouts: the checked constructor
     try:
@@ -122,3 +124,59 @@ def test_tilt_angle_is_numpys_arctan2_to_one_ulp(rng):
         rot[1, 2], rot[2, 2] = y, z
         got, want = tilt_angle(rot), float(np.arctan2(-rot[:, 2][1], rot[:, 2][2]))
         assert abs(got - want) <= np.spacing(abs(want)) and math.copysign(1.0, got) == math.copysign(1.0, want), (y, z)
+
+
+def _bits(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a).tobytes()
+
+
+def test_the_compiled_kinematics_is_pinocchios_bit_for_bit(robot_model, rng):
+    """control.compiled_kinematics against Pinocchio's computeJointJacobians + updateFramePlacement +
+    getFrameJacobian, every bit (the sign of a zero too), on 3000 configurations: inside the limits, far
+    outside them, near zero, on multiples of pi/2 (exact zeros in the rotations). Catches (tried): row 2 of a
+    3x3 product summed left to right as rows 0 and 1 are (1-2 ulp apart on most configurations)."""
+    assert robot_model.compiled            # this build: the call is used (else the test below is moot)
+    draws = [robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(size=7) for _ in range(1000)]
+    draws += [rng.uniform(-20.0, 20.0, 7) for _ in range(1000)]
+    draws += [rng.normal(scale=1e-9, size=7) for _ in range(500)]
+    draws += [rng.integers(-4, 5, 7) * (math.pi / 2) for _ in range(500)]
+    for q in draws:
+        mine, theirs = robot_model._compiled_poses(q), robot_model._pinocchio_poses(q)
+        assert all(_bits(a) == _bits(b) for a, b in zip(mine, theirs)), q
+
+
+def test_the_robot_model_hands_out_the_same_kinematics_either_way(urdf, layout, robot_model, rng):
+    """RobotModel(compiled=False) (Pinocchio's calls) and the compiled default: the same Kinematics, values
+    and memory layout, and the same last cup pose (``cup_rotation``, which the trace and the end-of-pour
+    check read: Pinocchio's data.oMf is not updated by the compiled call). Catches: cup_rotation left at the
+    pose before the last call; the cup's rotation handed out as the pose's strided view."""
+    from control.robot_model import RobotModel, ToolMount
+
+    readable = RobotModel(urdf, ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()), compiled=False)
+    assert not readable.compiled
+    for _ in range(50):
+        q = robot_model.q_min + (robot_model.q_max - robot_model.q_min) * rng.uniform(size=7)
+        fast, slow = robot_model.kinematics(q, mass=True), readable.kinematics(q, mass=True)
+        for name in ("lip_pos", "cup_rot", "sensor_pos", "jacobian", "mass"):
+            a, b = getattr(fast, name), getattr(slow, name)
+            assert _bits(a) == _bits(b) and a.strides == b.strides, name
+        oMf = readable.data.oMf[readable.cup_frame].rotation
+        for model in (robot_model, readable):
+            rot = model.cup_rotation
+            assert _bits(rot) == _bits(oMf) and rot.flags.f_contiguous == oMf.flags.f_contiguous
+
+
+def test_the_exactness_probe_refuses_a_rounding_pinocchio_does_not_share(urdf, layout):
+    """agrees_with_pinocchio is what lets RobotModel use the compiled call: a table a hair off (one placement's
+    2.2e-16 entry set to 0, as a build rounding another way would differ) must fail it, and a model that is
+    not a serial revolute-z chain gets no call at all. Catches: a probe that always passes."""
+    from control.robot_model import RobotModel, ToolMount
+
+    model = RobotModel(urdf, ToolMount(layout.mount_rotation, layout.cup.lip_in_cup()))
+    assert model.agrees_with_pinocchio()
+    joints = model._tables[0]
+    k = np.argwhere((np.abs(joints[:, :, :3]) > 0) & (np.abs(joints[:, :, :3]) < 1e-15))[0]
+    joints[tuple(k)] = 0.0
+    assert not model.agrees_with_pinocchio()
+    model._tables = None
+    assert not model.agrees_with_pinocchio()
