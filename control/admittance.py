@@ -195,7 +195,7 @@ class Admittance:
                                               self._springy, p.force_deadband_n, p.torque_deadband_nm,
                                               p.max_linear_speed, p.max_angular_speed, self.dt, self.filtered,
                                               self.twist, self.offset)
-        self._flag_disturbance(force)
+        self.flag_disturbance(force)
         return self.twist.copy()
 
     def step_at_grip(self, wrench_at_lip: np.ndarray, sensor_pos: np.ndarray, cup_rot: np.ndarray,
@@ -210,7 +210,7 @@ class Admittance:
                                              p.force_deadband_n, p.torque_deadband_nm, p.max_linear_speed,
                                              p.max_angular_speed, self.dt, self.filtered, self.twist, self.offset,
                                              about_lip, uh, uh_grip)
-        self._flag_disturbance(force)
+        self.flag_disturbance(force)
         return uh, uh_grip
 
     def step_reference(self, wrench: np.ndarray) -> np.ndarray:
@@ -218,7 +218,7 @@ class Admittance:
         self.filtered += self.alpha * (wrench - self.filtered)
         w = np.concatenate([_deadband(self.filtered[:3], self.p.force_deadband_n),
                             _deadband(self.filtered[3:], self.p.torque_deadband_nm)])
-        self._flag_disturbance(norm(self.filtered[:3]))
+        self.flag_disturbance(norm(self.filtered[:3]))
         if self._springy:
             w = w - self.K * self.offset
         self.twist += self.dt / self.M * (w - self.D * self.twist)
@@ -230,8 +230,9 @@ class Admittance:
             self.twist[:] = 0.0          # exact rest, so "no push" is u_h == 0 bit for bit
         return self.twist.copy()
 
-    def _flag_disturbance(self, force: float) -> None:
-        """A force above the bump level that started within the last ``disturbance_max_s`` is a bump."""
+    def flag_disturbance(self, force: float) -> None:
+        """A force above the bump level that started within the last ``disturbance_max_s`` is a bump. (Public:
+        the compiled sense call reads the push and hands its filtered force's norm here.)"""
         if force > self.p.disturbance_force_n:
             self._strong_s += self.dt
         elif force < self.p.contact_force_n:

@@ -274,6 +274,38 @@ def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, 
         ur[i] = ur[i] + _clip(target[i] - ur[i], -step[i], step[i])
 
 
+# OverloadReflex's state arrays: state (float) and counts (int)
+REFLEX_PEAK, REFLEX_CALM, REFLEX_STEADY = 0, 1, 2
+REFLEX_ENGAGED, REFLEX_YIELDING, REFLEX_TRIGGERS, REFLEX_STEADY_RELEASES, REFLEX_BRAKED = 0, 1, 2, 3, 4
+
+
+@njit(cache=True, error_model="numpy")
+def reflex_update(share, trigger_share, release_share, steady_share, release_s, dt, state, counts) -> bool:
+    """``OverloadReflex.update_reference`` on its arrays: the same comparisons in the same order (a NaN load
+    leaves the peak, zeroes both timers and brakes nothing, as Python's max and comparisons do)."""
+    if share > state[REFLEX_PEAK]:
+        state[REFLEX_PEAK] = share
+    calm = state[REFLEX_CALM] + dt if share < release_share else 0.0
+    steady = state[REFLEX_STEADY] + dt if share < steady_share else 0.0
+    engaged, yielding = counts[REFLEX_ENGAGED] != 0, counts[REFLEX_YIELDING] != 0
+    if not engaged:
+        if share > (steady_share if yielding else trigger_share):
+            engaged = True
+            counts[REFLEX_TRIGGERS] += 1
+            steady = 0.0
+        elif yielding and calm >= release_s:
+            yielding = False
+    elif calm >= release_s:
+        engaged = yielding = False
+    elif steady >= release_s:
+        engaged, yielding = False, True
+        counts[REFLEX_STEADY_RELEASES] += 1
+    state[REFLEX_CALM], state[REFLEX_STEADY] = calm, steady
+    counts[REFLEX_ENGAGED], counts[REFLEX_YIELDING] = engaged, yielding
+    counts[REFLEX_BRAKED] += engaged
+    return engaged
+
+
 @njit(cache=True, error_model="numpy")
 def joint_load(jacobian, wrench, tau_max) -> float:
     """``OverloadReflex.load``: max_j |J^T w|_j / tau_max_j (a NaN propagates, as np.max's does)."""

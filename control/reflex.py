@@ -36,24 +36,55 @@ class ReflexParams:
     steady_share: float = 0.75
 
 
+# the reflex's state arrays (OverloadReflex.state / .counts), shared with its compiled twin
+PEAK, CALM, STEADY = compiled_stages.REFLEX_PEAK, compiled_stages.REFLEX_CALM, compiled_stages.REFLEX_STEADY
+ENGAGED, YIELDING, TRIGGERS, STEADY_RELEASES, BRAKED = (
+    compiled_stages.REFLEX_ENGAGED, compiled_stages.REFLEX_YIELDING, compiled_stages.REFLEX_TRIGGERS,
+    compiled_stages.REFLEX_STEADY_RELEASES, compiled_stages.REFLEX_BRAKED)
+
+
 class OverloadReflex:
-    """Brake on torque-budget overload; counts triggers, steady releases and braked ticks."""
+    """Brake on torque-budget overload; counts triggers, steady releases and braked ticks.
+
+    Its state is two small arrays, ``state`` (the peak load, the calm and steady timers) and ``counts``
+    (engaged, yielding, triggers, steady releases, braked ticks), updated in place by ``update`` and by the
+    compiled sense call (scenarios.compiled_sense), which runs the twin ``compiled_stages.reflex_update``."""
 
     def __init__(self, tau_max: np.ndarray, dt: float, params: ReflexParams | None = None,
                  compiled: bool | None = None) -> None:
         self.p = params or ReflexParams()
-        # off: load() in numpy (the reference); None: on where the twins are exact (compiled_stages)
+        # off: load() and update() in Python (the reference); None: on where the twins are exact (compiled_stages)
         self.compiled = compiled_stages.use_twins(compiled)
         self.tau_max = np.asarray(tau_max, float)
         self.dt = dt
-        self.engaged = False
-        self.yielding = False                # released to a steady push: the trigger is steady_share till calm
-        self.triggers = 0
-        self.steady_releases = 0
-        self.braked_ticks = 0
-        self.peak_share = 0.0                # largest load seen (share of a joint's torque limit)
-        self._calm_s = 0.0
-        self._steady_s = 0.0
+        self.state = np.zeros(3)
+        self.counts = np.zeros(5, dtype=np.int64)
+
+    @property
+    def engaged(self) -> bool:
+        return bool(self.counts[ENGAGED])
+
+    @property
+    def yielding(self) -> bool:
+        """Released to a steady push: the trigger is steady_share till calm."""
+        return bool(self.counts[YIELDING])
+
+    @property
+    def triggers(self) -> int:
+        return int(self.counts[TRIGGERS])
+
+    @property
+    def steady_releases(self) -> int:
+        return int(self.counts[STEADY_RELEASES])
+
+    @property
+    def braked_ticks(self) -> int:
+        return int(self.counts[BRAKED])
+
+    @property
+    def peak_share(self) -> float:
+        """The largest load seen (share of a joint's torque limit)."""
+        return float(self.state[PEAK])
 
     def load(self, jacobian: np.ndarray, wrench: np.ndarray) -> float:
         """Largest share of a joint's torque limit the external wrench needs."""
@@ -66,20 +97,33 @@ class OverloadReflex:
         """One tick: True while the brakes must be on. ``load``: this tick's ``load(jacobian, wrench)`` where the
         caller has worked it out already (the compiled sense stage: the twin's number)."""
         share = self.load(jacobian, wrench) if load is None else load
-        self.peak_share = max(self.peak_share, share)
-        self._calm_s = self._calm_s + self.dt if share < self.p.release_share else 0.0
-        self._steady_s = self._steady_s + self.dt if share < self.p.steady_share else 0.0
-        if not self.engaged:
-            if share > (self.p.steady_share if self.yielding else self.p.trigger_share):
-                self.engaged = True
-                self.triggers += 1
-                self._steady_s = 0.0             # (the calm timer is 0 already: the load is over the trigger)
-            elif self.yielding and self._calm_s >= self.p.release_s:
-                self.yielding = False
-        elif self._calm_s >= self.p.release_s:
-            self.engaged = self.yielding = False
-        elif self._steady_s >= self.p.release_s:
-            self.engaged, self.yielding = False, True
-            self.steady_releases += 1
-        self.braked_ticks += self.engaged
-        return self.engaged
+        p = self.p
+        if self.compiled:                 # control.compiled_stages: the same steps on the same arrays
+            return compiled_stages.reflex_update(float(share), p.trigger_share, p.release_share, p.steady_share,
+                                                 p.release_s, self.dt, self.state, self.counts)
+        return self.update_reference(share)
+
+    def update_reference(self, share: float) -> bool:
+        """The readable definition of ``update`` on a load already worked out (same arrays, same numbers)."""
+        p, s, c = self.p, self.state, self.counts
+        peak, calm, steady = float(s[PEAK]), float(s[CALM]), float(s[STEADY])
+        engaged, yielding = bool(c[ENGAGED]), bool(c[YIELDING])
+        s[PEAK] = max(peak, share)
+        calm = calm + self.dt if share < p.release_share else 0.0
+        steady = steady + self.dt if share < p.steady_share else 0.0
+        if not engaged:
+            if share > (p.steady_share if yielding else p.trigger_share):
+                engaged = True
+                c[TRIGGERS] += 1
+                steady = 0.0                 # (the calm timer is 0 already: the load is over the trigger)
+            elif yielding and calm >= p.release_s:
+                yielding = False
+        elif calm >= p.release_s:
+            engaged = yielding = False
+        elif steady >= p.release_s:
+            engaged, yielding = False, True
+            c[STEADY_RELEASES] += 1
+        s[CALM], s[STEADY] = calm, steady
+        c[ENGAGED], c[YIELDING] = engaged, yielding
+        c[BRAKED] += engaged
+        return engaged

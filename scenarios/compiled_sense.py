@@ -14,6 +14,13 @@ It spans two rooms (planner's observer and law, control's wrench), so it lives h
 stamped with both files (scenarios.numba_cache). It stops where the rare or the learnt part begins and says
 so (``sense_tick``'s codes): the flow gain's and the volume scale's updates stay Python (the volume scale
 samples every 20 ms; the tick goes on in the compiled call in between).
+
+Where it senses a whole tick and the stage has attached them (``SenseStage.attach_push``), it goes on into
+the tick's next two steps on the load it worked out: the overload reflex (``OverloadReflex.update``, the twin
+``compiled_stages.reflex_update`` on the reflex's arrays) and, unless that brakes, the push read
+(``LearnStage.read_push``, the twin ``push_at_grip`` on the admittance's arrays): ~6 us of the tick's flow
+that were a 21-argument call and the reflex's Python (session 25). On every other tick those objects do it
+themselves (RobotStack.tick, LearnStage.step), bit for bit the same (tests/test_compiled_sense.py).
 """
 
 from __future__ import annotations
@@ -25,7 +32,7 @@ from numba import njit, types
 from numba.experimental import structref
 
 from control import compiled_stages
-from control.compiled_stages import joint_load, sense_tail
+from control.compiled_stages import joint_load, push_at_grip, reflex_update, sense_tail
 from planner import api, compiled_flow
 from planner.compiled_flow import mass_rate_exact
 from scenarios.numba_cache import cached_with
@@ -35,6 +42,8 @@ SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's t
 OBSERVED = 1     # the observer's reading is in; the flow gain or the volume scale learns next (Python), then the rest
 REFERENCE = 2    # nothing written: the observer's readable update must take this reading (a full ring, contents
                  # the compiled law does not take, a zero volume scale, a NaN held tilt), then the rest in Python
+BRAKED = 3       # SENSED, and the overload reflex (bound: ``front``) engaged on the load: no push read
+PUSHED = 4       # SENSED, the reflex let the arm move and the push is read (``uh``, ``uh_grip`` written)
 
 # which learner follows the observer (``FusedSense.adapt``)
 ADAPT_NONE, ADAPT_FLOW, ADAPT_VOLUME = 0, 1, 2
@@ -56,8 +65,10 @@ class FusedSense(structref.StructRefProxy):
     observer's constants and its ``state`` / ``counts`` / ``queue`` arrays, the stage's ``dt``, its
     ``adapt`` learner, the cup's mass, centre of mass and cross-section, the hand's last twist and
     acceleration, the wrench estimator's constants and state arrays, the joints' torque limits (the
-    overload reflex's load). The arrays are the Python objects' own (SenseStage binds again when the
-    observer's are not the bound ones)."""
+    overload reflex's load). With ``front`` (SenseStage.attach_push): the overload reflex's constants and
+    state arrays and the admittance's (LearnStage.read_push's grip and pivot too), the tick's next two
+    steps. The arrays are the Python objects' own (SenseStage binds again when they are not the bound
+    ones)."""
 
 
 FUSED_SENSE_FIELDS = (
@@ -67,7 +78,11 @@ FUSED_SENSE_FIELDS = (
     "state", "counts", "queue",
     "dt", "adapt", "cup_kg", "cup_com", "cup_area", "com_base", "prev_twist", "accel",
     "gravity", "spike_force", "spike_torque", "bias_samples", "bias", "bias_sum", "wrench_counts", "last_good",
-    "tau_max")
+    "tau_max",
+    "front", "reflex_trigger", "reflex_release", "reflex_steady", "reflex_release_s", "reflex_dt", "reflex_state",
+    "reflex_counts", "adm_alpha", "adm_mass", "adm_damping", "adm_stiffness", "adm_springy", "adm_force_db",
+    "adm_torque_db", "adm_max_lin", "adm_max_ang", "adm_dt", "adm_filtered", "adm_twist", "adm_offset",
+    "grip_com", "about_lip")
 structref.define_proxy(FusedSense, FusedSenseType, list(FUSED_SENSE_FIELDS))
 
 
@@ -130,16 +145,19 @@ def _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
 
 
 def _sense_tick(k, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, volume_due_t, fill_g,
-                volume_scale, flow_gain, twist, wrench):
+                volume_scale, flow_gain, twist, wrench, uh, uh_grip):
     """``SenseStage.step`` after the kinematics: the tilt, the observer and (unless a learner is due:
     OBSERVED) the contents, ``sense_tail`` (``twist`` and ``wrench`` written, the last twist kept) and the
-    push's joint load (``OverloadReflex.load``). Returns (code, tilt, load); the load is NaN where the call
-    stopped before it."""
+    push's joint load (``OverloadReflex.load``); with ``front``, then the tick's next two steps on it: the
+    overload reflex (``OverloadReflex.update``: BRAKED) and, if it lets the arm move, the push read
+    (``LearnStage.read_push``: PUSHED, ``uh`` and ``uh_grip`` written). Returns (code, tilt, load, force);
+    the load is NaN where the call stopped before it, the force (the filtered push's norm, for
+    ``Admittance.flag_disturbance``) unless PUSHED."""
     tilt = math.atan2(-cup_rot[1, 2], cup_rot[2, 2])
     if not _observe(k, scale_g, tilt, fill_g, volume_scale, flow_gain):
-        return REFERENCE, tilt, np.nan
+        return REFERENCE, tilt, np.nan, np.nan
     if k.adapt == ADAPT_FLOW or (k.adapt == ADAPT_VOLUME and not t < volume_due_t):
-        return OBSERVED, tilt, np.nan
+        return OBSERVED, tilt, np.nan, np.nan
     contents = _max0(fill_g - k.state[_POURED]) / 1000.0
     h = volume_scale * contents / k.density / k.cup_area
     com = np.empty(3)
@@ -147,7 +165,16 @@ def _sense_tick(k, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, 
                k.cup_com, contents, k.com_base + 0.5 * h, k.gravity, k.spike_force, k.spike_torque,
                k.bias_samples, k.bias, k.bias_sum, k.wrench_counts, k.last_good, com, wrench)
     k.prev_twist[:] = twist
-    return SENSED, tilt, joint_load(jacobian, wrench, k.tau_max)
+    load = joint_load(jacobian, wrench, k.tau_max)
+    if not k.front:
+        return SENSED, tilt, load, np.nan
+    if reflex_update(load, k.reflex_trigger, k.reflex_release, k.reflex_steady, k.reflex_release_s, k.reflex_dt,
+                     k.reflex_state, k.reflex_counts):
+        return BRAKED, tilt, load, np.nan
+    force = push_at_grip(wrench, sensor_pos, cup_rot, k.grip_com, lip_pos, k.adm_alpha, k.adm_mass, k.adm_damping,
+                         k.adm_stiffness, k.adm_springy, k.adm_force_db, k.adm_torque_db, k.adm_max_lin,
+                         k.adm_max_ang, k.adm_dt, k.adm_filtered, k.adm_twist, k.adm_offset, k.about_lip, uh, uh_grip)
+    return PUSHED, tilt, load, force
 
 
 sense_tick = cached_with(njit(error_model="numpy")(_sense_tick), compiled_stages, compiled_flow, api)

@@ -93,7 +93,11 @@ class LearnStage:
 
     def step(self, sensed: Sensed) -> Learnt:
         t = sensed.t
-        uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
+        if sensed.uh is None:
+            uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
+        else:                                # the compiled sense call read it (SenseStage.attach_push)
+            uh, uh_grip = sensed.uh, sensed.uh_grip
+            self.admittance.flag_disturbance(sensed.push_force)
         pushed = any_nonzero(uh_grip)
         self.track_onset(t, pushed)
         event = self.classifier.push(uh_grip, self.admittance.disturbance)

@@ -39,7 +39,7 @@ from planner.volume_scale import VolumeScaleEstimator
 from scenarios.command import HoldGains, JointCommand, SharedControl
 from scenarios.learn import LearnStage, Learnt
 from scenarios.plan_client import PlanClient
-from scenarios.sense import SenseStage
+from scenarios.sense import Sensed, SenseStage
 
 
 POLICIES = ("belief_mpc", "admittance_only", "fixed", "point_estimate", "oracle")
@@ -242,6 +242,8 @@ class RobotStack:
         self.learn = LearnStage(self.admittance, self.classifier, self.belief, self.obs_model, self.skills,
                                 self.pace, self.observer, self.cup_com, cfg.push_pivot, cfg.onset_evidence,
                                 cfg.evidence_repeat_s)
+        # the reflex and the push read in the sense stage's compiled call, where it senses a whole tick
+        self.sense.attach_push(self.reflex, self.admittance, self.learn.cup_com, cfg.push_pivot == "lip")
         self.shared = SharedControl(HoldGains(cfg.hold_gain_lin, cfg.hold_gain_rot, cfg.hold_speed_max,
                                               cfg.slew_lin, cfg.slew_rot), home.lip_pos, home.cup_rot, dt)
         self.command = JointCommand(self.model, self.qp, self.speed_guard, self.tracking, home_q,
@@ -328,7 +330,7 @@ class RobotStack:
         kin, tilt = sensed.kin, sensed.tilt
         self._last_tilt = tilt
         self.tracking.measured(sensed.twist)
-        if self.reflex.update(kin.jacobian, sensed.wrench, sensed.load):
+        if self._braked(sensed):
             return self._brake(t, q, tilt)
         learnt = self.learn.step(sensed)
         if self.admittance.disturbance:
@@ -346,6 +348,13 @@ class RobotStack:
         return TickInfo(uh=learnt.uh, ur=ur, dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[plan.name], fallback=out.fallback,
                         pushing_action=learnt.action, disturbance=self.admittance.disturbance)
+
+    def _braked(self, sensed: Sensed) -> bool:
+        """The overload reflex's answer this tick: the compiled sense call's, where it ran the reflex
+        (SenseStage.attach_push), else the reflex's own update on the sensed wrench."""
+        if sensed.braked is not None:
+            return sensed.braked
+        return self.reflex.update(sensed.kin.jacobian, sensed.wrench, sensed.load)
 
     def after_tick(self) -> None:
         """Work that has no deadline, done once the tick's command is out and before anything changes the

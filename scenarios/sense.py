@@ -3,7 +3,9 @@
 From the raw readings (q, dq, F/T sample, scale) to what the later stages act on: the cup's pose and
 tilt, the hand's measured twist and acceleration, the person's wrench at the lip with the payload's
 gravity and inertia compensated, and the scale's pour observer with the material's flow gain (or volume
-per gram) learnt online. Nothing here decides anything.
+per gram) learnt online. Nothing here decides anything: where the stage is told to (``attach_push``), its
+compiled call goes on into the tick's next two steps, the overload reflex and the push read, whose objects
+keep their state (control.reflex, control.admittance) and do those steps themselves on every other tick.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from control import compiled_stages
-from control.admittance import Payload, WrenchEstimator
+from control.admittance import Admittance, Payload, WrenchEstimator
+from control.reflex import OverloadReflex
 from control.robot_model import Kinematics, RobotModel, tilt_angle
 from control.vec3 import all_finite
 from planner.api import PourObserver
@@ -36,6 +39,13 @@ class Sensed:
     wrench: np.ndarray       # the person's wrench at the lip, payload compensated (world frame)
     load: float | None = None    # the wrench's largest share of a joint's torque limit (OverloadReflex.load,
                                  # with the model's limits as bound), where the compiled call worked it out
+    # where the compiled call went on into the tick's next two steps (SenseStage.attach_push): whether the
+    # overload reflex braked (None: it has not run), and else the push read (LearnStage.read_push's two
+    # twists, and the filtered force for Admittance.flag_disturbance; None: not read)
+    braked: bool | None = None
+    uh: np.ndarray | None = None
+    uh_grip: np.ndarray | None = None
+    push_force: float = math.nan
 
 
 class SenseStage:
@@ -62,7 +72,19 @@ class SenseStage:
         self._wrench_state = wrench_estimator.twin_state()
         observer.reserve(dt)
         self._fused: compiled_sense.FusedSense | None = None
-        self._bound: tuple = ()             # the observer's arrays in the binding (checked each tick: a grown ring)
+        self._bound: tuple = ()             # the objects in the binding (checked each tick: a grown ring, ...)
+        self._front: tuple | None = None    # (reflex, admittance, grip com, about lip): attach_push
+
+    def attach_push(self, reflex: OverloadReflex, admittance: Admittance, grip_com: np.ndarray,
+                    about_lip: bool) -> None:
+        """Let the compiled call go on into the tick's next two steps where it senses all of a tick: the
+        overload reflex's update on the load, and unless it brakes, the push read about the grip
+        (LearnStage.read_push with ``grip_com`` and the pivot ``about_lip``), on the reflex's and the
+        admittance's own state arrays (Sensed.braked, .uh, .uh_grip). Both need their twins on
+        (``compiled``); the reflex's and the admittance's params and arrays are checked each tick, their
+        dt, M, D, K and filter constant bound at the first (``rebind`` after changing those)."""
+        self._front = (reflex, admittance, np.asarray(grip_com, float), bool(about_lip))
+        self.rebind()
 
     @property
     def compiled(self) -> bool:
@@ -85,13 +107,25 @@ class SenseStage:
         state["_fused"], state["_bound"] = None, ()      # a numba structref does not copy: bound again
         return state
 
+    def _still_bound(self) -> bool:
+        """Whether the binding holds the objects the stage has now (each by identity, the cheapest check)."""
+        b, obs = self._bound, self.observer
+        if not (b[0] is obs.state and b[1] is obs.counts and b[2] is obs.queue):
+            return False
+        if self._front is None:
+            return True
+        reflex, adm = self._front[0], self._front[1]
+        return (b[3] is reflex.p and b[4] is reflex.state and b[5] is reflex.counts and b[6] is reflex.compiled
+                and b[7] is adm.p and b[8] is adm.filtered and b[9] is adm.twist and b[10] is adm.offset
+                and b[11] is adm.compiled)
+
     def _fused_sense(self) -> compiled_sense.FusedSense | None:
         """The stage's settings and state arrays for ``compiled_sense.sense_tick``, bound on first use and
         again after ``rebind`` or once the observer's arrays are not the bound ones (its readable update grew
         its ring); None with the twins off (the stage's or the wrench estimator's) or a law the compiled one
         is not (``FloatPourModel.supports``)."""
-        obs, bound = self.observer, self._bound
-        if self._fused is not None and bound[0] is obs.state and bound[1] is obs.counts and bound[2] is obs.queue:
+        obs = self.observer
+        if self._fused is not None and self._still_bound():
             return self._fused
         p, w = self.pour_model, self._wrench_state
         if not (self._compiled and self.wrench_estimator.compiled and FloatPourModel.supports(p) and obs.model is p):
@@ -105,9 +139,28 @@ class SenseStage:
             obs.measure_delay_s, obs.state, obs.counts, obs.queue, self.dt, adapt, float(self.cup_empty_kg),
             np.asarray(self.cup_com, float), math.pi * p.cup_radius_m ** 2, -0.5 * p.cup_height_m,
             self._prev_twist, self._accel, np.asarray(w[0], float), float(w[1]), float(w[2]), int(w[3]), *w[4:],
-            np.asarray(self.model.tau_max, float))
+            np.asarray(self.model.tau_max, float), *self._front_fields())
         self._bound = (obs.state, obs.counts, obs.queue)
+        if self._front is not None:
+            reflex, adm = self._front[0], self._front[1]
+            self._bound += (reflex.p, reflex.state, reflex.counts, reflex.compiled, adm.p, adm.filtered, adm.twist,
+                            adm.offset, adm.compiled)
         return self._fused
+
+    def _front_fields(self) -> tuple:
+        """FusedSense's fields from ``front`` on (FUSED_SENSE_FIELDS' order): the reflex's and the admittance's
+        constants and arrays; stand-ins, and ``front`` off, where none is attached or a twin is off."""
+        if self._front is None:
+            v6 = np.zeros(6)
+            return (False, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(3), np.zeros(5, np.int64), 0.0, v6, v6, v6, False,
+                    0.0, 0.0, 0.0, 0.0, 0.0, v6, v6, v6, np.zeros(3), False)
+        reflex, adm, grip_com, about_lip = self._front
+        rp, ap = reflex.p, adm.p
+        return (bool(reflex.compiled and adm.compiled), float(rp.trigger_share), float(rp.release_share),
+                float(rp.steady_share), float(rp.release_s), float(reflex.dt), reflex.state, reflex.counts,
+                float(adm.alpha), adm.M, adm.D, adm.K, bool(adm._springy), float(ap.force_deadband_n),
+                float(ap.torque_deadband_nm), float(ap.max_linear_speed), float(ap.max_angular_speed), float(adm.dt),
+                adm.filtered, adm.twist, adm.offset, grip_com, about_lip)
 
     def _contents(self) -> tuple[float, float]:
         """The estimated contents (kg) and the height of their centre of mass on the cup's axis (m)."""
@@ -147,12 +200,16 @@ class SenseStage:
         # the readable assignment must run this tick
         due_t = -math.inf if volume is None or obs.volume_scale != volume.scale or obs.flow_gain != volume.gain \
             else volume.next_t
-        twist, wrench = np.empty(6), np.empty(6)
-        code, tilt, load = compiled_sense.sense_tick(
+        twist, wrench, uh, uh_grip = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+        code, tilt, load, force = compiled_sense.sense_tick(
             fused, dq, kin.jacobian, np.asarray(ft, float), kin.cup_rot, kin.sensor_pos, kin.lip_pos,
-            float(scale_g), t, due_t, obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench)
+            float(scale_g), t, due_t, obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench, uh, uh_grip)
+        if code == compiled_sense.PUSHED:
+            return Sensed(t, kin, tilt, twist, wrench, load, False, uh, uh_grip, force)
         if code == compiled_sense.SENSED:
             return Sensed(t, kin, tilt, twist, wrench, load)
+        if code == compiled_sense.BRAKED:
+            return Sensed(t, kin, tilt, twist, wrench, load, True)
         if code == compiled_sense.REFERENCE:
             obs.update(scale_g, tilt, self.dt)
         self._adapt(t, tilt)

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import collections
 import copy
+import dataclasses
 import inspect
 
 import numpy as np
 import pytest
 from numba.core.registry import CPUDispatcher
 
+from control.reflex import ReflexParams
 from planner import api
 from scenarios import compiled_sense
 from scenarios.runner import build
@@ -77,6 +79,23 @@ def _nan_tilt(kinematics, now=lambda: True):
     return kin
 
 
+# F/T torques (N m) added for the overload reflex in the side-by-side run, by hundreds of ticks: shoves
+# that brake, a calm that releases, a steady lean that releases and then a harder one that brakes again
+_REFLEX_PUSHES = {6: 9.0, 7: 4.0, 8: 4.0, 9: 4.0, 10: 4.0, 11: 4.0, 12: 4.0, 13: 8.0, 14: 8.0, 20: 12.0,
+                  33: 9.0, 34: 9.0}
+
+
+def _reflex_and_push(robot, sensed):
+    """The tick's two steps after sensing, as RobotStack.tick takes them: the reflex (the sense call's answer
+    where it ran it), and unless it brakes, the learn stage's push read (the call's where it read it). Returns
+    (braked, u_h, u_h at the grip)."""
+    if robot._braked(sensed):
+        robot.learn.brake()
+        return True, None, None
+    learnt = robot.learn.step(sensed)
+    return False, learnt.uh, learnt.uh_grip
+
+
 @exact_here
 @pytest.mark.parametrize("adapt", list(ADAPT))
 def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adapt):
@@ -97,7 +116,7 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     codes = _spy_codes(monkeypatch)
     scenario = load(default_scenario_path()).replace("robot", **ADAPT[adapt])
     fast, slow = (build(scenario)[1] for _ in range(2))
-    slow.sense.compiled = slow.wrench_estimator.compiled = False
+    slow.sense.compiled = slow.wrench_estimator.compiled = slow.reflex.compiled = slow.admittance.compiled = False
     clock = [0]
     for r in (fast, slow):
         r.model.kinematics = _nan_tilt(r.model.kinematics, lambda: clock[0] in (1210, 1777, 2345, 3333))
@@ -114,6 +133,7 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
             ft[k % 6] = np.nan
         if k % 97 == 0:
             ft[2] = 800.0
+        ft[3:5] += _REFLEX_PUSHES.get(k // 100, 0.0)
         if k == 1905 or 2800 <= k < 2820:          # mid-jam, and over a volume sample in the fast stream
             _full_ring_turned(fast.observer, head=123 + k % 50)
         if k == 2222:
@@ -132,6 +152,14 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
         reading = np.nan if k % 113 == 0 else scale
         a, b = (r.sense.step(k * 0.001, q, dq, ft, reading) for r in (fast, slow))
         assert same_bits(a.twist, b.twist) and same_bits(a.wrench, b.wrench) and same_bits(a.tilt, b.tilt), k
+        pushes = [_reflex_and_push(r, x) for r, x in ((fast, a), (slow, b))]
+        assert pushes[0][0] is pushes[1][0] and same_bits(fast.reflex.state, slow.reflex.state), k
+        assert same_bits(fast.reflex.counts, slow.reflex.counts), k
+        if not pushes[0][0]:
+            assert same_bits(pushes[0][1], pushes[1][1]) and same_bits(pushes[0][2], pushes[1][2]), k
+        for name in ("filtered", "twist", "offset"):
+            assert same_bits(getattr(fast.admittance, name), getattr(slow.admittance, name)), (k, name)
+        assert fast.admittance.disturbance is slow.admittance.disturbance, k
         if a.load is not None:                               # the reflex's own number, compiled and readable
             assert same_bits(a.load, slow.reflex.load(b.kin.jacobian, b.wrench)), k
             loads += 1
@@ -147,9 +175,10 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     assert same_bits(fast.wrench_estimator.bias, slow.wrench_estimator.bias)
     reached = {compiled_sense.REFERENCE}
     reached |= {compiled_sense.OBSERVED} if adapt != "none" else set()
-    reached |= {compiled_sense.SENSED} if adapt != "flow" else set()
+    reached |= {compiled_sense.PUSHED, compiled_sense.BRAKED} if adapt != "flow" else set()
     assert set(codes) == reached and codes[compiled_sense.REFERENCE] == 27, codes  # 4 -> 16 .. 512, 1 + 20 mid-pour
-    assert loads == codes[compiled_sense.SENSED]
+    assert loads == codes[compiled_sense.PUSHED] + codes[compiled_sense.BRAKED]
+    assert fast.reflex.triggers >= 1 and fast.reflex.steady_releases >= 1 and (codes[compiled_sense.PUSHED] > 300 or adapt == "flow"), codes
     if adapt == "volume":
         assert fast.volume.samples > 0 and fast.observer.volume_scale != 0.95
     if adapt == "flow":
@@ -232,7 +261,7 @@ def test_a_run_binds_once_and_leaves_no_reading_to_the_readable_update(monkeypat
     for k in range(1, 1500):
         robot.sense.step(k * 0.001, q, np.zeros(7), ft, 0.02 * k)
         assert robot.sense._fused is fused
-    assert set(codes) == {compiled_sense.SENSED, compiled_sense.OBSERVED} and robot.observer.expected_g_s > 0.0
+    assert set(codes) == {compiled_sense.PUSHED, compiled_sense.OBSERVED} and robot.observer.expected_g_s > 0.0
     robot.close()
     side_wall = build(load(default_scenario_path()).replace("cup", head_model="side_wall"))[1]
     for k in range(50):
@@ -314,3 +343,76 @@ def test_what_the_call_cannot_take_goes_the_readable_way(monkeypatch):
     for r in (fast, slow):
         r.close()
 
+
+
+class _Shover:
+    """A person whose wrench at the hand follows a timetable (s, after the F/T bias is learnt): a twist over
+    the reflex's trigger, calm, a steady twist the motors hold (braked, then yielded to), a harder one (braked
+    again), calm, a bump (a short strong push: the admittance's disturbance flag), then a twist between the
+    reflex's two triggers (the test changes its params first) and, after the admittance's params, a twist
+    that its new speed limit saturates."""
+
+    mode = "none"
+    TABLE = ((0.5, 0.6, (0, 0, 0, -9.0, 0, 0)), (1.3, 2.3, (0, 0, 0, -7.0, 0, 0)), (2.3, 2.45, (0, 0, 0, -10.0, 0, 0)),
+             (3.2, 3.3, (55.0, 0, 0, 0, 0, 0)), (3.6, 3.95, (0, 0, 0, 4.0, 0, 0)), (4.35, 4.8, (0, 0, 0, 2.0, 0, 0)))
+
+    def wrench(self, seen, granular: bool) -> np.ndarray:
+        for start, end, w in self.TABLE:
+            if start <= seen.t < end:
+                return np.array(w, float)
+        return np.zeros(6)
+
+    def target_g(self, t: float) -> float:
+        return 150.0
+
+    def new_pour(self) -> None:
+        pass
+
+
+@exact_here
+def test_the_reflex_and_the_push_read_in_the_sense_call_are_the_ticks_own(monkeypatch):
+    """Closed loop, the default robot against one with every twin off (its reflex and push read in Python,
+    after a readable sense stage), a person who shoves, leans, bumps and pushes (``_Shover``), the reflex's
+    and the admittance's params changed from outside mid-run: every tick's command, u_h and brake, bit for
+    bit, and the reflex's and the admittance's state. Catches (tried): the call reading the push on a braked
+    tick; the bump's force not handed to Admittance.flag_disturbance; the reflex's or the admittance's params
+    set from outside ignored by the binding."""
+    from tests.test_compiled_stages import _all_python
+
+    codes = _spy_codes(monkeypatch)
+    scenario = load(default_scenario_path()).replace("", duration_s=5.0).replace("session", pours=1)
+    pairs = [build(scenario)[:2] for _ in range(2)]
+    _all_python(*pairs[1], None)
+    loops = []
+    for world, robot in pairs:
+        world.person = _Shover()
+        loops.append([world, robot, world.q, np.zeros(7), np.zeros(7), False])
+    bumps = 0
+    for k in range(4800):
+        infos = []
+        for loop in loops:
+            world, robot, q_ref, dq_ref, tau, brake = loop
+            rd = world.step(q_ref, dq_ref, tau, brake)
+            info = robot.tick(rd.t, rd.q, rd.dq, rd.ft, rd.scale_g)
+            robot.after_tick()
+            loop[2:] = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+            infos.append(info)
+        a, b = infos
+        assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.uh, b.uh) and a.brake is b.brake, k
+        fast, slow = loops[0][1], loops[1][1]
+        assert same_bits(fast.reflex.state, slow.reflex.state) and same_bits(fast.reflex.counts, slow.reflex.counts)
+        assert same_bits(fast.admittance.twist, slow.admittance.twist), k
+        assert fast.admittance.disturbance is slow.admittance.disturbance, k
+        bumps += fast.admittance.disturbance
+        for r in (fast, slow) if k in (3450, 4300) else ():    # (each alone: either would rebind for both)
+            if k == 3450:
+                r.reflex.p = ReflexParams(trigger_share=0.25, release_share=0.05, release_s=0.3, steady_share=0.5)
+            else:
+                r.admittance.p = dataclasses.replace(r.admittance.p, torque_deadband_nm=0.8, max_angular_speed=0.3)
+        if k == 3449:
+            triggers_before = fast.reflex.triggers
+    assert fast.reflex.triggers > triggers_before >= 2 and fast.reflex.steady_releases >= 1, fast.reflex.counts
+    assert bumps > 0
+    assert codes[compiled_sense.BRAKED] > 100 and codes[compiled_sense.PUSHED] > 1000, codes
+    for world, robot in pairs:
+        robot.close()

@@ -18,6 +18,7 @@ handed (review of 0.4.7: a column-ordered rotation copied to C order rounded dif
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import time
 
@@ -82,6 +83,28 @@ def test_wrench_estimator_is_its_reference_bit_for_bit(rng):
         assert same_bits(fast.bias, slow.bias), k                     # during the calibration too
     assert fast.rejected == slow.rejected > 0
     assert np.array_equal(fast.bias, slow.bias) and np.array_equal(fast._last_good, slow._last_good)
+
+
+def test_the_reflex_twin_is_its_reference_bit_for_bit(rng):
+    """OverloadReflex.update through compiled_stages.reflex_update against update_reference, on loads that
+    cross every threshold: shoves, calm spells long and short, steady pushes that release the brakes and then
+    brake again above the steady share, NaN loads; the state arrays and the answer every tick. Catches
+    (tried): the twin's steady timer not restarted on a trigger; its release on calm > for >= (a dt whose
+    sums land on release_s); a NaN load taken as the peak."""
+    tau_max, dt = np.array([87, 87, 87, 87, 12, 12, 12.0]), 2.0 ** -10   # (dt: the timers reach 0.5 s exactly)
+    fast, slow = OverloadReflex(tau_max, dt, compiled=True), OverloadReflex(tau_max, dt, compiled=False)
+    jac, wrench = np.zeros((6, 7)), np.zeros(6)
+    level, seen, next_spell = 0.0, collections.Counter(), 0
+    for k in range(40000):
+        if k == next_spell:             # a new spell: calm, between the shares, shove, exactly on a share
+            level = rng.choice([0.05, 0.05, 0.05, 0.1, 0.2, 0.35, 0.5, 0.6, 0.75, 0.9, 2.0])
+            next_spell += int(rng.integers(50, 900))
+        share = np.nan if k % 1013 == 0 else level + (0.0 if k % 5 else rng.normal(0.0, 0.02))
+        a, b = fast.update(jac, wrench, share), slow.update(jac, wrench, share)
+        assert a is b and same_bits(fast.state, slow.state) and same_bits(fast.counts, slow.counts), k
+        seen["braked" if a else "free"] += 1
+    assert seen["braked"] > 1000 and seen["free"] > 1000, seen
+    assert fast.triggers > 10 and fast.steady_releases > 3 and fast.peak_share >= 2.0
 
 
 @exact_here
@@ -268,7 +291,8 @@ def test_the_fused_calls_outcomes_are_counted_as_the_qps_own():
 
 
 def _all_python(world, robot, person) -> None:
-    for stage in (robot.wrench_estimator, robot.admittance, robot.reflex, robot.sense, robot.shared, robot.command):
+    for stage in (robot.model, robot.wrench_estimator, robot.admittance, robot.reflex, robot.sense, robot.shared,
+                  robot.command):
         stage.compiled = False
 
 
