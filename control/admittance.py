@@ -177,6 +177,11 @@ class Admittance:
         self._weak_s = 1.0
         self.disturbance = False
 
+    @property
+    def springy(self) -> bool:
+        """Whether the admittance has a spring to its reference (any stiffness), as bound at construction."""
+        return self._springy
+
     def reset(self) -> None:
         self.filtered[:] = 0.0
         self.twist[:] = 0.0

@@ -282,7 +282,8 @@ REFLEX_ENGAGED, REFLEX_YIELDING, REFLEX_TRIGGERS, REFLEX_STEADY_RELEASES, REFLEX
 @njit(cache=True, error_model="numpy")
 def reflex_update(share, trigger_share, release_share, steady_share, release_s, dt, state, counts) -> bool:
     """``OverloadReflex.update_reference`` on its arrays: the same comparisons in the same order (a NaN load
-    leaves the peak, zeroes both timers and brakes nothing, as Python's max and comparisons do)."""
+    leaves the peak, zeroes both timers and triggers nothing, as Python's max and comparisons do; an engaged
+    reflex stays engaged through it)."""
     if share > state[REFLEX_PEAK]:
         state[REFLEX_PEAK] = share
     calm = state[REFLEX_CALM] + dt if share < release_share else 0.0

@@ -15,11 +15,11 @@ stamped with both files (scenarios.numba_cache). It stops where the rare or the 
 so (``sense_tick``'s codes): the flow gain's and the volume scale's updates stay Python (the volume scale
 samples every 20 ms; the tick goes on in the compiled call in between).
 
-Where it senses a whole tick and the stage has attached them (``SenseStage.attach_push``), it goes on into
+Where it senses a whole tick and the stage has attached them (``SenseStage.attach_reflex_and_push``), it goes on into
 the tick's next two steps on the load it worked out: the overload reflex (``OverloadReflex.update``, the twin
 ``compiled_stages.reflex_update`` on the reflex's arrays) and, unless that brakes, the push read
-(``LearnStage.read_push``, the twin ``push_at_grip`` on the admittance's arrays): ~6 us of the tick's flow
-that were a 21-argument call and the reflex's Python (session 25). On every other tick those objects do it
+(``LearnStage.read_push``, the twin ``push_at_grip`` on the admittance's arrays): steps of the tick's flow
+that were a 21-argument call and the reflex's Python (~3-5 us by a review's stage timer, session 25). On every other tick those objects do it
 themselves (RobotStack.tick, LearnStage.step), bit for bit the same (tests/test_compiled_sense.py).
 """
 
@@ -42,7 +42,7 @@ SENSED = 0       # all of it: the observer, the contents, the wrench (Sensed's t
 OBSERVED = 1     # the observer's reading is in; the flow gain or the volume scale learns next (Python), then the rest
 REFERENCE = 2    # nothing written: the observer's readable update must take this reading (a full ring, contents
                  # the compiled law does not take, a zero volume scale, a NaN held tilt), then the rest in Python
-BRAKED = 3       # SENSED, and the overload reflex (bound: ``front``) engaged on the load: no push read
+BRAKED = 3       # SENSED, and the overload reflex (bound: ``reflex_and_push``) engaged on the load: no push read
 PUSHED = 4       # SENSED, the reflex let the arm move and the push is read (``uh``, ``uh_grip`` written)
 
 # which learner follows the observer (``FusedSense.adapt``)
@@ -65,10 +65,10 @@ class FusedSense(structref.StructRefProxy):
     observer's constants and its ``state`` / ``counts`` / ``queue`` arrays, the stage's ``dt``, its
     ``adapt`` learner, the cup's mass, centre of mass and cross-section, the hand's last twist and
     acceleration, the wrench estimator's constants and state arrays, the joints' torque limits (the
-    overload reflex's load). With ``front`` (SenseStage.attach_push): the overload reflex's constants and
-    state arrays and the admittance's (LearnStage.read_push's grip and pivot too), the tick's next two
-    steps. The arrays are the Python objects' own (SenseStage binds again when they are not the bound
-    ones)."""
+    overload reflex's load). With ``reflex_and_push`` (SenseStage.attach_reflex_and_push): the overload
+    reflex's constants and state arrays and the admittance's (LearnStage.read_push's grip and pivot too), the
+    tick's next two steps. The arrays are the Python objects' own (SenseStage binds again when they are not
+    the bound ones)."""
 
 
 FUSED_SENSE_FIELDS = (
@@ -79,7 +79,7 @@ FUSED_SENSE_FIELDS = (
     "dt", "adapt", "cup_kg", "cup_com", "cup_area", "com_base", "prev_twist", "accel",
     "gravity", "spike_force", "spike_torque", "bias_samples", "bias", "bias_sum", "wrench_counts", "last_good",
     "tau_max",
-    "front", "reflex_trigger", "reflex_release", "reflex_steady", "reflex_release_s", "reflex_dt", "reflex_state",
+    "reflex_and_push", "reflex_trigger", "reflex_release", "reflex_steady", "reflex_release_s", "reflex_dt", "reflex_state",
     "reflex_counts", "adm_alpha", "adm_mass", "adm_damping", "adm_stiffness", "adm_springy", "adm_force_db",
     "adm_torque_db", "adm_max_lin", "adm_max_ang", "adm_dt", "adm_filtered", "adm_twist", "adm_offset",
     "grip_com", "about_lip")
@@ -148,7 +148,7 @@ def _sense_tick(k, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, 
                 volume_scale, flow_gain, twist, wrench, uh, uh_grip):
     """``SenseStage.step`` after the kinematics: the tilt, the observer and (unless a learner is due:
     OBSERVED) the contents, ``sense_tail`` (``twist`` and ``wrench`` written, the last twist kept) and the
-    push's joint load (``OverloadReflex.load``); with ``front``, then the tick's next two steps on it: the
+    push's joint load (``OverloadReflex.load``); with ``reflex_and_push``, then the tick's next two steps on it: the
     overload reflex (``OverloadReflex.update``: BRAKED) and, if it lets the arm move, the push read
     (``LearnStage.read_push``: PUSHED, ``uh`` and ``uh_grip`` written). Returns (code, tilt, load, force);
     the load is NaN where the call stopped before it, the force (the filtered push's norm, for
@@ -166,7 +166,7 @@ def _sense_tick(k, dq, jacobian, raw, cup_rot, sensor_pos, lip_pos, scale_g, t, 
                k.bias_samples, k.bias, k.bias_sum, k.wrench_counts, k.last_good, com, wrench)
     k.prev_twist[:] = twist
     load = joint_load(jacobian, wrench, k.tau_max)
-    if not k.front:
+    if not k.reflex_and_push:
         return SENSED, tilt, load, np.nan
     if reflex_update(load, k.reflex_trigger, k.reflex_release, k.reflex_steady, k.reflex_release_s, k.reflex_dt,
                      k.reflex_state, k.reflex_counts):

@@ -95,7 +95,7 @@ class LearnStage:
         t = sensed.t
         if sensed.uh is None:
             uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
-        else:                                # the compiled sense call read it (SenseStage.attach_push)
+        else:                                # the compiled sense call read it (SenseStage.attach_reflex_and_push)
             uh, uh_grip = sensed.uh, sensed.uh_grip
             self.admittance.flag_disturbance(sensed.push_force)
         pushed = any_nonzero(uh_grip)

@@ -213,8 +213,8 @@ class RobotStack:
             self.model.set_armature(armature)
         self.adm_params = AdmittanceParams()
         self.wrench_estimator = WrenchEstimator(self.adm_params)
-        self.admittance = Admittance(self.adm_params, dt)
-        self.reflex = OverloadReflex(self.model.tau_max, dt)
+        self._admittance = Admittance(self.adm_params, dt)
+        self._reflex = OverloadReflex(self.model.tau_max, dt)
         self.qp = WholeBodyQP(self.model.q_min, self.model.q_max, self.model.dq_max, self.model.ddq_max, home_q,
                               QPParams(backend=cfg.qp_backend))
         self.speed_guard = SpeedGuard(self.qp.v_cmd_max, self.qp.w_cmd_max, self.qp.ddq_max, dt)
@@ -243,7 +243,7 @@ class RobotStack:
                                 self.pace, self.observer, self.cup_com, cfg.push_pivot, cfg.onset_evidence,
                                 cfg.evidence_repeat_s)
         # the reflex and the push read in the sense stage's compiled call, where it senses a whole tick
-        self.sense.attach_push(self.reflex, self.admittance, self.learn.cup_com, cfg.push_pivot == "lip")
+        self.sense.attach_reflex_and_push(self.reflex, self.learn)
         self.shared = SharedControl(HoldGains(cfg.hold_gain_lin, cfg.hold_gain_rot, cfg.hold_speed_max,
                                               cfg.slew_lin, cfg.slew_rot), home.lip_pos, home.cup_rot, dt)
         self.command = JointCommand(self.model, self.qp, self.speed_guard, self.tracking, home_q,
@@ -261,6 +261,16 @@ class RobotStack:
         self._background_done = True             # after_tick's work is done for the last tick (none yet)
         self._last_tilt = 0.0                    # the cup's tilt at the last tick with a joint reading
         self.late_background = 0                 # ticks that did it for a driver that had not called after_tick
+
+    @property
+    def reflex(self) -> OverloadReflex:
+        """The overload reflex (read-only: the sense stage's compiled call holds it; change its ``p`` instead)."""
+        return self._reflex
+
+    @property
+    def admittance(self) -> Admittance:
+        """The push's admittance (read-only, as ``reflex``: the learn stage and the sense call hold it)."""
+        return self._admittance
 
     @property
     def q_ref(self) -> np.ndarray:
@@ -351,7 +361,7 @@ class RobotStack:
 
     def _braked(self, sensed: Sensed) -> bool:
         """The overload reflex's answer this tick: the compiled sense call's, where it ran the reflex
-        (SenseStage.attach_push), else the reflex's own update on the sensed wrench."""
+        (SenseStage.attach_reflex_and_push), else the reflex's own update on the sensed wrench."""
         if sensed.braked is not None:
             return sensed.braked
         return self.reflex.update(sensed.kin.jacobian, sensed.wrench, sensed.load)

@@ -3,7 +3,8 @@
 From the raw readings (q, dq, F/T sample, scale) to what the later stages act on: the cup's pose and
 tilt, the hand's measured twist and acceleration, the person's wrench at the lip with the payload's
 gravity and inertia compensated, and the scale's pour observer with the material's flow gain (or volume
-per gram) learnt online. Nothing here decides anything: where the stage is told to (``attach_push``), its
+per gram) learnt online. Nothing here decides anything: where the stage is told to
+(``attach_reflex_and_push``), its
 compiled call goes on into the tick's next two steps, the overload reflex and the push read, whose objects
 keep their state (control.reflex, control.admittance) and do those steps themselves on every other tick.
 """
@@ -12,11 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from control import compiled_stages
-from control.admittance import Admittance, Payload, WrenchEstimator
+from control.admittance import Payload, WrenchEstimator
 from control.reflex import OverloadReflex
 from control.robot_model import Kinematics, RobotModel, tilt_angle
 from control.vec3 import all_finite
@@ -26,6 +28,9 @@ from planner.flow_gain import FlowGainEstimator
 from planner.pour_model import PourModelParams
 from planner.volume_scale import VolumeScaleEstimator
 from scenarios import compiled_sense
+
+if TYPE_CHECKING:                      # (scenarios.learn imports this module: a hint only)
+    from scenarios.learn import LearnStage
 
 
 @dataclass
@@ -39,7 +44,7 @@ class Sensed:
     wrench: np.ndarray       # the person's wrench at the lip, payload compensated (world frame)
     load: float | None = None    # the wrench's largest share of a joint's torque limit (OverloadReflex.load,
                                  # with the model's limits as bound), where the compiled call worked it out
-    # where the compiled call went on into the tick's next two steps (SenseStage.attach_push): whether the
+    # where the compiled call went on into the tick's next two steps (SenseStage.attach_reflex_and_push): whether the
     # overload reflex braked (None: it has not run), and else the push read (LearnStage.read_push's two
     # twists, and the filtered force for Admittance.flag_disturbance; None: not read)
     braked: bool | None = None
@@ -72,18 +77,17 @@ class SenseStage:
         self._wrench_state = wrench_estimator.twin_state()
         observer.reserve(dt)
         self._fused: compiled_sense.FusedSense | None = None
-        self._bound: tuple = ()             # the objects in the binding (checked each tick: a grown ring, ...)
-        self._front: tuple | None = None    # (reflex, admittance, grip com, about lip): attach_push
+        self._bound: tuple = ()             # the objects in the binding (checked each tick: _binding_objects)
+        self._next: tuple[OverloadReflex, LearnStage] | None = None     # attach_reflex_and_push
 
-    def attach_push(self, reflex: OverloadReflex, admittance: Admittance, grip_com: np.ndarray,
-                    about_lip: bool) -> None:
+    def attach_reflex_and_push(self, reflex: OverloadReflex, learn: LearnStage) -> None:
         """Let the compiled call go on into the tick's next two steps where it senses all of a tick: the
-        overload reflex's update on the load, and unless it brakes, the push read about the grip
-        (LearnStage.read_push with ``grip_com`` and the pivot ``about_lip``), on the reflex's and the
-        admittance's own state arrays (Sensed.braked, .uh, .uh_grip). Both need their twins on
-        (``compiled``); the reflex's and the admittance's params and arrays are checked each tick, their
-        dt, M, D, K and filter constant bound at the first (``rebind`` after changing those)."""
-        self._front = (reflex, admittance, np.asarray(grip_com, float), bool(about_lip))
+        overload reflex's update on the load, and unless it brakes, the learn stage's push read
+        (LearnStage.read_push: its admittance, grip and pivot), on the reflex's and the admittance's own state
+        arrays (Sensed.braked, .uh, .uh_grip). Both need their twins on (``compiled``). Everything bound is
+        checked each tick (``_binding_objects``): an object, array or setting replaced from outside binds
+        again. From then on ``step`` changes the reflex and the admittance on such ticks."""
+        self._next = (reflex, learn)
         self.rebind()
 
     @property
@@ -107,23 +111,42 @@ class SenseStage:
         state["_fused"], state["_bound"] = None, ()      # a numba structref does not copy: bound again
         return state
 
+    def _binding_objects(self) -> tuple:
+        """What the binding is made from and must still be: the observer's arrays, the wrench estimator's
+        switch, and where attached the reflex's and the admittance's params, arrays, constants and switches
+        and the learn stage's grip and pivot (``_still_bound`` checks the same, in the same order)."""
+        obs, est = self.observer, self.wrench_estimator
+        here = (obs.state, obs.counts, obs.queue, est.compiled)
+        if self._next is None:
+            return here
+        reflex, learn = self._next
+        adm = learn.admittance
+        return here + (reflex.p, reflex.state, reflex.counts, reflex.compiled, reflex.dt, adm.p, adm.filtered,
+                       adm.twist, adm.offset, adm.compiled, adm.M, adm.D, adm.K, adm.alpha, adm.dt, adm.springy,
+                       learn.cup_com, learn.push_pivot)
+
     def _still_bound(self) -> bool:
-        """Whether the binding holds the objects the stage has now (each by identity, the cheapest check)."""
+        """Whether the binding holds what ``_binding_objects`` gives now, each by identity (a value replaced
+        from outside, even by an equal one, binds again)."""
         b, obs = self._bound, self.observer
-        if not (b[0] is obs.state and b[1] is obs.counts and b[2] is obs.queue):
+        if not (b[0] is obs.state and b[1] is obs.counts and b[2] is obs.queue
+                and b[3] is self.wrench_estimator.compiled):
             return False
-        if self._front is None:
+        if self._next is None:
             return True
-        reflex, adm = self._front[0], self._front[1]
-        return (b[3] is reflex.p and b[4] is reflex.state and b[5] is reflex.counts and b[6] is reflex.compiled
-                and b[7] is adm.p and b[8] is adm.filtered and b[9] is adm.twist and b[10] is adm.offset
-                and b[11] is adm.compiled)
+        reflex, learn = self._next
+        adm = learn.admittance
+        return (b[4] is reflex.p and b[5] is reflex.state and b[6] is reflex.counts and b[7] is reflex.compiled
+                and b[8] is reflex.dt and b[9] is adm.p and b[10] is adm.filtered and b[11] is adm.twist
+                and b[12] is adm.offset and b[13] is adm.compiled and b[14] is adm.M and b[15] is adm.D
+                and b[16] is adm.K and b[17] is adm.alpha and b[18] is adm.dt and b[19] is adm.springy
+                and b[20] is learn.cup_com and b[21] is learn.push_pivot)
 
     def _fused_sense(self) -> compiled_sense.FusedSense | None:
         """The stage's settings and state arrays for ``compiled_sense.sense_tick``, bound on first use and
-        again after ``rebind`` or once the observer's arrays are not the bound ones (its readable update grew
-        its ring); None with the twins off (the stage's or the wrench estimator's) or a law the compiled one
-        is not (``FloatPourModel.supports``)."""
+        again after ``rebind`` or once anything in ``_binding_objects`` is not the bound one (the observer's
+        readable update grew its ring, a switch or a setting changed from outside); None with the twins off
+        (the stage's or the wrench estimator's) or a law the compiled one is not (``FloatPourModel.supports``)."""
         obs = self.observer
         if self._fused is not None and self._still_bound():
             return self._fused
@@ -139,28 +162,26 @@ class SenseStage:
             obs.measure_delay_s, obs.state, obs.counts, obs.queue, self.dt, adapt, float(self.cup_empty_kg),
             np.asarray(self.cup_com, float), math.pi * p.cup_radius_m ** 2, -0.5 * p.cup_height_m,
             self._prev_twist, self._accel, np.asarray(w[0], float), float(w[1]), float(w[2]), int(w[3]), *w[4:],
-            np.asarray(self.model.tau_max, float), *self._front_fields())
-        self._bound = (obs.state, obs.counts, obs.queue)
-        if self._front is not None:
-            reflex, adm = self._front[0], self._front[1]
-            self._bound += (reflex.p, reflex.state, reflex.counts, reflex.compiled, adm.p, adm.filtered, adm.twist,
-                            adm.offset, adm.compiled)
+            np.asarray(self.model.tau_max, float), *self._next_step_fields())
+        self._bound = self._binding_objects()
         return self._fused
 
-    def _front_fields(self) -> tuple:
-        """FusedSense's fields from ``front`` on (FUSED_SENSE_FIELDS' order): the reflex's and the admittance's
-        constants and arrays; stand-ins, and ``front`` off, where none is attached or a twin is off."""
-        if self._front is None:
+    def _next_step_fields(self) -> tuple:
+        """FusedSense's fields from ``reflex_and_push`` on (FUSED_SENSE_FIELDS' order): the reflex's and the
+        admittance's constants and arrays, the learn stage's grip and pivot; stand-ins, and the steps off,
+        where none is attached or a twin is off."""
+        if self._next is None:
             v6 = np.zeros(6)
             return (False, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(3), np.zeros(5, np.int64), 0.0, v6, v6, v6, False,
                     0.0, 0.0, 0.0, 0.0, 0.0, v6, v6, v6, np.zeros(3), False)
-        reflex, adm, grip_com, about_lip = self._front
+        reflex, learn = self._next
+        adm = learn.admittance
         rp, ap = reflex.p, adm.p
         return (bool(reflex.compiled and adm.compiled), float(rp.trigger_share), float(rp.release_share),
                 float(rp.steady_share), float(rp.release_s), float(reflex.dt), reflex.state, reflex.counts,
-                float(adm.alpha), adm.M, adm.D, adm.K, bool(adm._springy), float(ap.force_deadband_n),
+                float(adm.alpha), adm.M, adm.D, adm.K, adm.springy, float(ap.force_deadband_n),
                 float(ap.torque_deadband_nm), float(ap.max_linear_speed), float(ap.max_angular_speed), float(adm.dt),
-                adm.filtered, adm.twist, adm.offset, grip_com, about_lip)
+                adm.filtered, adm.twist, adm.offset, np.asarray(learn.cup_com, float), learn.push_pivot == "lip")
 
     def _contents(self) -> tuple[float, float]:
         """The estimated contents (kg) and the height of their centre of mass on the cup's axis (m)."""
@@ -183,7 +204,11 @@ class SenseStage:
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed | None:
         """This tick's readings sensed; None for a joint reading (q or dq) that is not finite, with nothing
-        changed, Pinocchio's data included (the tick brakes, RobotStack._blind)."""
+        changed, the robot model's last pose included (the tick brakes, RobotStack._blind). With the reflex
+        and the push read attached (``attach_reflex_and_push``), a tick the compiled call senses whole also
+        updates the reflex and, unless it brakes, the admittance: its Sensed carries their answers (braked,
+        uh, uh_grip) and is the tick's, to be handed on once (LearnStage.step; a second step would not read
+        the push again)."""
         if not (all_finite(q) and all_finite(dq)):
             return None
         kin = self.model.kinematics(q, mass=True)          # M(q) for the joint command's feed-forward
@@ -205,11 +230,11 @@ class SenseStage:
             fused, dq, kin.jacobian, np.asarray(ft, float), kin.cup_rot, kin.sensor_pos, kin.lip_pos,
             float(scale_g), t, due_t, obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench, uh, uh_grip)
         if code == compiled_sense.PUSHED:
-            return Sensed(t, kin, tilt, twist, wrench, load, False, uh, uh_grip, force)
+            return Sensed(t, kin, tilt, twist, wrench, load, braked=False, uh=uh, uh_grip=uh_grip, push_force=force)
         if code == compiled_sense.SENSED:
             return Sensed(t, kin, tilt, twist, wrench, load)
         if code == compiled_sense.BRAKED:
-            return Sensed(t, kin, tilt, twist, wrench, load, True)
+            return Sensed(t, kin, tilt, twist, wrench, load, braked=True)
         if code == compiled_sense.REFERENCE:
             obs.update(scale_g, tilt, self.dt)
         self._adapt(t, tilt)

@@ -178,7 +178,8 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     reached |= {compiled_sense.PUSHED, compiled_sense.BRAKED} if adapt != "flow" else set()
     assert set(codes) == reached and codes[compiled_sense.REFERENCE] == 27, codes  # 4 -> 16 .. 512, 1 + 20 mid-pour
     assert loads == codes[compiled_sense.PUSHED] + codes[compiled_sense.BRAKED]
-    assert fast.reflex.triggers >= 1 and fast.reflex.steady_releases >= 1 and (codes[compiled_sense.PUSHED] > 300 or adapt == "flow"), codes
+    assert fast.reflex.triggers >= 1 and fast.reflex.steady_releases >= 1, fast.reflex.counts
+    assert codes[compiled_sense.PUSHED] > 300 or adapt == "flow", codes
     if adapt == "volume":
         assert fast.volume.samples > 0 and fast.observer.volume_scale != 0.95
     if adapt == "flow":
@@ -369,27 +370,64 @@ class _Shover:
         pass
 
 
+def _edit_settings(robots, k: int) -> None:
+    """Settings the call binds, replaced from outside mid-run on both robots (the ``edited`` case), each while
+    the push is read or the reflex's timers run (_Shover's lean from 1.8 s, its calm from 2.45 s), so that the
+    old setting kept would show before the next edit binds the call anew: the grip, the admittance's virtual
+    mass, its filter constant, the pivot, the reflex's dt."""
+    for r in robots:
+        if k == 200:
+            r.learn.cup_com = r.learn.cup_com + np.array([0.0, 0.004, 0.01])
+        elif k == 1850:
+            r.admittance.M = r.admittance.M * 1.5
+        elif k == 2000:
+            r.admittance.alpha = r.admittance.alpha * 0.5
+        elif k == 2150:
+            r.learn.push_pivot = "lip"
+        elif k == 2600:
+            r.reflex.dt = 0.0015
+
+
+def _switch_twins(robot, k: int) -> None:
+    """The fast robot's twins switched off and on mid-run (the ``switched`` case): the reflex's alone, then
+    the admittance's alone, then the wrench estimator's (no compiled sense call at all), then all on."""
+    switches = {900: ("reflex", False), 1300: ("reflex", True), 1700: ("admittance", False),
+                2100: ("admittance", True), 2500: ("wrench_estimator", False), 2700: ("wrench_estimator", True)}
+    if k in switches:
+        name, on = switches[k]
+        getattr(robot, name).compiled = on
+
+
 @exact_here
-def test_the_reflex_and_the_push_read_in_the_sense_call_are_the_ticks_own(monkeypatch):
+@pytest.mark.parametrize("case", ["edited", "lip", "switched"])
+def test_the_reflex_and_the_push_read_in_the_sense_call_are_the_ticks_own(monkeypatch, case):
     """Closed loop, the default robot against one with every twin off (its reflex and push read in Python,
     after a readable sense stage), a person who shoves, leans, bumps and pushes (``_Shover``), the reflex's
-    and the admittance's params changed from outside mid-run: every tick's command, u_h and brake, bit for
-    bit, and the reflex's and the admittance's state. Catches (tried): the call reading the push on a braked
-    tick; the bump's force not handed to Admittance.flag_disturbance; the reflex's or the admittance's params
-    set from outside ignored by the binding."""
+    and the admittance's params changed from outside mid-run, and the push read about the grip with the
+    settings the call binds replaced from outside (``edited``, _edit_settings), about the lip, or
+    (``switched``) with the fast robot's reflex, admittance and wrench estimator twins switched off and on
+    again mid-run: every tick's command, feed-forward, u_h and brake, bit for bit, and the reflex's and the
+    admittance's state. Catches (tried): the reflex's brake not returned by the call (the push read, the arm
+    moved); the bump's force not handed to Admittance.flag_disturbance; the reflex's or the admittance's
+    params set from outside ignored by the binding; the lip pivot ignored by the call; a sensed tick without
+    the call's reflex taken as unbraked; a twin switched off and the call still running it, or the wrench
+    estimator's switch ignored by the binding; the grip, the virtual mass, the filter constant or the pivot
+    replaced from outside and kept by the binding. Assigning RobotStack.reflex or .admittance is refused."""
     from tests.test_compiled_stages import _all_python
 
     codes = _spy_codes(monkeypatch)
-    scenario = load(default_scenario_path()).replace("", duration_s=5.0).replace("session", pours=1)
+    scenario = (load(default_scenario_path()).replace("", duration_s=5.0).replace("session", pours=1)
+                .replace("robot", push_pivot="lip" if case == "lip" else "grip"))
     pairs = [build(scenario)[:2] for _ in range(2)]
     _all_python(*pairs[1], None)
     loops = []
     for world, robot in pairs:
         world.person = _Shover()
         loops.append([world, robot, world.q, np.zeros(7), np.zeros(7), False])
-    bumps = 0
+    fast, slow = loops[0][1], loops[1][1]
+    bumps, triggers_before, switched_codes, estimator_off_calls = 0, None, collections.Counter(), 0
     for k in range(4800):
-        infos = []
+        infos, before = [], collections.Counter(codes)
         for loop in loops:
             world, robot, q_ref, dq_ref, tau, brake = loop
             rd = world.step(q_ref, dq_ref, tau, brake)
@@ -398,21 +436,40 @@ def test_the_reflex_and_the_push_read_in_the_sense_call_are_the_ticks_own(monkey
             loop[2:] = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
             infos.append(info)
         a, b = infos
-        assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.uh, b.uh) and a.brake is b.brake, k
-        fast, slow = loops[0][1], loops[1][1]
-        assert same_bits(fast.reflex.state, slow.reflex.state) and same_bits(fast.reflex.counts, slow.reflex.counts)
-        assert same_bits(fast.admittance.twist, slow.admittance.twist), k
+        assert same_bits(a.dq_cmd, b.dq_cmd) and same_bits(a.tau_ff, b.tau_ff), k
+        assert same_bits(a.uh, b.uh) and a.brake is b.brake, k
+        assert same_bits(fast.reflex.state, slow.reflex.state), k
+        assert same_bits(fast.reflex.counts, slow.reflex.counts), k
+        for name in ("filtered", "twist", "offset"):
+            assert same_bits(getattr(fast.admittance, name), getattr(slow.admittance, name)), (k, name)
         assert fast.admittance.disturbance is slow.admittance.disturbance, k
+        assert fast.admittance._strong_s == slow.admittance._strong_s, k
         bumps += fast.admittance.disturbance
-        for r in (fast, slow) if k in (3450, 4300) else ():    # (each alone: either would rebind for both)
+        if case == "edited":
+            _edit_settings((fast, slow), k)
+        if case == "switched":
+            if 900 < k <= 1300 or 1700 < k <= 2100:      # ticks with the reflex's or the admittance's twin off
+                switched_codes.update(codes - before)
+            if 2500 < k <= 2700:                          # the wrench estimator's off: no compiled sense call
+                estimator_off_calls += sum((codes - before).values())
+            _switch_twins(fast, k)
+        # the params changed from outside one at a time, each followed by a push that tells old from new
+        # (both at once, either change would rebind the call and so hide the other's identity check)
+        if k == 3449:
+            triggers_before = fast.reflex.triggers
+        for r in (fast, slow) if k in (3450, 4300) else ():
             if k == 3450:
                 r.reflex.p = ReflexParams(trigger_share=0.25, release_share=0.05, release_s=0.3, steady_share=0.5)
             else:
                 r.admittance.p = dataclasses.replace(r.admittance.p, torque_deadband_nm=0.8, max_angular_speed=0.3)
-        if k == 3449:
-            triggers_before = fast.reflex.triggers
     assert fast.reflex.triggers > triggers_before >= 2 and fast.reflex.steady_releases >= 1, fast.reflex.counts
     assert bumps > 0
     assert codes[compiled_sense.BRAKED] > 100 and codes[compiled_sense.PUSHED] > 1000, codes
+    if case == "switched":      # with a twin off, the call senses and leaves the reflex and the push to Python
+        assert switched_codes[compiled_sense.SENSED] > 500 and compiled_sense.PUSHED not in switched_codes, \
+            switched_codes
+        assert estimator_off_calls == 0
+    with pytest.raises(AttributeError):
+        fast.reflex = slow.reflex
     for world, robot in pairs:
         robot.close()
