@@ -23,6 +23,12 @@ def all_finite(v: np.ndarray) -> bool:
     return all(map(math.isfinite, v.tolist()))
 
 
+def all_within(v: np.ndarray, bound: float) -> bool:
+    """Every element of a short 1-D vector a number no larger than ``bound`` in magnitude (a NaN or an
+    infinity is not: ``bound >= nan`` is False), at all_finite's cost."""
+    return all(map(bound.__ge__, map(abs, v.tolist())))
+
+
 def any_nonzero(v: np.ndarray) -> bool:
     """bool(np.any(v)) for a short 1-D vector (a NaN counts as nonzero, as there), without numpy's
     ~5 us dispatch."""

@@ -400,8 +400,8 @@ class RobotStack:
         return 1.0 if self.learn.evidence else self.cfg.expect_stop
 
     def _blind(self, q: np.ndarray) -> TickInfo:
-        """A NaN or infinite joint reading (q or dq): brake (the QP's counted fallback) and leave every estimate
-        as it was. Passed on, it made the tilt NaN, which the scale observer's law cannot take (the tick
+        """A NaN or infinite joint reading (q or dq), or an implausible joint speed (SenseStage.dq_plausible):
+        brake (the QP's counted fallback) and leave every estimate as it was. Passed on, it made the tilt NaN, which the scale observer's law cannot take (the tick
         raised), and a NaN twist or pose poisoned the hand's acceleration filter, the F/T estimate and the
         admittance for the rest of the run, so that no push was read again (review of session 20)."""
         self.counters.blind_ticks += 1

@@ -21,7 +21,7 @@ from control import compiled_stages
 from control.admittance import Payload, WrenchEstimator
 from control.reflex import OverloadReflex
 from control.robot_model import Kinematics, RobotModel, tilt_angle
-from control.vec3 import all_finite
+from control.vec3 import all_finite, all_within
 from planner.api import PourObserver
 from planner.compiled_flow import FloatPourModel
 from planner.flow_gain import FlowGainEstimator
@@ -31,6 +31,8 @@ from scenarios import compiled_sense
 
 if TYPE_CHECKING:                      # (scenarios.learn imports this module: a hint only)
     from scenarios.learn import LearnStage
+
+DQ_PLAUSIBLE_FACTOR = 10.0             # SenseStage.dq_plausible, in units of the fastest joint's rated speed
 
 
 @dataclass
@@ -72,6 +74,11 @@ class SenseStage:
         self.cup_empty_kg = cup_empty_kg
         self.cup_com = cup_com
         self.dt = dt
+        # a joint velocity reading past this (rad/s) is a sensor fault, not motion: ten times the fastest
+        # joint's rated speed, which no push or shove reaches (the world's joints stay within their limits
+        # under 100 N shoves, tests/test_safety.py); sensed as nothing (the tick brakes, counted blind), where
+        # a finite 1e306 poisoned the hand's acceleration filter and braked the arm for seconds (review, s25)
+        self.dq_plausible = DQ_PLAUSIBLE_FACTOR * float(np.max(model.dq_max))
         self._prev_twist = np.zeros(6)          # (both never rebound: the compiled call keeps them)
         self._accel = np.zeros(3)
         self._wrench_state = wrench_estimator.twin_state()
@@ -203,13 +210,13 @@ class SenseStage:
         return Payload(total, com)
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray, ft: np.ndarray, scale_g: float) -> Sensed | None:
-        """This tick's readings sensed; None for a joint reading (q or dq) that is not finite, with nothing
-        changed, the robot model's last pose included (the tick brakes, RobotStack._blind). With the reflex
-        and the push read attached (``attach_reflex_and_push``), a tick the compiled call senses whole also
+        """This tick's readings sensed; None for a joint reading that is not finite (q) or not plausible (dq:
+        not finite, or past ``dq_plausible``), with nothing changed, the robot model's last pose included (the
+        tick brakes, RobotStack._blind). With the reflex and the push read attached (``attach_reflex_and_push``), a tick the compiled call senses whole also
         updates the reflex and, unless it brakes, the admittance: its Sensed carries their answers (braked,
         uh, uh_grip) and is the tick's, to be handed on once (LearnStage.step; a second step would not read
         the push again)."""
-        if not (all_finite(q) and all_finite(dq)):
+        if not (all_finite(q) and all_within(dq, self.dq_plausible)):
             return None
         kin = self.model.kinematics(q, mass=True)          # M(q) for the joint command's feed-forward
         obs, volume = self.observer, self.volume

@@ -120,7 +120,7 @@ def summarise(res: EpisodeResult) -> dict[str, Any]:
             "max_joint_speed_share": round(float(speed_share.max()), 4) if trace.n else 0.0,
             "ft_samples_rejected": robot.wrench_estimator.rejected,
             "scale_dropouts": robot.observer.dropouts,
-            "blind_ticks": robot.counters.blind_ticks,      # NaN / infinite joint readings: braked
+            "blind_ticks": robot.counters.blind_ticks,      # NaN / infinite / implausible joint readings: braked
         },
         "skills": {k: round(v, 4) for k, v in robot.skills.posterior().items()},   # at the end of the run
         "belief": {"updates": len(robot.evidence), "actions": dict(Counter(a for _, a, _ in robot.evidence)),

@@ -218,11 +218,14 @@ def test_readings_that_overflow_the_averages_are_followed_bit_for_bit(rng):
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_a_joint_reading_that_is_not_finite_is_sensed_as_nothing_and_changes_nothing(compiled):
-    """A NaN or an infinity in any joint of q or dq: SenseStage.step returns None and leaves the observer, the
+    """A NaN or an infinity in any joint of q or dq, or a joint speed past the plausible bound (1e306, or just
+    past ten times the fastest joint's rated speed): SenseStage.step returns None and leaves the observer, the
     hand's filter, the wrench estimator and the robot model's last pose as they were (the tick then brakes,
     RobotStack._blind; the trace and the end-of-pour check read the last pose, RobotModel.cup_rotation), fused
-    and readable alike; the next finite reading is sensed as if the bad one never came. Catches (tried): the
-    check after the kinematics (the model then holds the bad pose); the check of dq removed."""
+    and readable alike; the next finite reading is sensed as if the bad one never came, and a speed just
+    inside the bound is sensed. Catches (tried): the check after the kinematics (the model then holds the bad
+    pose); the check of dq removed; dq checked for finiteness only (a finite 1e306 then filled the hand's
+    acceleration filter with ~1e309)."""
     robot = build(load(default_scenario_path()))[1]
     twin = build(load(default_scenario_path()))[1]
     for r in (robot, twin):
@@ -236,13 +239,18 @@ def test_a_joint_reading_that_is_not_finite_is_sensed_as_nothing_and_changes_not
         step += 1
         assert same_bits(good[0].twist, good[1].twist) and same_bits(good[0].wrench, good[1].wrench), k
         bad_q, bad_dq = q.copy(), dq.copy()
-        (bad_q if k % 2 else bad_dq)[k % 7] = (np.nan, np.inf, -np.inf)[k % 3]
+        if k % 2:
+            bad_q[k % 7] = (np.nan, np.inf, -np.inf)[k % 3]
+        else:
+            bad_dq[k % 7] = (np.nan, np.inf, -np.inf, 1e306, -1.001 * robot.sense.dq_plausible)[k % 5]
         before = (robot.observer.state.copy(), robot.observer.counts.copy(), robot.sense._accel.copy(),
                   robot.wrench_estimator.bias.copy(), robot.wrench_estimator._counts.copy(), robot.model.cup_rotation)
         assert robot.sense.step(step * 0.001, bad_q, bad_dq, ft, 1.0 + 0.1 * k) is None, k
         after = (robot.observer.state, robot.observer.counts, robot.sense._accel, robot.wrench_estimator.bias,
                  robot.wrench_estimator._counts, robot.model.cup_rotation)
         assert all(same_bits(x, y) for x, y in zip(before, after)), k
+    fast = np.full(7, -0.999 * robot.sense.dq_plausible)
+    assert all(r.sense.step(step * 0.001, q, fast, ft, 7.0) is not None for r in (robot, twin))
     for r in (robot, twin):
         r.close()
 
