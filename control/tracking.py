@@ -48,9 +48,9 @@ class TrackingLog:
 
     def summary(self) -> dict[str, float | int]:
         out: dict[str, float | int] = {"ticks": len(self.asked)}
-        asked, servo = np.asarray(self.asked), self._servo
-        gaps = {"cmd": asked, "qp": np.asarray(self.realised) - asked if self.asked else asked,
-                "servo": (np.asarray([m for m, _ in servo]) - np.asarray([c for _, c in servo])) if servo else None}
+        asked = np.asarray(self.asked)
+        gaps = {"cmd": asked, "qp": np.asarray(self.qp_gap) if self.asked else asked,
+                "servo": np.asarray(self.servo_gap) if self._servo else None}
         for name, v in gaps.items():
             v = v if v is not None and len(v) else np.zeros((1, 6))
             for part, cols in (("lin", slice(0, 3)), ("ang", slice(3, 6))):
