@@ -111,18 +111,26 @@ def _cup_of(p: PourModelParams) -> cup_model.ExactCupModel:
     return cup
 
 
+# The tilt laws' tanh: on plain numbers take libm's tanh (math.tanh), the function CasADi evaluates in the MPC's roll-out
+# (std::tanh), so the tick executes the tilt law the planner planned with; numpy's own SIMD tanh (numpy 2.x,
+# AVX2) differs from it in the last bit on ~30 % of arguments. It is also the one numba's math.tanh calls, so
+# a compiled twin of a primitive (planner/compiled_primitives.py) is equal to the readable one bit for bit.
+# Changed in 0.4.10 from numpy's (a behaviour change in the last bit; the population was re-measured).
+
+
 def approach_rate(p: PourModelParams, tilt: Any, target: Any) -> Any:
     """Tilt rate (rad/s) of the approach phase: saturated at ``tilt_rate_max``, first order near the target."""
-    if type(tilt) in _FLOATS and type(target) in _FLOATS:     # numpy's tanh, as fl.backend picks for them
-        return p.tilt_rate_max * np.tanh((target - tilt) / (p.tilt_rate_max * p.tilt_tau_s))
+    if type(tilt) in _FLOATS and type(target) in _FLOATS:     # libm's tanh (see above)
+        return p.tilt_rate_max * math.tanh((target - tilt) / (p.tilt_rate_max * p.tilt_tau_s))
     ops = fl.backend(tilt) if not isinstance(tilt, (int, float)) else fl.backend(target)
     return p.tilt_rate_max * ops.tanh((target - tilt) / (p.tilt_rate_max * p.tilt_tau_s))
 
 
 def return_rate(p: PourModelParams, tilt: Any) -> Any:
     """Tilt rate (rad/s) of the return-upright phase."""
-    ops = np if type(tilt) in _FLOATS else fl.backend(tilt)
-    return -p.return_rate_max * ops.tanh(tilt / (p.return_rate_max * p.return_tau_s))
+    if type(tilt) in _FLOATS:                                   # libm's tanh (see above)
+        return -p.return_rate_max * math.tanh(tilt / (p.return_rate_max * p.return_tau_s))
+    return -p.return_rate_max * fl.backend(tilt).tanh(tilt / (p.return_rate_max * p.return_tau_s))
 
 
 def return_share(p: PourModelParams, since_stop_s: float) -> float:
