@@ -4,8 +4,9 @@ The compiled twins of readable definitions that are kept and used as the referen
 - ``estimate_wrench``: ``WrenchEstimator.estimate`` (control/admittance.py), F/T reading to the wrench at the lip;
 - ``shift_to_grip``, ``admittance_step``, ``twist_at``: the push read about the grip (scenarios/learn.py
   ``read_push``) through ``Admittance.step``;
-- ``shared_step``: ``SharedControl.step`` (scenarios/command.py) without the pour-tilt hold, after the two
-  Pinocchio calls of its hold twist.
+- ``shared_step``: ``SharedControl.step`` (scenarios/command.py) without the pour-tilt hold, after its hold
+  twist's rotation error (``hold_rotation``, then ``rotation_log``: Pinocchio's log3 step by step, used where
+  ``log3_agrees_with_pinocchio``).
 - ``sense_tail`` and ``push_at_grip``: the sense stage after its observer (hand motion, payload, wrench) and
   the push read about the grip, each several of the twins above called in one call (a numba call from
   Python is ~1-3 us of argument conversion in the loop, most of what those small functions cost).
@@ -274,6 +275,74 @@ def shared_step(plan_twist, uh, lip_pos, home_lip, rot_err, lin_gain, rot_gain, 
         ur[i] = ur[i] + _clip(target[i] - ur[i], -step[i], step[i])
 
 
+# Pinocchio's log3 constants: the machine epsilon and TaylorSeriesExpansion<double>::precision<2>() (eps^(1/3))
+_EPS = float(np.finfo(np.float64).eps)
+_LOG3_PREC = _EPS ** (1.0 / 3.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _log3_near_pi(i0, val, r) -> tuple:
+    """Pinocchio's internal::compute_theta_axis<i0> (log.hxx): the angle and unit axis read off column ``i0``
+    of a rotation within ~3.5e-3 rad of a half turn."""
+    i1, i2 = (i0 + 1) % 3, (i0 + 2) % 3
+    axis = np.empty(3)
+    s = math.sqrt(val + _EPS + _EPS * _EPS) * (1.0 if r[i2, i1] >= r[i1, i2] else -1.0)
+    axis[i0] = s / 2.0
+    axis[i1] = 1.0 / (2.0 * s) * (r[i1, i0] + r[i0, i1])
+    axis[i2] = 1.0 / (2.0 * s) * (r[i2, i0] + r[i0, i2])
+    w = 1.0 / (2.0 * s) * (r[i2, i1] - r[i1, i2])
+    n = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
+    angle = 2.0 * math.atan2(n, w)
+    for k in range(3):
+        axis[k] /= n
+    return angle, axis
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_log(rot, out) -> None:
+    """``pin.log3(rot)`` into ``out`` (3,): Pinocchio 3's log3_impl step by step (log.hxx): the rotation
+    renormalised (columns 0 and 1 scaled to unit length, column 2 = c0 x c1, then c0 = c1 x c2), its trace
+    (summed as this build's Eigen does: d0 + (d1 + d2), found by experiment), the angle by acos, by the
+    expansion near 0 and pi, the axis from the antisymmetric part, or near a half turn from the largest
+    diagonal's column. Only the branch Pinocchio selects is computed (it computes all and selects). Equal to
+    it bit for bit where ``log3_agrees_with_pinocchio`` (tests/test_compiled_stages.py)."""
+    r = np.empty((3, 3))
+    for c in range(2):
+        n = math.sqrt(rot[0, c] * rot[0, c] + rot[1, c] * rot[1, c] + rot[2, c] * rot[2, c])
+        for i in range(3):
+            r[i, c] = rot[i, c] / n
+    r[0, 2] = r[1, 0] * r[2, 1] - r[2, 0] * r[1, 1]
+    r[1, 2] = r[2, 0] * r[0, 1] - r[0, 0] * r[2, 1]
+    r[2, 2] = r[0, 0] * r[1, 1] - r[1, 0] * r[0, 1]
+    c0, c1, c2 = (r[1, 1] * r[2, 2] - r[2, 1] * r[1, 2], r[2, 1] * r[0, 2] - r[0, 1] * r[2, 2],
+                  r[0, 1] * r[1, 2] - r[1, 1] * r[0, 2])
+    r[0, 0], r[1, 0], r[2, 0] = c0, c1, c2
+    tr = r[0, 0] + (r[1, 1] + r[2, 2])
+    cos_value = (tr - 1.0) / 2.0
+    if cos_value >= -1.0 + _LOG3_PREC:
+        expansion = math.sqrt(2.0 * (1.0 - cos_value) + _EPS * _EPS)
+        if tr <= 3.0 - _LOG3_PREC:
+            theta = math.acos(cos_value) if tr >= -1.0 + _LOG3_PREC else math.pi - expansion
+        else:
+            theta = expansion
+        a0, a1, a2 = 0.5 * (r[2, 1] - r[1, 2]), 0.5 * (r[0, 2] - r[2, 0]), 0.5 * (r[1, 0] - r[0, 1])
+        if theta >= _LOG3_PREC:
+            t = theta / math.sin(theta)
+        else:
+            n2 = a0 * a0 + a1 * a1 + a2 * a2
+            t = 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0
+        out[0], out[1], out[2] = t * a0, t * a1, t * a2
+        return
+    v0, v1, v2 = 2.0 * r[0, 0] - tr + 1.0, 2.0 * r[1, 1] - tr + 1.0, 2.0 * r[2, 2] - tr + 1.0
+    if v0 >= v1:
+        k, val = (0, v0) if v0 >= v2 else (2, v2)
+    else:
+        k, val = (1, v1) if v1 >= v2 else (2, v2)
+    angle, axis = _log3_near_pi(k, val, r)
+    for i in range(3):
+        out[i] = angle * axis[i]
+
+
 # OverloadReflex's state arrays: state (float) and counts (int)
 REFLEX_PEAK, REFLEX_CALM, REFLEX_STEADY = 0, 1, 2
 REFLEX_ENGAGED, REFLEX_YIELDING, REFLEX_TRIGGERS, REFLEX_STEADY_RELEASES, REFLEX_BRAKED = 0, 1, 2, 3, 4
@@ -387,6 +456,32 @@ _AGREES: bool | None = None
 def use_twins(compiled: bool | None) -> bool:
     """A stage's ``compiled`` setting: as given, or (None) on where the twins are exact (``agrees_with_numpy``)."""
     return agrees_with_numpy() if compiled is None else compiled
+
+
+_LOG3_AGREES: bool | None = None
+
+
+def log3_agrees_with_pinocchio(draws: int = 400) -> bool:
+    """Whether ``rotation_log`` is this process's ``pin.log3`` bit for bit (its Eigen's summation order and the
+    libm it calls), on fixed random rotations: arbitrary ones, ones within 1e-9-1e-1 rad of the identity and
+    of a half turn, the identity, and rotations off orthonormal by 1e-9 (as a product of two rotations is).
+    Checked once per process; where it does not hold, the hold's error keeps Pinocchio's call."""
+    global _LOG3_AGREES
+    if _LOG3_AGREES is None:
+        import pinocchio as pin
+        rng = np.random.default_rng(20261224)
+        out = np.empty(3)
+        ok = True
+        for k in range(draws):
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            angle = [rng.uniform(0.0, math.pi), 10.0 ** rng.uniform(-9, -1), math.pi - 10.0 ** rng.uniform(-9, -1),
+                     0.0][k % 4]
+            rot = pin.exp3(axis * angle) + (rng.normal(size=(3, 3)) * 1e-9 if k % 3 == 0 else 0.0)
+            rotation_log(rot, out)
+            ok &= pin.log3(rot).tobytes() == out.tobytes()
+        _LOG3_AGREES = bool(ok)
+    return _LOG3_AGREES
 
 
 def agrees_with_numpy(draws: int = 50) -> bool:

@@ -66,7 +66,8 @@ class ExactCupModel:
                                            {"lookup_mode": ["binary", "binary"]})
         self._onset_fill = np.linspace(0.0, 1.0, 201)
         self._onset = exact_onset(self._onset_fill, radius_m, height_m)
-        self._onset_lists = (self._onset_fill.tolist(), np.asarray(self._onset, float).tolist())   # interp_float's
+        self._onset_array = np.ascontiguousarray(self._onset, dtype=float)
+        self._onset_lists = (self._onset_fill.tolist(), self._onset_array.tolist())   # interp_float's
         self._onset_spline = ca.interpolant("exact_onset", "bspline", [self._onset_fill], self._onset)
         self._table = head_table(radius_m, height_m)
 
@@ -83,6 +84,11 @@ class ExactCupModel:
         if _symbolic(volume_m3):
             return self._onset_spline(ca.fmin(ca.fmax(volume_m3 / self.capacity, 0.0), 1.0))
         return self.onset_float(float(volume_m3))
+
+    @property
+    def onset_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The onset table ``onset_float`` interpolates: fill share (0-1) and onset tilt (rad), float arrays."""
+        return self._onset_fill, self._onset_array
 
     def onset_float(self, volume_m3: float) -> float:
         """``onset`` for a float volume (m^3)."""

@@ -23,6 +23,8 @@ from control.speed_guard import SpeedGuard
 from control.tracking import TrackingLog
 from control.vec3 import all_finite, norm
 from control.wbqp import WholeBodyQP
+from planner.compiled_primitives import onset_knots, pack_plan
+from scenarios.compiled_reference import reference_tick
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,9 @@ class HoldGains:
 class SharedControl:
     """u_r = slew(yield(plan twist, u_h) + hold twist [+ hold against a push past the pour tilt or carrying
     the lip off its pour point]). ``compiled`` (default where the twins are exact): without a pour-tilt hold,
-    ``step`` runs control.compiled_stages's twin (equal bit for bit, tests/test_compiled_stages.py)."""
+    ``step`` runs control.compiled_stages's twin (equal bit for bit, tests/test_compiled_stages.py), and
+    ``step_plan`` the plan's twist and all of that in one call where Pinocchio's log3 has its exact twin
+    (scenarios/compiled_reference.py; tests/test_compiled_reference.py)."""
 
     def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float,
                  compiled: bool | None = None) -> None:
@@ -52,6 +56,32 @@ class SharedControl:
         self._rot = np.empty((3, 3))           # R_des R^T, filled by the compiled hold_rotation each tick
         self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
         self.ur = np.zeros(6)
+        self._packed: tuple = (None, None, None, None)      # the last plan, packed (None: not covered), its knots
+
+    @property
+    def fused(self) -> bool:
+        """Whether ``step_plan`` may make its one call: the twins on and the log3 twin Pinocchio's bit for bit
+        (checked once per process)."""
+        return self.compiled and compiled_stages.log3_agrees_with_pinocchio()
+
+    def step_plan(self, plan, t: float, cup_kg: float, uh: np.ndarray, kin: Kinematics, tilt: float,
+                  pour_tilt: float | None = None, hold_lip: bool = False) -> np.ndarray:
+        """``step(plan.twist(t, tilt, cup_kg), uh, kin, tilt, pour_tilt, hold_lip)``, in one compiled call
+        where it can (``fused``, no pour-tilt hold, a plan planner.compiled_primitives covers)."""
+        if self.fused and pour_tilt is None:
+            last, packed, fill, onset = self._packed
+            if plan is not last:
+                packed, (fill, onset) = pack_plan(plan), onset_knots(plan)
+                self._packed = (plan, packed, fill, onset)
+            if packed is not None:
+                g = self.gains
+                ur = self.ur.copy()
+                reference_tick(packed, fill, onset, float(t), float(tilt), float(cup_kg), uh, kin.lip_pos,
+                               kin.cup_rot, self.home_lip, self.home_rot, g.lin, g.rot, g.speed_max, FIRM_TWIST,
+                               hold_lip, LIP_FREE_M, LIP_BAND_M, self._step, ur)
+                self.ur = ur
+                return ur
+        return self.step(plan.twist(t, tilt, cup_kg), uh, kin, tilt, pour_tilt, hold_lip)
 
     def hold_twist(self, lip_pos: np.ndarray, cup_rot: np.ndarray, tilt: float) -> np.ndarray:
         """Pull the lip back to its pour point and the cup's roll/yaw back to the pour plane (tilt left free).

@@ -353,7 +353,7 @@ class RobotStack:
         plan = self.plan_client.plan
         cup_kg = self.observer.effective_cup_kg
         pour_tilt = plan.pour_tilt(t, cup_kg) if self.cfg.hold_pour_tilt else None
-        ur = self.shared.step(plan.twist(t, tilt, cup_kg), learnt.uh, kin, tilt, pour_tilt, self.cfg.hold_lip)
+        ur = self.shared.step_plan(plan, t, cup_kg, learnt.uh, kin, tilt, pour_tilt, self.cfg.hold_lip)
         out = self.command.step(q, dq, kin, ur, learnt.uh, learnt.pushed)
         return TickInfo(uh=learnt.uh, ur=ur, dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
                         primitive=PRIMITIVE_CODES[plan.name], fallback=out.fallback,

@@ -211,7 +211,7 @@ def test_the_holds_pass_a_real_hands_off_axis_push_and_a_nan_untouched():
 
 @pytest.mark.parametrize("policy, hold_lip", [("belief_mpc", True), ("point_estimate", False)])
 def test_the_robots_tick_hands_its_holds_to_the_shared_control(monkeypatch, policy, hold_lip):
-    """The wiring in scenarios.robot.RobotStack.tick: the resolved hold_lip reaches SharedControl.step on
+    """The wiring in scenarios.robot.RobotStack.tick: the resolved hold_lip reaches SharedControl.step_plan on
     every tick, and a pour tilt only with hold_pour_tilt on, then the plan's (contents included).
     (Mutations caught: hold_lip passed as a constant; pour_tilt passed with hold_pour_tilt off.)"""
     from scenarios import command
@@ -219,13 +219,13 @@ def test_the_robots_tick_hands_its_holds_to_the_shared_control(monkeypatch, poli
     from scenarios.schema import default_scenario_path, load
 
     seen: list[tuple] = []
-    step = command.SharedControl.step
+    step_plan = command.SharedControl.step_plan
 
-    def spy(self, plan_twist, uh, kin, tilt, pour_tilt=None, hold_lip=False):
+    def spy(self, plan, t, cup_kg, uh, kin, tilt, pour_tilt=None, hold_lip=False):
         seen.append((pour_tilt, hold_lip))
-        return step(self, plan_twist, uh, kin, tilt, pour_tilt, hold_lip)
+        return step_plan(self, plan, t, cup_kg, uh, kin, tilt, pour_tilt, hold_lip)
 
-    monkeypatch.setattr(command.SharedControl, "step", spy)
+    monkeypatch.setattr(command.SharedControl, "step_plan", spy)
     s = load(default_scenario_path()).replace("", duration_s=4.0).replace("robot", policy=policy, particles=100)
     run_episode(s)
     assert seen and {h for _, h in seen} == {hold_lip}
