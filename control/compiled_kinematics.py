@@ -91,3 +91,28 @@ def serial_rz_kinematics(q: np.ndarray, joints: np.ndarray, frames: np.ndarray, 
         jacobian[1, i] = world[1, i] - (lz * wx - lx * wz)
         jacobian[2, i] = world[2, i] - (lx * wy - ly * wx)
         jacobian[3, i], jacobian[4, i], jacobian[5, i] = wx, wy, wz
+
+
+@njit(cache=True)
+def plausible_readings(q: np.ndarray, dq: np.ndarray, dq_bound: float) -> bool:
+    """Every joint position finite and every joint speed a number no larger than ``dq_bound`` in magnitude
+    (control.vec3's ``all_finite(q) and all_within(dq, dq_bound)``: a NaN speed is not)."""
+    for i in range(q.shape[0]):
+        if not math.isfinite(q[i]):
+            return False
+    for i in range(dq.shape[0]):
+        if not dq_bound >= abs(dq[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def checked_serial_rz_kinematics(q: np.ndarray, dq: np.ndarray, dq_bound: float, joints: np.ndarray,
+                                 frames: np.ndarray, cup_pose: np.ndarray, lip_pose: np.ndarray,
+                                 cup_rot: np.ndarray, jacobian: np.ndarray) -> bool:
+    """``serial_rz_kinematics`` for readings that are ``plausible_readings``; False, with nothing written,
+    for any other (the two checks and the kinematics in one call: ~2 us of the tick's Python)."""
+    if not plausible_readings(q, dq, dq_bound):
+        return False
+    serial_rz_kinematics(q, joints, frames, cup_pose, lip_pose, cup_rot, jacobian)
+    return True

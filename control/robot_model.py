@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from control import compiled_kinematics
 from control.compiled_stages import blas_layout
+from control.vec3 import all_finite, all_within
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 
@@ -38,7 +39,7 @@ class ToolMount:
     lip_in_cup: np.ndarray        # (3,)
 
 
-@dataclass
+@dataclass(slots=True)
 class Kinematics:
     """Quantities at one configuration (world frame, LOCAL_WORLD_ALIGNED Jacobians). The matrices are held in
     the memory order numpy's matmul hands BLAS for them (compiled_stages.blas_layout: the compiled stages take
@@ -184,12 +185,31 @@ class RobotModel:
     def nv(self) -> int:
         return self.model.nv
 
+    def sensed_kinematics(self, q: np.ndarray, dq: np.ndarray, dq_bound: float) -> Kinematics | None:
+        """``kinematics(q, mass=True)`` of a joint reading, or None, with nothing changed, where the reading is
+        not plausible: a q not finite, a dq not finite or past ``dq_bound`` in magnitude (the sense stage's
+        check; in the compiled call where ``compiled``, else control.vec3's)."""
+        if not self.compiled:
+            if not (all_finite(q) and all_within(dq, dq_bound)):
+                return None
+            return self.kinematics(q, mass=True)
+        cup, lip, rot, jac = np.empty((4, 4)), np.empty((4, 4)), np.empty((3, 3)), np.empty((6, 7))
+        if not compiled_kinematics.checked_serial_rz_kinematics(q, dq, dq_bound, self._tables[0], self._tables[1],
+                                                                cup, lip, rot, jac):
+            return None
+        return self._kinematics_of(q, True, cup, lip, rot, jac)
+
     def kinematics(self, q: np.ndarray, mass: bool = False) -> Kinematics:
         """FK and the lip Jacobian at ``q`` (the compiled call where ``compiled``, else Pinocchio's; the same
         numbers); with ``mass``, M(q) too (``mass_matrix``, the same numbers). Why here: CRBA straight after
         the kinematics finds Pinocchio's model and data in the cache; at the end of the tick it took ~24 us
         of the loop against ~5 us warm (session 20)."""
         cup, lip, rot, jac = self._compiled_poses(q) if self.compiled else self._pinocchio_poses(q)
+        return self._kinematics_of(q, mass, cup, lip, rot, jac)
+
+    def _kinematics_of(self, q: np.ndarray, mass: bool, cup: np.ndarray, lip: np.ndarray, rot: np.ndarray,
+                       jac: np.ndarray) -> Kinematics:
+        """The Kinematics of the poses just computed at ``q`` (the cup's pose kept for ``cup_rotation``)."""
         self._cup_pose = cup
         mass_q = self.mass_matrix(q) if mass else None
         if self._contiguous:

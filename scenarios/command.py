@@ -126,7 +126,7 @@ class SharedControl:
 _NO_GIVE = np.zeros(6)          # the compiled guard's stand-in for "no last give" (has_last is False)
 
 
-@dataclass
+@dataclass(slots=True)
 class JointCommandOut:
     dq_cmd: np.ndarray
     tau_ff: np.ndarray

@@ -29,7 +29,7 @@ from scenarios.sense import Sensed
 ONSET_QUIET_S = 0.2     # a push that follows this long without one is a new push
 
 
-@dataclass
+@dataclass(slots=True)
 class Learnt:
     """What the push was and what it taught this tick."""
 

@@ -37,6 +37,8 @@ class LessReadings:
         """One tick of the scale's rate; returns the readings now due, as (x_e, peak rate)."""
         if t - self.onset_t <= self.wait_s:
             self.onset_peak_g_s = max(self.onset_peak_g_s, rate_g_s)
+        if not self.waiting:                  # the common tick: nothing waits (~1 us of loop set-up saved)
+            return []
         due = []
         for w in self.waiting:
             w.peak_g_s = max(w.peak_g_s, rate_g_s)

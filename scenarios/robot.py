@@ -173,7 +173,7 @@ class RobotConfig:
     upright_rad: float = 0.2              # tilt below which the cup counts as upright
 
 
-@dataclass
+@dataclass(slots=True)
 class TickInfo:
     """What the robot did this tick (for the trace)."""
 

@@ -21,7 +21,6 @@ from control import compiled_stages
 from control.admittance import Payload, WrenchEstimator
 from control.reflex import OverloadReflex
 from control.robot_model import Kinematics, RobotModel, tilt_angle
-from control.vec3 import all_finite, all_within
 from planner.api import PourObserver
 from planner.compiled_flow import FloatPourModel
 from planner.flow_gain import FlowGainEstimator
@@ -35,7 +34,7 @@ if TYPE_CHECKING:                      # (scenarios.learn imports this module: a
 DQ_PLAUSIBLE_FACTOR = 10.0             # SenseStage.dq_plausible, in units of the fastest joint's rated speed
 
 
-@dataclass
+@dataclass(slots=True)
 class Sensed:
     """What one tick's readings say about the arm, the cup and the push."""
 
@@ -216,9 +215,9 @@ class SenseStage:
         updates the reflex and, unless it brakes, the admittance: its Sensed carries their answers (braked,
         uh, uh_grip) and is the tick's, to be handed on once (LearnStage.step; a second step would not read
         the push again)."""
-        if not (all_finite(q) and all_within(dq, self.dq_plausible)):
+        kin = self.model.sensed_kinematics(q, dq, self.dq_plausible)     # with M(q), for the feed-forward
+        if kin is None:
             return None
-        kin = self.model.kinematics(q, mass=True)          # M(q) for the joint command's feed-forward
         obs, volume = self.observer, self.volume
         fused = self._fused_sense()
         # a fill or a gain set from outside as another type than float: this tick in the readable arithmetic

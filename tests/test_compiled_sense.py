@@ -69,10 +69,10 @@ def _spy_codes(monkeypatch) -> collections.Counter:
 
 
 def _nan_tilt(kinematics, now=lambda: True):
-    """``kinematics`` handing over a cup rotation whose tilt is NaN whenever ``now()``."""
-    def kin(q, mass=False):
-        out = kinematics(q, mass)
-        if now():
+    """``sensed_kinematics`` handing over a cup rotation whose tilt is NaN whenever ``now()``."""
+    def kin(q, dq, dq_bound):
+        out = kinematics(q, dq, dq_bound)
+        if out is not None and now():
             out.cup_rot = out.cup_rot.copy()
             out.cup_rot[1, 2] = np.nan
         return out
@@ -119,7 +119,7 @@ def test_the_sense_call_is_the_readable_stage_bit_for_bit(rng, monkeypatch, adap
     slow.sense.compiled = slow.wrench_estimator.compiled = slow.reflex.compiled = slow.admittance.compiled = False
     clock = [0]
     for r in (fast, slow):
-        r.model.kinematics = _nan_tilt(r.model.kinematics, lambda: clock[0] in (1210, 1777, 2345, 3333))
+        r.model.sensed_kinematics = _nan_tilt(r.model.sensed_kinematics, lambda: clock[0] in (1210, 1777, 2345, 3333))
     fast.observer.queue = np.zeros(4)                    # too small a ring: the readable update grows it
     q0 = fast.q_ref.copy()
     scale, stalled, expected, loads = 0.0, 0, 0, 0
@@ -225,11 +225,13 @@ def test_a_joint_reading_that_is_not_finite_is_sensed_as_nothing_and_changes_not
     and readable alike; the next finite reading is sensed as if the bad one never came, and a speed just
     inside the bound is sensed. Catches (tried): the check after the kinematics (the model then holds the bad
     pose); the check of dq removed; dq checked for finiteness only (a finite 1e306 then filled the hand's
-    acceleration filter with ~1e309)."""
+    acceleration filter with ~1e309); in the compiled kinematics' check (compiled_kinematics.plausible_readings,
+    ``compiled`` True: the robot model's compiled call too), its q check removed, its dq check removed, dq
+    checked there for finiteness only."""
     robot = build(load(default_scenario_path()))[1]
     twin = build(load(default_scenario_path()))[1]
     for r in (robot, twin):
-        r.sense.compiled = r.wrench_estimator.compiled = compiled
+        r.sense.compiled = r.wrench_estimator.compiled = r.model.compiled = compiled
     q0 = robot.q_ref.copy()
     ft = np.array([0.5, -0.3, -4.0, 0.02, 0.01, 0.0])
     step = 0
@@ -345,7 +347,7 @@ def test_what_the_call_cannot_take_goes_the_readable_way(monkeypatch):
             r.sense.step(0.202, q, np.zeros(7), ft, 30.0)
     for r in (fast, slow):
         r.observer.volume_scale, r.observer.state[api.TILT] = 1.0, np.nan
-        r.model.kinematics = _nan_tilt(r.model.kinematics)
+        r.model.sensed_kinematics = _nan_tilt(r.model.sensed_kinematics)
     for r in (fast, slow):
         with pytest.raises(ValueError):
             r.sense.step(0.203, q, np.zeros(7), ft, 30.0)
