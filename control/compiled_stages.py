@@ -302,7 +302,8 @@ def _log3_near_pi(i0, val, r) -> tuple:
 def rotation_log(rot, out) -> None:
     """``pin.log3(rot)`` into ``out`` (3,): Pinocchio 3's log3_impl step by step (log.hxx): the rotation
     renormalised (columns 0 and 1 scaled to unit length, column 2 = c0 x c1, then c0 = c1 x c2), its trace
-    (summed as this build's Eigen does: d0 + (d1 + d2), found by experiment), the angle by acos, by the
+    (summed as Eigen's unrolled reduction splits three terms, d0 + (d1 + d2): found by experiment, and what
+    its redux_novec_unroller does), the angle by acos, by the
     expansion near 0 and pi, the axis from the antisymmetric part, or near a half turn from the largest
     diagonal's column. Only the branch Pinocchio selects is computed (it computes all and selects). Equal to
     it bit for bit where ``log3_agrees_with_pinocchio`` (tests/test_compiled_stages.py)."""
@@ -464,7 +465,8 @@ _LOG3_AGREES: bool | None = None
 def log3_agrees_with_pinocchio(draws: int = 400) -> bool:
     """Whether ``rotation_log`` is this process's ``pin.log3`` bit for bit (its Eigen's summation order and the
     libm it calls), on fixed random rotations: arbitrary ones, ones within 1e-9-1e-1 rad of the identity and
-    of a half turn, the identity, and rotations off orthonormal by 1e-9 (as a product of two rotations is).
+    of a half turn, the identity, and rotations off orthonormal by 1e-9 (a product of rotations drifts by
+    ~1e-16; this is far past it, so the renormalisation's rounding is exercised).
     Checked once per process; where it does not hold, the hold's error keeps Pinocchio's call."""
     global _LOG3_AGREES
     if _LOG3_AGREES is None:

@@ -25,8 +25,9 @@ def all_finite(v: np.ndarray) -> bool:
 
 def all_within(v: np.ndarray, bound: float) -> bool:
     """Every element of a short 1-D vector a number no larger than ``bound`` in magnitude (a NaN or an
-    infinity is not: ``bound >= nan`` is False), at all_finite's cost."""
-    return all(map(bound.__ge__, map(abs, v.tolist())))
+    infinity is not: ``bound >= nan`` is False), at all_finite's cost. The bound as a float: an int's
+    ``__ge__`` of a float is NotImplemented, which ``all`` would take as true (review of session 26)."""
+    return all(map(float(bound).__ge__, map(abs, v.tolist())))
 
 
 def any_nonzero(v: np.ndarray) -> bool:

@@ -19,9 +19,15 @@ import numpy as np
 from numba import njit
 
 from planner import cup_model
+from planner.api import Plan
 from planner.primitives import PRIMITIVE_CODES, Hold, Shake, Stop, Tap, TiltPour
 
-HOLD, TILT_POUR, SHAKE, TAP, STOP = (PRIMITIVE_CODES[k] for k in ("hold", "tilt_pour", "shake", "tap", "stop"))
+# The primitives' codes as literals: numba freezes a global into the machine code it caches, and that cache is
+# checked against this file only, so codes read from primitives.py would go stale when it changes (review of
+# session 26); the import fails instead if the two ever disagree.
+HOLD, TILT_POUR, SHAKE, TAP, STOP = 0, 1, 2, 3, 4
+if PRIMITIVE_CODES != {"hold": HOLD, "tilt_pour": TILT_POUR, "shake": SHAKE, "tap": TAP, "stop": STOP}:
+    raise ImportError(f"planner.compiled_primitives: its codes are not primitives.PRIMITIVE_CODES {PRIMITIVE_CODES}")
 
 # The packed plan's slots: what it is and when it started, the primitive's own parameters, its pour model's.
 CODE, T0 = 0, 1
@@ -33,28 +39,50 @@ TILT_RATE, TILT_TAU, RETURN_RATE, RETURN_TAU, BLEND, DENSITY, REPOSE, CAPACITY =
 SLOTS = 14
 
 
+_PLAIN = (float, int, np.float64)           # the numbers the readable primitives compute with as doubles
+
+
+def _plain(*values) -> bool:
+    return all(type(v) in _PLAIN for v in values)
+
+
 def pack_plan(plan) -> np.ndarray | None:
-    """``plan`` (planner.api.Plan) as ``plan_twist``'s float array; None where the twin does not cover it."""
+    """``plan`` (planner.api.Plan) as ``plan_twist``'s float array; None where the twin does not cover it: a
+    plan of another class (its own ``twist``), a primitive of another kind, a cup model other than the exact
+    one, a parameter that is not a plain double (a float32 computes otherwise in the readable path), or one
+    the readable path would divide by zero with (it raises; the twin would go on with a number)."""
+    if type(plan) is not Plan:
+        return None
     prim = plan.primitive
     out = np.zeros(SLOTS)
+    if not _plain(plan.t0):
+        return None
     out[T0] = plan.t0
     kind = type(prim)
     if kind is TiltPour or kind is Stop:
         m = prim.model
-        if m.head_model != "exact":
+        laws = (m.tilt_rate_max, m.tilt_tau_s, m.return_rate_max, m.return_tau_s, m.blend_s, m.density_kg_m3)
+        if m.head_model != "exact" or not _plain(*laws, m.repose_rad) or 0.0 in laws:
             return None
         out[[TILT_RATE, TILT_TAU, RETURN_RATE, RETURN_TAU, BLEND, DENSITY, REPOSE]] = (
             m.tilt_rate_max, m.tilt_tau_s, m.return_rate_max, m.return_tau_s, m.blend_s, m.density_kg_m3,
             m.repose_rad)
         out[CAPACITY] = cup_model.exact_cup_model(m.cup_radius_m, m.cup_height_m).capacity
         if kind is TiltPour:
+            if not _plain(prim.extra_tilt, prim.stop_s):
+                return None
             out[[CODE, EXTRA_TILT, STOP_S]] = TILT_POUR, prim.extra_tilt, prim.stop_s
         else:
+            if not _plain(prim.hold_tilt, prim.hold_s):
+                return None
             out[[CODE, HOLD_TILT, HOLD_S]] = STOP, prim.hold_tilt, prim.hold_s
     elif kind is Shake:
+        if not _plain(prim.frequency_hz, prim.amplitude_m, prim.duration_s):
+            return None
         out[[CODE, FREQUENCY, AMPLITUDE, DURATION]] = SHAKE, prim.frequency_hz, prim.amplitude_m, prim.duration_s
     elif kind is Tap:
-        if not isinstance(prim.count, int):
+        if type(prim.count) is not int or not _plain(prim.period_s, prim.strength_mps, prim.pulse_s) \
+                or prim.period_s == 0.0 or prim.pulse_s == 0.0:
             return None
         out[[CODE, COUNT, PERIOD, STRENGTH, PULSE]] = TAP, prim.count, prim.period_s, prim.strength_mps, prim.pulse_s
     elif kind is Hold:
@@ -109,7 +137,8 @@ def _return_rate(p, tilt) -> float:
 
 @njit(cache=True, error_model="numpy")
 def plan_twist(p, onset_fill, onset_tilt, t, tilt, cup_kg, out) -> None:
-    """``Plan.twist(t, tilt, cup_kg)`` of the packed plan ``p`` into ``out`` (6,)."""
+    """``Plan.twist(t, tilt, cup_kg)`` of the packed plan ``p`` into ``out`` (6,). (An infinite time, which the
+    tick's clock never gives, makes a shake's twist NaN here where the readable ``math.cos`` raises.)"""
     for i in range(6):
         out[i] = 0.0
     code = int(p[CODE])

@@ -111,7 +111,7 @@ def _cup_of(p: PourModelParams) -> cup_model.ExactCupModel:
     return cup
 
 
-# The tilt laws' tanh: on plain numbers take libm's tanh (math.tanh), the function CasADi evaluates in the MPC's roll-out
+# The tilt laws' tanh: on plain numbers libm's (math.tanh), the function CasADi evaluates in the MPC's roll-out
 # (std::tanh), so the tick executes the tilt law the planner planned with; numpy's own SIMD tanh (numpy 2.x,
 # AVX2) differs from it in the last bit on ~30 % of arguments. It is also the one numba's math.tanh calls, so
 # a compiled twin of a primitive (planner/compiled_primitives.py) is equal to the readable one bit for bit.

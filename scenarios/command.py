@@ -67,7 +67,9 @@ class SharedControl:
     def step_plan(self, plan, t: float, cup_kg: float, uh: np.ndarray, kin: Kinematics, tilt: float,
                   pour_tilt: float | None = None, hold_lip: bool = False) -> np.ndarray:
         """``step(plan.twist(t, tilt, cup_kg), uh, kin, tilt, pour_tilt, hold_lip)``, in one compiled call
-        where it can (``fused``, no pour-tilt hold, a plan planner.compiled_primitives covers)."""
+        where it can (``fused``, no pour-tilt hold, a plan planner.compiled_primitives covers: a Plan of one of
+        the five primitives, not a subclass with its own twist). The three numbers go in as floats (the same
+        values)."""
         if self.fused and pour_tilt is None:
             last, packed, fill, onset = self._packed
             if plan is not last:

@@ -112,6 +112,32 @@ def test_a_plan_the_twin_does_not_cover_is_refused():
     assert cp.pack_plan(Plan(Shake(3.0, 0.004, 1.0), 0.0, 0.0, 0.0)) is not None
 
 
+def test_a_plan_the_readable_path_computes_otherwise_is_refused():
+    """Review of session 26: a float32 parameter (the readable primitive then computes in float32), a count
+    that is not an int, a zero the readable path divides by (it raises; the twin would go on), a Plan
+    subclass (its own twist): each keeps the readable path. Plain floats, ints and numpy doubles are packed."""
+    m = _model()
+
+    class MyPlan(Plan):
+        def twist(self, t, tilt, cup_kg=0.0):
+            return np.zeros(6)
+
+    refused = [Plan(TiltPour(np.float32(0.1), 3.0, m), 0.0, 0.0, 0.0),
+               Plan(Shake(np.float32(3.0), 0.004, 1.0), 0.0, 0.0, 0.0),
+               Plan(Stop(m, hold_tilt=np.float32(0.3), hold_s=1.0), 0.0, 0.0, 0.0),
+               Plan(Tap(np.int64(2), 0.3, 0.1), 0.0, 0.0, 0.0),
+               Plan(Tap(2, 0.3, 0.1, pulse_s=0.0), 0.0, 0.0, 0.0),
+               Plan(TiltPour(0.1, 3.0, dataclasses.replace(m, blend_s=0.0)), 0.0, 0.0, 0.0),
+               Plan(TiltPour(0.1, 3.0, dataclasses.replace(m, tilt_rate_max=np.float32(0.5))), 0.0, 0.0, 0.0),
+               Plan(Hold(), np.float32(1.0), 0.0, 0.0),
+               MyPlan(Hold(), 0.0, 0.0, 0.0)]
+    for plan in refused:
+        assert cp.pack_plan(plan) is None, plan
+    packed = [Plan(TiltPour(0, 3, m), 0, 0.0, 0.0), Plan(Tap(2, np.float64(0.3), 0.1), np.float64(2.0), 0.0, 0.0)]
+    for plan in packed:
+        assert cp.pack_plan(plan) is not None, plan
+
+
 @pytest.mark.parametrize("x", [-1.0, 0.0, 0.5, 1.0, 1.5])
 def test_the_onset_interpolation_is_interp_floats(x):
     """The twin's interpolation against cup_model.interp_float, on the knots, between them and outside."""

@@ -212,25 +212,37 @@ def test_the_holds_pass_a_real_hands_off_axis_push_and_a_nan_untouched():
 @pytest.mark.parametrize("policy, hold_lip", [("belief_mpc", True), ("point_estimate", False)])
 def test_the_robots_tick_hands_its_holds_to_the_shared_control(monkeypatch, policy, hold_lip):
     """The wiring in scenarios.robot.RobotStack.tick: the resolved hold_lip reaches SharedControl.step_plan on
-    every tick, and a pour tilt only with hold_pour_tilt on, then the plan's (contents included).
-    (Mutations caught: hold_lip passed as a constant; pour_tilt passed with hold_pour_tilt off.)"""
+    every tick, and a pour tilt only with hold_pour_tilt on, then the plan's (contents included); the plan,
+    the time, the contents and the tilt are the tick's own (the plan client's plan, the observer's effective
+    contents, the sensed tilt). (Mutations caught: hold_lip passed as a constant; pour_tilt passed with
+    hold_pour_tilt off; the contents without the volume scale (cup_g / 1000, review of session 26); the tilt
+    and the contents swapped.)"""
     from scenarios import command
-    from scenarios.runner import run_episode
+    from scenarios.runner import EpisodeHooks, run_episode
     from scenarios.schema import default_scenario_path, load
 
     seen: list[tuple] = []
+    robots: list = []
+    scaled = [0]
     step_plan = command.SharedControl.step_plan
 
     def spy(self, plan, t, cup_kg, uh, kin, tilt, pour_tilt=None, hold_lip=False):
+        robot = robots[-1]
+        assert plan is robot.plan_client.plan and tilt == robot._last_tilt
+        assert cup_kg == robot.observer.effective_cup_kg and type(cup_kg) is float
+        scaled[0] += robot.observer.volume_scale != 1.0 and robot.observer.cup_g > 0.0
         seen.append((pour_tilt, hold_lip))
         return step_plan(self, plan, t, cup_kg, uh, kin, tilt, pour_tilt, hold_lip)
 
     monkeypatch.setattr(command.SharedControl, "step_plan", spy)
-    s = load(default_scenario_path()).replace("", duration_s=4.0).replace("robot", policy=policy, particles=100)
-    run_episode(s)
+    hooks = EpisodeHooks(on_build=lambda world, robot, person: robots.append(robot))
+    s = load(default_scenario_path()).replace("", duration_s=4.5).replace("robot", policy=policy, particles=100)
+    run_episode(s, hooks=hooks)
     assert seen and {h for _, h in seen} == {hold_lip}
+    if policy == "belief_mpc":               # its volume scale moves off 1 at ~4.1 s: a contents without it differs
+        assert scaled[0] > 100
     assert all(p is None for p, _ in seen)
     seen.clear()
-    run_episode(s.replace("robot", hold_pour_tilt=True))
+    run_episode(s.replace("robot", hold_pour_tilt=True), hooks=hooks)
     tilts = [p for p, _ in seen if p is not None]
     assert tilts and all(0.5 < p < 2.5 for p in tilts)              # a pour tilt (rad) while a tilt-pour pours

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pytest
 
-from control.vec3 import all_finite, any_nonzero
+from control.vec3 import all_finite, all_within, any_nonzero
 from planner.api import FAST, HEAD, QUEUED, SLOW, PourObserver
 from planner.cup_model import exact_cup_model, interp_float
 from planner.pour_model import PourModelParams, mass_rate
@@ -63,6 +63,25 @@ def test_all_finite_and_any_nonzero_are_numpys_answers(rng):
         assert any_nonzero(v) == bool(np.any(v)), v
     assert not all_finite(np.array([1.0, 2.0, np.nan])) and any_nonzero(np.array([0.0, -0.0, np.nan]))
     assert not any_nonzero(np.array([0.0, -0.0, 0.0]))
+
+
+@pytest.mark.parametrize("bound", [26.1, 30, np.float64(26.1)])
+def test_all_within_is_numpys_answer_and_the_compiled_checks(rng, bound):
+    """control.vec3.all_within against numpy and against the compiled kinematics' check
+    (compiled_kinematics.plausible_readings, its twin), for a float, an int and a numpy bound. Catches (tried):
+    an int bound's __ge__ of a float, NotImplemented, taken as true (a NaN speed then passed: review of
+    session 26)."""
+    from control.compiled_kinematics import plausible_readings
+
+    specials = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e306, float(bound), -float(bound), np.nextafter(bound, 99.0)]
+    q = np.zeros(7)
+    for k in range(2000):
+        v = rng.normal(size=7) * 10.0
+        for i in rng.choice(7, size=k % 3, replace=False):
+            v[i] = specials[rng.integers(len(specials))]
+        want = bool(np.all(np.abs(v) <= bound))
+        assert all_within(v, bound) == want, v
+        assert plausible_readings(q, v, float(bound)) == want, v
 
 
 def test_the_observers_rate_and_pour_estimate_are_its_averages_law_after_every_reading_and_a_refill(rng):
