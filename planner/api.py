@@ -340,8 +340,10 @@ class PourObserver:
 
     @property
     def effective_cup_kg(self) -> float:
-        """The contents as the model's functions take them: grams x volume scale, in kg (planner.volume_scale)."""
-        return self.volume_scale * self.cup_g / 1000.0
+        """The contents as the model's functions take them: grams x volume scale, in kg (planner.volume_scale).
+        (``cup_g``'s max spelt out: the tick asks once a tick, and two property calls were ~0.6 us of it.)"""
+        left = self.fill_g - float(self.state[POURED])
+        return self.volume_scale * (0.0 if 0.0 > left else left) / 1000.0
 
     @property
     def stalled(self) -> bool:

@@ -56,7 +56,7 @@ class PlanClient:
 
     def due(self, t: float, ready: bool) -> bool:
         """A plan should be asked for now (the caller then builds the observation and calls ``submit``)."""
-        return (self.source is not None and ready and t >= self.next_t and not self.source.busy
+        return (t >= self.next_t and self.source is not None and ready and not self.source.busy
                 and not self.stopped_by_person)
 
     def submit(self, t: float, observe: Callable[[], Observation], belief: Belief) -> None:

@@ -355,9 +355,10 @@ class RobotStack:
         pour_tilt = plan.pour_tilt(t, cup_kg) if self.cfg.hold_pour_tilt else None
         ur = self.shared.step_plan(plan, t, cup_kg, learnt.uh, kin, tilt, pour_tilt, self.cfg.hold_lip)
         out = self.command.step(q, dq, kin, ur, learnt.uh, learnt.pushed)
-        return TickInfo(uh=learnt.uh, ur=ur, dq_cmd=out.dq_cmd, tau_ff=out.tau_ff, tilt=tilt,
-                        primitive=PRIMITIVE_CODES[plan.name], fallback=out.fallback,
-                        pushing_action=learnt.action, disturbance=self.admittance.disturbance)
+        # positional, in TickInfo's field order (uh, ur, dq_cmd, tau_ff, tilt, primitive, fallback, pushing_action,
+        # disturbance): keywords cost ~0.6 us more a tick
+        return TickInfo(learnt.uh, ur, out.dq_cmd, out.tau_ff, tilt, PRIMITIVE_CODES[plan.name], out.fallback,
+                        learnt.action, self.admittance.disturbance)
 
     def _braked(self, sensed: Sensed) -> bool:
         """The overload reflex's answer this tick: the compiled sense call's, where it ran the reflex

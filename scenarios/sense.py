@@ -235,8 +235,8 @@ class SenseStage:
         code, tilt, load, force = compiled_sense.sense_tick(
             fused, dq, kin.jacobian, np.asarray(ft, float), kin.cup_rot, kin.sensor_pos, kin.lip_pos,
             float(scale_g), t, due_t, obs.fill_g, obs.volume_scale, obs.flow_gain, twist, wrench, uh, uh_grip)
-        if code == compiled_sense.PUSHED:
-            return Sensed(t, kin, tilt, twist, wrench, load, braked=False, uh=uh, uh_grip=uh_grip, push_force=force)
+        if code == compiled_sense.PUSHED:              # Sensed's fields in order (keywords: ~0.4 us more a tick)
+            return Sensed(t, kin, tilt, twist, wrench, load, False, uh, uh_grip, force)
         if code == compiled_sense.SENSED:
             return Sensed(t, kin, tilt, twist, wrench, load)
         if code == compiled_sense.BRAKED:
