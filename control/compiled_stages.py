@@ -306,7 +306,7 @@ def rotation_log(rot, out) -> None:
     its redux_novec_unroller does), the angle by acos, by the
     expansion near 0 and pi, the axis from the antisymmetric part, or near a half turn from the largest
     diagonal's column. Only the branch Pinocchio selects is computed (it computes all and selects). Equal to
-    it bit for bit where ``log3_agrees_with_pinocchio`` (tests/test_compiled_stages.py)."""
+    it bit for bit where ``log3_agrees_with_pinocchio`` (tests/test_compiled_reference.py)."""
     r = np.empty((3, 3))
     for c in range(2):
         n = math.sqrt(rot[0, c] * rot[0, c] + rot[1, c] * rot[1, c] + rot[2, c] * rot[2, c])

@@ -6,7 +6,8 @@ constants out in a float array once, and ``plan_twist`` evaluates it: the same o
 as planner/primitives.py and planner/pour_model.py (Python's min/max, ``interp_float``'s steps, Python's float
 divmod, libm's tanh, cos and sin as math calls them), equal bit for bit (tests/test_compiled_primitives.py).
 The readable definitions stay where they are and are the reference; a plan this does not cover (a cup model
-other than the exact one, a primitive of another kind) gets None from ``pack_plan`` and keeps its Python.
+other than the exact one, a primitive of another kind, parameters the readable path computes otherwise: see
+``pack_plan``) gets None from ``pack_plan`` and keeps its Python.
 One file, no calls into other files' compiled functions (numba's disk cache checks only the file a function
 is defined in); scenarios/compiled_reference.py calls it with its cache stamped by this file.
 """
