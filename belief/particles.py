@@ -266,10 +266,12 @@ class ParticleBelief(_WeightedSet):
 
         def compute() -> tuple[float, float]:
             out = []
-            for values in (self.tau, self.slowest):
-                order = np.argsort(values)
+            for name, values in (("tau", self.tau), ("slowest", self.slowest)):
+                # the sort changes only where the particles move (a resample), not with their weights: kept
+                # apart, a push's update recomputes ~50 us of the ~400 (two argsorts of 5000, session 27)
+                order = self._memo.get(f"order_{name}", (values,), lambda: np.argsort(values))
                 cdf = np.cumsum(w[order])
-                out.append(float(values[order][min(np.searchsorted(cdf, q), len(cdf) - 1)]))
+                out.append(float(values[order[min(np.searchsorted(cdf, q), len(cdf) - 1)]]))
             return out[0], out[1]
 
         return self._memo.get(f"pace{q!r}", (w, self.tau, self.slowest), compute)

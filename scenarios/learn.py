@@ -5,6 +5,13 @@ push (more, less, stop, shake, tap); a named push becomes evidence once per push
 ``evidence_repeat_s`` while it is held, at the poured amount it speaks about, and updates the belief over
 the target (and, with a joint pace, the person's pace), the skill posterior and the grid pace. What this
 stage learnt goes to the plan stage as a request to replan (scenarios.plan_client).
+
+What the tick reads (the push, its class, whether it is evidence, at which amount and stream) is decided in
+the tick; the belief's and the grid pace's updates on it may wait (``step(..., defer=True)``) until
+``apply_pending``: nothing in the tick reads them, only the planner's next request does. An update of 5000
+joint-pace particles took ~0.3 ms here and one that resamples ~0.9 ms (in the slow phase of this VM 1.3-1.8 ms),
+which made the tick that read the push miss its 1 ms deadline in paced runs (six to eight a run); held until
+after the command (RobotStack.after_tick, where a planner process is asked), they run in the tick's slack.
 """
 
 from __future__ import annotations
@@ -70,6 +77,8 @@ class LearnStage:
         # person wants only shrinks as the bowl fills; a "more" while a stream flows lifts it, a new pour too.
         self.less_ceiling_g_s = math.inf
         self._lifted_t = -math.inf        # when a "more" last lifted it (a "less" pushed before that is stale)
+        self.pending: list[tuple] = []    # held model updates, in the order they were read (apply_pending)
+        self._holding = False             # inside step(defer=True): model updates go to ``pending``
 
     # ------------------------------------------------------------------ push
     def read_push(self, kin: Kinematics, wrench_at_lip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,7 +100,36 @@ class LearnStage:
             return uh_grip, uh_grip
         return shift_twist(uh_grip, grip, kin.lip_pos), uh_grip
 
-    def step(self, sensed: Sensed) -> Learnt:
+    def step(self, sensed: Sensed, defer: bool = False) -> Learnt:
+        """Read this tick's push and learn from it. ``defer``: the belief's and the grid pace's updates on it
+        wait in ``pending`` for ``apply_pending`` (the caller applies them before anything reads the belief or
+        the pace: the next plan request, the next tick's learning); the rest (the classifier, the evidence's
+        reading, the skills, the stream's bound) is done now. Held or not, the same updates run in the same
+        order."""
+        self._holding = defer
+        try:
+            return self._step(sensed)
+        finally:
+            self._holding = False
+
+    def apply_pending(self) -> None:
+        """Run the model updates ``step(defer=True)`` held, in the order they were read."""
+        pending, self.pending = self.pending, []
+        for update, args in pending:
+            update(*args)
+
+    def _update(self, update, *args) -> None:
+        """A model update: held in ``pending`` inside ``step(defer=True)``, else now."""
+        if self._holding:
+            self.pending.append((update, args))
+        else:
+            update(*args)
+
+    def _update_pace(self, action: str, rate_g_s: float) -> None:
+        """The grid pace's update on a push, at the gap the belief shows before that push's update."""
+        self.pace.update(action, rate_g_s, self.expected_gap_g())
+
+    def _step(self, sensed: Sensed) -> Learnt:
         t = sensed.t
         if sensed.uh is None:
             uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
@@ -107,13 +145,13 @@ class LearnStage:
             action = self.read_evidence(t, event.action)
             if action is not None:
                 if self.pace is not None:       # before the goal update: the gap the person saw the push in
-                    self.pace.update(action, self.observer.rate_g_s, self.expected_gap_g())
+                    self._update(self._update_pace, action, self.observer.rate_g_s)
                 first = self._push_evidence == 0
                 x_e = self.evidence_amount(action)
                 if self.joint_pace:
                     self.joint_evidence(t, action, x_e, first)
                 else:
-                    self.belief.update(self.obs_model, action, x_e)
+                    self._update(self.belief.update, self.obs_model, action, x_e)
                 self.evidence.append((t, action, x_e))
                 self.skills.observe_action(event.action, self.evidence_repeat_s, event.frequency_hz,
                                            event.amplitude)
@@ -183,7 +221,7 @@ class LearnStage:
             rate = self.less_readings.read(t, x_e)
             if rate is None:
                 return
-        self.belief.update(self.obs_model, action, x_e, rate_g_s=rate)
+        self._update(self.belief.update, self.obs_model, action, x_e, rate)
         self.bound_stream(t, action, rate)
 
     def bound_stream(self, t: float, action: str, rate_g_s: float | None) -> None:
@@ -206,7 +244,7 @@ class LearnStage:
         the stream's bound since, that "less" is older than the person's last word and bounds nothing (it is
         still evidence: the belief does not care in which order it hears). None: no bound (a new pour)."""
         for x_e, peak in due:
-            self.belief.update(self.obs_model, "less", x_e, rate_g_s=peak)
+            self._update(self.belief.update, self.obs_model, "less", x_e, peak)
             if t is not None and self._lifted_t <= t - self.less_readings.wait_s:
                 self.bound_stream(t, "less", peak)
         return bool(due)
@@ -217,8 +255,9 @@ class LearnStage:
 
     # ------------------------------------------------------------- lifecycle
     def new_pour(self) -> bool:
-        """A new pour: the admittance starts at rest; a "less" still waiting is read now (its window ended
-        with the pour). True if that taught anything (replan)."""
+        """A new pour: the admittance starts at rest; held updates are applied, and a "less" still waiting is
+        read now (its window ended with the pour). True if that taught anything (replan)."""
+        self.apply_pending()
         self.admittance.reset()
         taught = self.apply_less(self.less_readings.flush()) if self.joint_pace else False
         self.less_ceiling_g_s = math.inf          # the last pour's bound was for its gap

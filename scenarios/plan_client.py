@@ -54,6 +54,11 @@ class PlanClient:
             self.stopped_by_person = False
         return False
 
+    @property
+    def defers(self) -> bool:
+        """Whether the planner is asked off the tick's deadline (``background``): a source that only sends."""
+        return self.source is not None and self.source.deferred
+
     def due(self, t: float, ready: bool) -> bool:
         """A plan should be asked for now (the caller then builds the observation and calls ``submit``)."""
         return (t >= self.next_t and self.source is not None and ready and not self.source.busy

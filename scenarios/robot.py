@@ -331,7 +331,7 @@ class RobotStack:
         once the command is out (else the next tick does its work first, counted in ``late_background``)."""
         if not self._background_done:            # the last tick's driver did not call after_tick
             self.late_background += 1
-            self.plan_client.background()
+            self._background()
         self._background_done = False
         q, dq = np.asarray(q, float), np.asarray(dq, float)
         sensed = self.sense.step(t, q, dq, ft, scale_g)
@@ -342,7 +342,10 @@ class RobotStack:
         self.tracking.measured(sensed.twist)
         if self._braked(sensed):
             return self._brake(t, q, tilt)
-        learnt = self.learn.step(sensed)
+        # the belief's updates wait for after_tick where the planner is asked there (a process), else they
+        # run here, before the request this tick may make (scenarios.learn)
+        defer = self.plan_client.defers
+        learnt = self.learn.step(sensed, defer)
         if self.admittance.disturbance:
             self.counters.disturbances += 1
         self._take_learnt(t, learnt)
@@ -372,9 +375,17 @@ class RobotStack:
         robot's state: the request to a planner process that the tick made (building the observation,
         compressing the belief, pickling, the pipe: ~0.3 ms of a 1 ms period) and the receipt of an answer
         that has arrived (unpickling, ~0.1 ms; the next tick swaps it in). A lockstep planner has neither:
-        its solve is part of the tick that asks."""
-        self.plan_client.background()
+        its solve is part of the tick that asks. Where the planner is asked here, the belief's updates on the
+        push the tick read run here too, first (LearnStage.apply_pending: 0.3-0.9 ms for 5000 particles)."""
+        self._background()
         self._background_done = True
+
+    def _background(self) -> None:
+        """The learning the tick held (before the request it feeds), then the plan client's sending and
+        receiving."""
+        if self.learn.pending:
+            self.learn.apply_pending()
+        self.plan_client.background()
 
     def _observation(self, t: float, tilt: float) -> Observation:
         """What the planner is told when it is asked for a plan: with a joint pace, the posterior medians of

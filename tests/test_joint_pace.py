@@ -172,3 +172,33 @@ def test_point_beliefs_ignore_the_joint_pace():
     s = schema.load(schema.default_scenario_path()).replace("robot", pace_model="joint", policy="point_estimate")
     _, robot, _ = build(s)
     assert not robot._joint_pace
+
+
+def _first_at_or_past(values: np.ndarray, w: np.ndarray, q: float) -> float:
+    """The value where the weights, summed one by one in the values' order, first reach q (the last if
+    they never do): pace_quantiles' definition, without numpy's cumsum, searchsorted or a kept order."""
+    order = sorted(range(len(values)), key=lambda i: (values[i], i))
+    total = 0.0
+    for i in order:
+        total += w[i]
+        if total >= q:
+            return float(values[i])
+    return float(values[order[-1]])
+
+
+def test_pace_quantiles_follow_the_particles_as_they_move_and_reweigh():
+    """pace_quantiles keeps each dimension's sort apart from the weights (it changes only where particles
+    move): after a reweighing, a resample and a reweighing again, each answer is the weighted quantile
+    computed afresh, exactly. Mutations caught: the kept order not refreshed when the particles move (its key
+    without the values), tau's order used for the slowest stream."""
+    gap_model = SigmoidGapModel()
+    b = ParticleBelief(30.0, 380.0, 3000, np.random.default_rng(5), pace=P)
+    steps = [("less", 20.0, 15.0), ("less", 60.0, 8.0), ("more", 75.0, 1.6), ("stop", 82.0, 3.0)]
+    seen_resamples = set()
+    for action, x_e, rate in steps:
+        b.update(gap_model, action, x_e, rate_g_s=rate)
+        seen_resamples.add(b.resamples)
+        w = b.weights
+        for q in (0.1, 0.5, 0.9):
+            assert b.pace_quantiles(q) == (_first_at_or_past(b.tau, w, q), _first_at_or_past(b.slowest, w, q))
+    assert len(seen_resamples) >= 2                # asked both before and after the particles moved

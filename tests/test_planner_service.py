@@ -12,9 +12,13 @@ ever); the pacer's deadline counted from the tick's start instead of the pour's 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,9 +30,11 @@ from planner.api import Observation, Planner
 from planner.mpc import MPCParams
 from planner.service import ProcessPlanner
 from scenarios.pacing import Pacer
-from scenarios.runner import build, robot_pour_model, run_episode
+from scenarios.runner import EpisodeHooks, build, robot_pour_model, run_episode
 from scenarios.schema import default_scenario_path, load
 from sim.cup import CupGeometry
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -453,3 +459,105 @@ def test_a_planner_process_that_dies_at_start_is_reported_at_once(model, tmp_pat
                 os.kill(int(pid_file.read_text()), signal.SIGKILL)
                 break
             time.sleep(0.05)
+
+
+class _DeferredLockstep(service_mod.LockstepPlanner):
+    """A lockstep planner asked as a planner process is: after the tick's command (``deferred``), solving
+    there at once; so the robot stack holds its learning for after_tick, and the run stays reproducible."""
+
+    deferred = True
+
+
+def _run_until(s, seconds: float, deferred: bool, after_tick: bool = True):
+    """The scenario's first ``seconds``: every command, the belief then, and what the deferral held."""
+    commands, held = [], []
+
+    def on_build(world, robot, person):
+        if deferred:
+            src = robot.plan_client.source
+            robot.plan_client.source = _DeferredLockstep(src.planner, src.latency_s, src.dt)
+        if not after_tick:
+            robot.after_tick = lambda: None       # the driver never calls it: the next tick does its work first
+        tick = robot.tick
+
+        def held_tick(*args):
+            before = (robot.belief.beta.copy(), robot.belief.weights.copy())
+            info = tick(*args)
+            if robot.learn.pending:                # held: the belief is as it was before the tick
+                held.append(len(robot.learn.pending))
+                assert np.array_equal(robot.belief.beta, before[0])
+                assert np.array_equal(robot.belief.weights, before[1])
+            return info
+
+        robot.tick = held_tick
+
+    def on_tick(world, robot, rd, info):
+        commands.append(np.concatenate([info.dq_cmd, info.tau_ff, info.ur, info.uh]))
+        return len(commands) < round(seconds / world.dt)
+
+    res = run_episode(s, hooks=EpisodeHooks(on_build=on_build, on_tick=on_tick))
+    b = res.robot.belief
+    return np.array(commands), (b.beta.copy(), b.weights.copy(), b.resamples), held, res.robot
+
+
+@pytest.fixture(scope="module")
+def lockstep_reference():
+    """The default scenario's first 11 s (the first "less" readings fall due at ~10.6 s: a resample), the
+    planner asked in the tick, 30 ms plan latency."""
+    s = load(default_scenario_path()).replace("robot", plan_latency_s=0.03)
+    return s, 11.0, _run_until(s, 11.0, deferred=False)
+
+
+@pytest.mark.parametrize("driver_calls_after_tick", [True, False])
+def test_learning_held_for_after_tick_changes_no_command(lockstep_reference, driver_calls_after_tick):
+    """Where the planner is asked after the command (a process), the belief's updates on a push wait for
+    after_tick too (LearnStage.step(defer=True), apply_pending; ~0.3-0.9 ms for 5000 particles, off the 1 kHz
+    deadline). Independent truth: the same run with the planner asked in the tick and the learning done
+    there (plain lockstep, 30 ms plan latency in both): every command, u_r and u_h the same bit for bit
+    through the default scenario's first pushes, resamples among them, and the same belief after. Mutations
+    caught: the held updates applied after the request went out (the plan is made from the belief before the
+    push: commands differ); the late path (a driver that never calls after_tick) not applying them (the
+    next request, and every later one, misses the evidence); nothing held at all (``held`` empty)."""
+    s, seconds, (ref_cmds, ref_belief, ref_held, ref_robot) = lockstep_reference
+    cmds, belief, held, robot = _run_until(s, seconds, deferred=True, after_tick=driver_calls_after_tick)
+    assert ref_held == [] and len(held) >= 3                 # lockstep holds nothing; the process case does
+    assert robot.late_background == (0 if driver_calls_after_tick else len(cmds) - 1)
+    assert ref_robot.counters.replans == robot.counters.replans and len(robot.learn.evidence) >= 3
+    assert belief[2] >= 1 and belief[2] == ref_belief[2]     # a held update resampled
+    assert cmds.shape == ref_cmds.shape and np.array_equal(cmds, ref_cmds)
+    assert np.array_equal(belief[0], ref_belief[0]) and np.array_equal(belief[1], ref_belief[1])
+
+
+_LATE_LOADS = """
+import json
+from numba.core import dispatcher
+from scenarios.runner import EpisodeHooks, run_episode
+from scenarios.schema import default_scenario_path, load
+ticks, late = [0], []
+compile_ = dispatcher.Dispatcher.compile
+def watched(self, sig):
+    had = len(self.overloads)
+    out = compile_(self, sig)
+    if ticks[0] >= 1 and len(self.overloads) > had:      # compiled or loaded from the disk cache, after tick 1
+        late.append((ticks[0], self.py_func.__module__ + "." + self.py_func.__qualname__))
+    return out
+dispatcher.Dispatcher.compile = watched
+def on_tick(world, robot, rd, info):
+    ticks[0] += 1
+    return ticks[0] < 5500
+run_episode(load(default_scenario_path()), hooks=EpisodeHooks(on_tick=on_tick))
+print(json.dumps(late))
+"""
+
+
+def test_no_compiled_function_loads_after_the_first_tick():
+    """A 1 kHz loop must not pay numba's first call of a signature (its load from the disk cache took ~5 ms
+    here; a paced run then missed ~15 deadlines in a row): in a fresh process, nothing compiles or loads
+    after the start-up tick through the default scenario's first 5.5 s, which include the volume scale's
+    first samples of a stream (~4.1 s, the law's twin called from Python for the first time). Mutation
+    caught: VolumeScaleEstimator's start-up call of its law removed (planner.compiled_flow.mass_rate_exact
+    loaded at ~4.1 s)."""
+    run = subprocess.run([sys.executable, "-c", _LATE_LOADS], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert json.loads(run.stdout.strip().splitlines()[-1]) == []
