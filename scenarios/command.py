@@ -48,15 +48,25 @@ class SharedControl:
 
     def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float,
                  compiled: bool | None = None) -> None:
-        self.gains = gains
+        self.dt = dt
+        self.gains = gains                     # (sets the slew's per-tick step too)
         # off: the readable Python below (the reference); None: on where the twins are exact (compiled_stages)
         self.compiled = compiled_stages.use_twins(compiled)
         self.home_lip = home_lip
         self.home_rot = np.ascontiguousarray(home_rot, dtype=float)    # (compiled_stages.hold_rotation's layout)
         self._rot = np.empty((3, 3))           # R_des R^T, filled by the compiled hold_rotation each tick
-        self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * dt
         self.ur = np.zeros(6)
         self._packed: tuple = (None, None, None, None)      # the last plan, packed (None: not covered), its knots
+
+    @property
+    def gains(self) -> HoldGains:
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: HoldGains) -> None:
+        """New gains, with the slew limits' per-tick step they give (both paths read it each tick)."""
+        self._gains = gains
+        self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * self.dt
 
     @property
     def fused(self) -> bool:

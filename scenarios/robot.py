@@ -11,7 +11,6 @@ joint states, the raw F/T sample and the scale; never the world's truth.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -246,3 +246,22 @@ def test_the_robots_tick_hands_its_holds_to_the_shared_control(monkeypatch, poli
     run_episode(s.replace("robot", hold_pour_tilt=True), hooks=hooks)
     tilts = [p for p, _ in seen if p is not None]
     assert tilts and all(0.5 < p < 2.5 for p in tilts)              # a pour tilt (rad) while a tilt-pour pours
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_new_gains_bring_their_slew_limits(compiled):
+    """SharedControl's slew step follows its gains when they are replaced (it was computed once from the
+    first gains: found by review, session 26). A plan twist far past both sets of limits from rest moves u_r
+    by exactly the new gains' slew times dt on each axis. Mutation caught: the step kept from construction."""
+    from types import SimpleNamespace
+
+    from scenarios.command import HoldGains, SharedControl
+
+    dt = 1e-3
+    home_lip, home_rot = np.array([0.5, 0.0, 0.3]), np.eye(3)
+    shared = SharedControl(HoldGains(lin=2.0, rot=2.0, speed_max=0.1, slew_lin=4.0, slew_rot=8.0), home_lip,
+                           home_rot, dt, compiled=compiled)
+    shared.gains = HoldGains(lin=2.0, rot=2.0, speed_max=0.1, slew_lin=1.0, slew_rot=3.0)
+    kin = SimpleNamespace(lip_pos=home_lip.copy(), cup_rot=home_rot.copy())
+    ur = shared.step(np.full(6, 100.0), np.zeros(6), kin, 0.0)
+    assert np.array_equal(ur, np.array([1.0] * 3 + [3.0] * 3) * dt)
