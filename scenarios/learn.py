@@ -108,7 +108,37 @@ class LearnStage:
         order."""
         self._holding = defer
         try:
-            return self._step(sensed)
+            t = sensed.t
+            if sensed.uh is None:
+                uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
+            else:                                # the compiled sense call read it (SenseStage.attach_reflex_and_push)
+                uh, uh_grip = sensed.uh, sensed.uh_grip
+                self.admittance.flag_disturbance(sensed.push_force)
+            pushed = any_nonzero(uh_grip)
+            self.track_onset(t, pushed)
+            event = self.classifier.push(uh_grip, self.admittance.disturbance)
+            action = None
+            replan = False
+            if event is not None:
+                action = self.read_evidence(t, event.action)
+                if action is not None:
+                    if self.pace is not None:       # before the goal update: the gap the person saw the push in
+                        self._update(self._update_pace, action, self.observer.rate_g_s)
+                    first = self._push_evidence == 0
+                    x_e = self.evidence_amount(action)
+                    if self.joint_pace:
+                        self.joint_evidence(t, action, x_e, first)
+                    else:
+                        self._update(self.belief.update, self.obs_model, action, x_e)
+                    self.evidence.append((t, action, x_e))
+                    self.skills.observe_action(event.action, self.evidence_repeat_s, event.frequency_hz,
+                                               event.amplitude)
+                    replan = True
+                elif event.action == "none" and self.observer.stalled:
+                    self.skills.observe_stall(self.classifier.p.decision_s)
+            if self.joint_pace:
+                replan = self.apply_less(self.less_readings.see(t, self.observer.rate_g_s), t) or replan
+            return Learnt(uh, uh_grip, pushed, action, replan)
         finally:
             self._holding = False
 
@@ -128,39 +158,6 @@ class LearnStage:
     def _update_pace(self, action: str, rate_g_s: float) -> None:
         """The grid pace's update on a push, at the gap the belief shows before that push's update."""
         self.pace.update(action, rate_g_s, self.expected_gap_g())
-
-    def _step(self, sensed: Sensed) -> Learnt:
-        t = sensed.t
-        if sensed.uh is None:
-            uh, uh_grip = self.read_push(sensed.kin, sensed.wrench)
-        else:                                # the compiled sense call read it (SenseStage.attach_reflex_and_push)
-            uh, uh_grip = sensed.uh, sensed.uh_grip
-            self.admittance.flag_disturbance(sensed.push_force)
-        pushed = any_nonzero(uh_grip)
-        self.track_onset(t, pushed)
-        event = self.classifier.push(uh_grip, self.admittance.disturbance)
-        action = None
-        replan = False
-        if event is not None:
-            action = self.read_evidence(t, event.action)
-            if action is not None:
-                if self.pace is not None:       # before the goal update: the gap the person saw the push in
-                    self._update(self._update_pace, action, self.observer.rate_g_s)
-                first = self._push_evidence == 0
-                x_e = self.evidence_amount(action)
-                if self.joint_pace:
-                    self.joint_evidence(t, action, x_e, first)
-                else:
-                    self._update(self.belief.update, self.obs_model, action, x_e)
-                self.evidence.append((t, action, x_e))
-                self.skills.observe_action(event.action, self.evidence_repeat_s, event.frequency_hz,
-                                           event.amplitude)
-                replan = True
-            elif event.action == "none" and self.observer.stalled:
-                self.skills.observe_stall(self.classifier.p.decision_s)
-        if self.joint_pace:
-            replan = self.apply_less(self.less_readings.see(t, self.observer.rate_g_s), t) or replan
-        return Learnt(uh, uh_grip, pushed, action, replan)
 
     # -------------------------------------------------------------- evidence
     def track_onset(self, t: float, pushed: bool) -> None:
