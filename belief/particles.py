@@ -50,8 +50,9 @@ class _Memo:
     arrays it was computed from and given again while those arrays hold the same numbers. Compared by
     content, not by a version counter, so no path that changes the belief (an update, a resample, a jitter,
     a move) can leave a stale answer; a compare is ~1 us per 1000 hypotheses against a sort's ~25. Why: the
-    planner asks for them at 10 Hz from inside the 1 kHz tick, and between pushes the belief does not change
-    (0.4.6, ``pour run --realtime``: ~0.5 ms of a replan tick)."""
+    planner asks for them at 10 Hz (inside the 1 kHz tick in lockstep, in its after_tick with a planner
+    process), and between pushes the belief does not change (0.4.6, ``pour run --realtime``: ~0.5 ms of a
+    replan tick)."""
 
     def __init__(self) -> None:
         self._entries: dict[str, tuple[list[np.ndarray], object]] = {}

@@ -77,7 +77,7 @@ class VolumeScaleEstimator:
         # The law's compiled twin (planner.compiled_flow) loads its signature from numba's disk cache on its
         # first call, ~5 ms here: made now, at start-up, not at the first sample of a stream in the middle of
         # a pour, where it made a paced run miss ~15 deadlines in a row (session 27).
-        self.nominal_g_s(0.5 * self._full_g, 1.0)
+        self.nominal_g_s(max(0.5 * self._full_g, 20.0), 1.0)       # (the law runs above 10 g)
 
     @property
     def next_t(self) -> float:

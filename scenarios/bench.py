@@ -225,9 +225,9 @@ def bench_tick(steps: int) -> list[dict]:
     belief update on a push, plan swap, QP, feed-forward torque) in the default scenario's closed loop,
     with the world stepped between ticks but not timed, for both planners. Lockstep: a replan runs inside
     its tick (reported apart). Async: the planner is in its own process; every tick is reported, and the
-    ticks that asked for a plan or swapped a plan in apart; the request is sent and the answer received
-    after the tick's command (``RobotStack.after_tick``, off the deadline), timed apart (see
-    benchmarks/README.md)."""
+    ticks that asked for a plan or swapped a plan in apart; the belief's update on a push, the request and
+    the answer's receipt run after the tick's command (``RobotStack.after_tick``, off the deadline), timed
+    apart (see benchmarks/README.md)."""
     rows = _tick_rows("lockstep", steps)
     rows += _tick_rows("async", steps)
     return rows

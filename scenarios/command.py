@@ -48,7 +48,7 @@ class SharedControl:
 
     def __init__(self, gains: HoldGains, home_lip: np.ndarray, home_rot: np.ndarray, dt: float,
                  compiled: bool | None = None) -> None:
-        self.dt = dt
+        self._dt = dt
         self.gains = gains                     # (sets the slew's per-tick step too)
         # off: the readable Python below (the reference); None: on where the twins are exact (compiled_stages)
         self.compiled = compiled_stages.use_twins(compiled)
@@ -66,7 +66,7 @@ class SharedControl:
     def gains(self, gains: HoldGains) -> None:
         """New gains, with the slew limits' per-tick step they give (both paths read it each tick)."""
         self._gains = gains
-        self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * self.dt
+        self._step = np.array([gains.slew_lin] * 3 + [gains.slew_rot] * 3) * self._dt
 
     @property
     def fused(self) -> bool:

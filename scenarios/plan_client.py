@@ -76,8 +76,9 @@ class PlanClient:
 
     def background(self) -> None:
         """Work off the tick's deadline (``RobotStack.after_tick``): send the request this tick made, if any
-        (made before anything changes the robot's state, it observes what the tick saw), and receive an
-        answer that has arrived (the next ``swap`` takes it)."""
+        (made before anything else changes the robot's state, it observes what the tick saw, with the belief
+        the tick's held learning has just brought up to date), and receive an answer that has arrived (the
+        next ``swap`` takes it)."""
         if self._request is not None:
             observe, belief = self._request
             self._request = None

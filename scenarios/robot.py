@@ -433,7 +433,10 @@ class RobotStack:
                         primitive=PRIMITIVE_CODES[self.plan.name], fallback=False, brake=True)
 
     def close(self) -> None:
-        """Stop the planner process, if there is one (idempotent)."""
+        """Apply the learning a last tick held (a driver that never called after_tick: the belief the summary
+        reads is then whole), and stop the planner process, if there is one (idempotent)."""
+        if self.learn.pending:
+            self.learn.apply_pending()
         self.plan_client.close()
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:

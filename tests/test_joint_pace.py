@@ -190,7 +190,9 @@ def test_pace_quantiles_follow_the_particles_as_they_move_and_reweigh():
     """pace_quantiles keeps each dimension's sort apart from the weights (it changes only where particles
     move): after a reweighing, a resample and a reweighing again, each answer is the weighted quantile
     computed afresh, exactly. Mutations caught: the kept order not refreshed when the particles move (its key
-    without the values), tau's order used for the slowest stream."""
+    without the values), tau's order used for the slowest stream. Particles clipped at a bound tie: the reference sums
+    them in index order, np.argsort (not stable) in its own; the sums could differ in a last bit, which
+    changes the answer only where q falls within that bit of a partial sum (not for these seeds)."""
     gap_model = SigmoidGapModel()
     b = ParticleBelief(30.0, 380.0, 3000, np.random.default_rng(5), pace=P)
     steps = [("less", 20.0, 15.0), ("less", 60.0, 8.0), ("more", 75.0, 1.6), ("stop", 82.0, 3.0)]
@@ -202,3 +204,41 @@ def test_pace_quantiles_follow_the_particles_as_they_move_and_reweigh():
         for q in (0.1, 0.5, 0.9):
             assert b.pace_quantiles(q) == (_first_at_or_past(b.tau, w, q), _first_at_or_past(b.slowest, w, q))
     assert len(seen_resamples) >= 2                # asked both before and after the particles moved
+
+
+def test_a_new_pour_applies_held_learning_before_the_waiting_less():
+    """LearnStage.new_pour runs the updates a tick held (``step(defer=True)``, for a planner process) before
+    it reads a "less" still waiting, as a tick that learnt at once would have: the held "more" first, then the
+    flushed "less". Independent truth: the same two updates, one after the other, on a copy of the belief
+    (its random state included). Mutation caught: new_pour without apply_pending (the waiting "less" read
+    first, the held "more" left pending: review, session 27); RobotStack.close not applying what a last tick
+    held (a driver that never called after_tick)."""
+    import copy
+
+    from scenarios import schema
+    from scenarios.runner import build
+
+    _, robot, _ = build(schema.load(schema.default_scenario_path()).replace("robot", pace_model="joint"))
+    learn = robot.learn
+    learn.observer = SimpleNamespace(rate_g_s=9.0, poured_g=50.0, measure_delay_s=0.45)
+    t = 5.0
+    learn.track_onset(t, True)
+    learn.joint_evidence(t + 0.1, "less", 50.0, first=True)            # waits for the scale
+    assert len(learn.less_readings.waiting) == 1
+    reference = copy.deepcopy(learn.belief)
+    learn._holding = True                      # what step(defer=True) does around a push it reads
+    learn.joint_evidence(t + 0.2, "more", 52.0, first=True)
+    learn._holding = False
+    assert len(learn.pending) == 1
+    learn.new_pour()
+    assert learn.pending == [] and learn.less_readings.waiting == []
+    reference.update(learn.obs_model, "more", 52.0, rate_g_s=9.0)
+    reference.update(learn.obs_model, "less", 50.0, rate_g_s=9.0)
+    assert np.array_equal(learn.belief.beta, reference.beta)
+    assert np.array_equal(learn.belief.weights, reference.weights)
+    learn._holding = True                      # a last tick's held push, its driver gone without after_tick
+    learn.joint_evidence(t + 0.3, "more", 53.0, first=False)
+    learn._holding = False
+    robot.close()                              # RobotStack.close applies it: the summary's belief is whole
+    reference.update(learn.obs_model, "more", 53.0, rate_g_s=9.0)
+    assert learn.pending == [] and np.array_equal(learn.belief.weights, reference.weights)

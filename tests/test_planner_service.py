@@ -481,9 +481,10 @@ def _run_until(s, seconds: float, deferred: bool, after_tick: bool = True):
         tick = robot.tick
 
         def held_tick(*args):
+            late = bool(robot.learn.pending)       # the last tick's, applied by this one's late path first
             before = (robot.belief.beta.copy(), robot.belief.weights.copy())
             info = tick(*args)
-            if robot.learn.pending:                # held: the belief is as it was before the tick
+            if robot.learn.pending and not late:   # held: the belief is as it was before the tick
                 held.append(len(robot.learn.pending))
                 assert np.array_equal(robot.belief.beta, before[0])
                 assert np.array_equal(robot.belief.weights, before[1])
@@ -500,25 +501,36 @@ def _run_until(s, seconds: float, deferred: bool, after_tick: bool = True):
     return np.array(commands), (b.beta.copy(), b.weights.copy(), b.resamples), held, res.robot
 
 
-@pytest.fixture(scope="module")
-def lockstep_reference():
-    """The default scenario's first 11 s (the first "less" readings fall due at ~10.6 s: a resample), the
-    planner asked in the tick, 30 ms plan latency."""
-    s = load(default_scenario_path()).replace("robot", plan_latency_s=0.03)
-    return s, 11.0, _run_until(s, 11.0, deferred=False)
+# each configuration's settings and how long it runs: to the first "less" readings falling due (~10.6 s: a
+# resample) with the joint pace; with the grid pace too, to its third update and the belief's second resample
+_CONFIGS = {"joint pace": ({}, 11.0), "grid pace": ({"learn_pace": True, "pace_model": "gap"}, 14.5)}
+_REFERENCES: dict = {}
 
 
-@pytest.mark.parametrize("driver_calls_after_tick", [True, False])
-def test_learning_held_for_after_tick_changes_no_command(lockstep_reference, driver_calls_after_tick):
+def _lockstep_reference(config: str):
+    """The default scenario's first seconds (``_CONFIGS``), the planner asked in the tick, 30 ms plan
+    latency (once per configuration)."""
+    if config not in _REFERENCES:
+        settings, seconds = _CONFIGS[config]
+        s = load(default_scenario_path()).replace("robot", plan_latency_s=0.03, **settings)
+        _REFERENCES[config] = (s, seconds, _run_until(s, seconds, deferred=False))
+    return _REFERENCES[config]
+
+
+@pytest.mark.parametrize("config, driver_calls_after_tick",
+                         [("joint pace", True), ("joint pace", False), ("grid pace", True)])
+def test_learning_held_for_after_tick_changes_no_command(config, driver_calls_after_tick):
     """Where the planner is asked after the command (a process), the belief's updates on a push wait for
     after_tick too (LearnStage.step(defer=True), apply_pending; ~0.3-0.9 ms for 5000 particles, off the 1 kHz
     deadline). Independent truth: the same run with the planner asked in the tick and the learning done
     there (plain lockstep, 30 ms plan latency in both): every command, u_r and u_h the same bit for bit
-    through the default scenario's first pushes, resamples among them, and the same belief after. Mutations
+    through the default scenario's first pushes (11-14.5 s), resamples among them, and the same belief after. Mutations
     caught: the held updates applied after the request went out (the plan is made from the belief before the
     push: commands differ); the late path (a driver that never calls after_tick) not applying them (the
-    next request, and every later one, misses the evidence); nothing held at all (``held`` empty)."""
-    s, seconds, (ref_cmds, ref_belief, ref_held, ref_robot) = lockstep_reference
+    next request, and every later one, misses the evidence); nothing held at all (``held`` empty); with the
+    grid pace learnt too (learn_pace, "gap"), its update run after the push's goal update (the gap it reads
+    is then the belief's after the push: review, session 27). The grid pace's posterior is compared too."""
+    s, seconds, (ref_cmds, ref_belief, ref_held, ref_robot) = _lockstep_reference(config)
     cmds, belief, held, robot = _run_until(s, seconds, deferred=True, after_tick=driver_calls_after_tick)
     assert ref_held == [] and len(held) >= 3                 # lockstep holds nothing; the process case does
     assert robot.late_background == (0 if driver_calls_after_tick else len(cmds) - 1)
@@ -526,6 +538,8 @@ def test_learning_held_for_after_tick_changes_no_command(lockstep_reference, dri
     assert belief[2] >= 1 and belief[2] == ref_belief[2]     # a held update resampled
     assert cmds.shape == ref_cmds.shape and np.array_equal(cmds, ref_cmds)
     assert np.array_equal(belief[0], ref_belief[0]) and np.array_equal(belief[1], ref_belief[1])
+    if robot.pace is not None:
+        assert robot.pace.updates >= 1 and np.array_equal(robot.pace.weights, ref_robot.pace.weights)
 
 
 _LATE_LOADS = """
