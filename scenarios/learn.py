@@ -10,8 +10,9 @@ What the tick reads (the push, its class, whether it is evidence, at which amoun
 the tick; the belief's and the grid pace's updates on it may wait (``step(..., defer=True)``) until
 ``apply_pending``: nothing in the tick reads them, only the planner's next request does. An update of 5000
 joint-pace particles took ~0.3 ms here and one that resamples ~0.9 ms (in the slow phase of this VM 1.3-1.8 ms),
-which made the tick that read the push miss its 1 ms deadline in paced runs (six to eight a run); held until
-after the command (RobotStack.after_tick, where a planner process is asked), they run in the tick's slack.
+which made the command of the tick that read the push late in paced runs, and often the next one's. Held
+until after the command (RobotStack.after_tick, where a planner process is asked) they no longer delay it;
+a resample still delays the next tick's start (session 27).
 """
 
 from __future__ import annotations
