@@ -25,6 +25,14 @@ Python's cyclic garbage collector is held while a pour is paced (``hold_gc``): a
 counting still frees everything that is not in a cycle. The objects that survive start-up are frozen, and
 the collector runs between pours (a refill is not a deadline) and when the run ends (``release``); what
 it finds at start-up and between pours is reported (``gc_collected``).
+
+The BLAS library's thread pool is held to one thread while a run is paced (``hold_blas``, threadpoolctl):
+with two, a paced default run's robot tick stalled 2.4-3.9 ms once or twice a run (4 runs of 6, ~3-4.4 s and
+~17 s in), with the planner process on the other core: an OpenBLAS call that wakes its second thread
+waits for a core (session 27, a timer on each part of the loop: with one thread in the robot's process, no
+tick stalled in 10 runs; with one in the planner's process alone, a tick stalled in each of 4 runs). Which
+call wakes it was not found (the tick's own products are far below OpenBLAS's threading sizes); the limit
+covers whatever does. Given back by ``release``.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 SPIN_S = 2e-3
 SLEEP_MARGIN_S = 2e-4
@@ -86,6 +95,11 @@ def hold_gc() -> tuple[bool, int]:
     return was_enabled, collected
 
 
+def hold_blas_threads():
+    """One BLAS thread from now on (the caller restores it: ``.restore_original_limits()``)."""
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def release_gc(was_enabled: bool) -> int:
     """Give the collector back as ``hold_gc`` found it and let it run once; returns what it found."""
     gc.unfreeze()
@@ -100,6 +114,7 @@ class Pacer:
     clock: Callable[[], float] = time.perf_counter
     sleep: Callable[[float], None] = time.sleep
     hold_gc: bool = True
+    hold_blas: bool = True                                 # BLAS held to one thread while paced
     spin: bool = field(default_factory=lambda: _cpus() >= 2)    # spin the wait (else sleep to SLEEP_MARGIN_S)
     ticks: int = 0
     misses: int = 0                                        # commands later than their deadline
@@ -115,6 +130,7 @@ class Pacer:
     _commanded: bool = False
     gc_collected: int = 0                                  # cyclic garbage found at start-up and between pours
     _gc_was_enabled: bool | None = None
+    _blas_limits: Any = None                               # threadpoolctl's limits while held
 
     def new_pour(self) -> None:
         """The next tick starts the clock afresh (and the collector runs, if it is held: no deadline now)."""
@@ -126,9 +142,14 @@ class Pacer:
         if self.hold_gc and self._gc_was_enabled is None:
             self._gc_was_enabled, collected = hold_gc()
             self.gc_collected += collected
+        if self.hold_blas and self._blas_limits is None:
+            self._blas_limits = hold_blas_threads()
 
     def release(self) -> None:
-        """The run is over: give the collector back as it was, and let it run once."""
+        """The run is over: give the collector back as it was, and let it run once; BLAS's threads back."""
+        if self._blas_limits is not None:
+            self._blas_limits.restore_original_limits()
+            self._blas_limits = None
         if self._gc_was_enabled is not None:
             self.gc_collected += release_gc(self._gc_was_enabled)
             self._gc_was_enabled = None
@@ -190,6 +211,7 @@ class Pacer:
 
         return {"paced": True, "ticks": self.ticks, "deadline_misses": self.misses,
                 "gc": "held" if self.hold_gc else "on", "gc_collected": self.gc_collected,
+                "blas_threads": "one" if self.hold_blas else "library's",
                 "wait": "spin" if self.spin else "sleep",
                 "miss_share": round(self.misses / max(len(self.loop_s), 1), 6),     # over the deadline ticks
                 "max_late_ms": round(1e3 * self.max_late_s, 3), "late_loop_ends": self.late_loop_ends,

@@ -181,7 +181,7 @@ def _scripted_pacer(dt: float = 1.0) -> tuple[Pacer, list[float]]:
     def sleep(seconds: float) -> None:
         now[0] += seconds
 
-    return Pacer(dt, clock=clock, sleep=sleep, hold_gc=False), now
+    return Pacer(dt, clock=clock, sleep=sleep, hold_gc=False, hold_blas=False), now
 
 
 def test_the_pacer_counts_the_ticks_that_end_past_their_deadline():
@@ -283,6 +283,28 @@ def test_the_collector_is_held_while_a_pour_is_paced_and_given_back():
         pacer.release()
     assert gc.isenabled() and gc.get_freeze_count() == 0     # given back, start-up's objects unfrozen
     assert alive() is None                                    # and the end of the run collected
+
+
+def test_blas_is_held_to_one_thread_while_a_run_is_paced_and_given_back():
+    """From the paced run's start-up tick on, every BLAS pool of the process runs one thread (two stalled a
+    paced tick 2.4-3.9 ms with the planner process on the other core, session 27); release() restores what
+    the library had. Independent truth: threadpoolctl's report of the pools' threads. Mutations caught: no
+    limit (the pool keeps its threads); no restore in release (one thread after the run)."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    before = blas_threads()
+    assert before                                 # numpy's BLAS is there to hold
+    pacer = Pacer(1e-3)
+    try:
+        pacer.begin()
+        pacer.end()                               # start-up: held from here
+        assert blas_threads() == [1] * len(before) and pacer.summary()["blas_threads"] == "one"
+    finally:
+        pacer.release()
+    assert blas_threads() == before
 
 
 class _SendingSource:
