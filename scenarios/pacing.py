@@ -95,11 +95,6 @@ def hold_gc() -> tuple[bool, int]:
     return was_enabled, collected
 
 
-def hold_blas_threads():
-    """One BLAS thread from now on (the caller restores it: ``.restore_original_limits()``)."""
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def release_gc(was_enabled: bool) -> int:
     """Give the collector back as ``hold_gc`` found it and let it run once; returns what it found."""
     gc.unfreeze()
@@ -138,12 +133,13 @@ class Pacer:
         if self._gc_was_enabled is not None:
             self.gc_collected += gc.collect()
 
-    def _hold_gc(self) -> None:
+    def _hold_for_the_loop(self) -> None:
+        """From the start-up tick on: the collector held, BLAS at one thread (where the settings say so)."""
         if self.hold_gc and self._gc_was_enabled is None:
             self._gc_was_enabled, collected = hold_gc()
             self.gc_collected += collected
         if self.hold_blas and self._blas_limits is None:
-            self._blas_limits = hold_blas_threads()
+            self._blas_limits = threadpool_limits(limits=1, user_api="blas")
 
     def release(self) -> None:
         """The run is over: give the collector back as it was, and let it run once; BLAS's threads back."""
@@ -189,7 +185,7 @@ class Pacer:
         self.ticks += 1
         if self.startup_s is None:              # start-up done: the deadlines count from here
             self.startup_s = now - self._tick_began
-            self._hold_gc()
+            self._hold_for_the_loop()
             self._start, self._in_pour = self.clock(), 0
             self.robot_s.clear()                 # its robot share is start-up too, not a loop tick's
             return

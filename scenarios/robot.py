@@ -435,8 +435,7 @@ class RobotStack:
     def close(self) -> None:
         """Apply the learning a last tick held (a driver that never called after_tick: the belief the summary
         reads is then whole), and stop the planner process, if there is one (idempotent)."""
-        if self.learn.pending:
-            self.learn.apply_pending()
+        self.learn.apply_pending()
         self.plan_client.close()
 
     def pour_finished(self, t: float, quiet_s: float) -> bool:
