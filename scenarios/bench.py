@@ -22,6 +22,7 @@ import json
 import os
 import platform
 import time
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -227,56 +228,90 @@ def bench_tick(steps: int) -> list[dict]:
     its tick (reported apart). Async: the planner is in its own process; every tick is reported, and the
     ticks that asked for a plan or swapped a plan in apart; the belief's update on a push, the request and
     the answer's receipt run after the tick's command (``RobotStack.after_tick``, off the deadline), timed
-    apart (see benchmarks/README.md)."""
+    apart (see benchmarks/README.md). Each loop's readings are then fed to a fresh stack with no world in
+    the process (``_replayed``: the tick as a controller runs it, where nothing but the robot runs between
+    ticks), reported as ``*_replayed``."""
     rows = _tick_rows("lockstep", steps)
     rows += _tick_rows("async", steps)
     return rows
 
 
-def _tick_rows(planner: str, steps: int) -> list[dict]:
+@dataclass
+class _TickTimes:
+    """One driven loop's tick and after_tick times (s), by kind of tick."""
+
+    plain: list = field(default_factory=list)        # neither asked for a plan nor swapped one in
+    replan: list = field(default_factory=list)       # asked for a plan
+    arrived: list = field(default_factory=list)      # swapped a plan in
+    every: list = field(default_factory=list)
+    sent: list = field(default_factory=list)         # after_tick of the ticks that asked
+    after: list = field(default_factory=list)
+
+
+def _drive(planner: str, steps: int, io) -> _TickTimes:
+    """Build the default scenario's stack and run ``steps`` ticks through ``io`` (scenarios.robot_io), timing
+    each tick and its after_tick, not the read or the write: a ``SimIO`` steps the world between ticks (in
+    its read), a ``ReplayIO`` only hands back a recording's frames (and compares the commands). ``io`` is
+    a function of the world built, so that a SimIO wraps this stack's own world."""
     from scenarios.pacing import hold_gc, release_gc
+    from scenarios.robot_io import command_of
     from scenarios.runner import build
     from scenarios.schema import default_scenario_path, load
 
     world, robot, _ = build(load(default_scenario_path()).replace("robot", planner=planner))
+    io = io(world)
+    out = _TickTimes()
     gc_was_enabled, _ = hold_gc()                # as a paced run holds it (scenarios.pacing)
     try:
-        q_ref, dq_ref, tau_ff, brake = world.q, np.zeros(7), np.zeros(7), False
-        plain, replan, arrived, every, sent, after = [], [], [], [], [], []
-        for i in range(steps):
-            rd = world.step(q_ref, dq_ref, tau_ff, brake)
+        for _ in range(steps):
+            f = io.read()
             before, plan = robot.counters.replans, robot.plan
             t0 = time.perf_counter()
-            info = robot.tick((i + 1) * world.dt, rd.q, rd.dq, rd.ft, rd.scale_g)
+            info = robot.tick(f.t, f.q, f.dq, f.ft, f.scale_g)
             t1 = time.perf_counter()
             robot.after_tick()
-            after.append(time.perf_counter() - t1)
+            out.after.append(time.perf_counter() - t1)
             dt = t1 - t0
-            every.append(dt)
+            out.every.append(dt)
             if robot.counters.replans > before:
-                replan.append(dt)
-                sent.append(after[-1])
+                out.replan.append(dt)
+                out.sent.append(out.after[-1])
             elif robot.plan is not plan:
-                arrived.append(dt)
+                out.arrived.append(dt)
             else:
-                plain.append(dt)
-            q_ref, dq_ref, tau_ff, brake = robot.q_ref, info.dq_cmd, info.tau_ff, info.brake
+                out.plain.append(dt)
+            io.write(command_of(robot, info))
     finally:
         release_gc(gc_was_enabled)
         robot.close()
-    skip = min(200, len(plain) // 4)             # the first ticks load numba's cache and set up OSQP
+    return out
+
+
+def _tick_rows(planner: str, steps: int) -> list[dict]:
+    from scenarios.robot_io import Recording, RecordingIO, ReplayIO, SimIO
+
+    recording = Recording()
+    world_run = _drive(planner, steps, lambda world: RecordingIO(SimIO(world), recording))
+    replay = ReplayIO(recording)
+    replayed = _drive(planner, steps, lambda world: replay)
+    skip = min(200, len(world_run.plain) // 4)   # the first ticks load numba's cache and set up OSQP
     if planner == "lockstep":
-        rows = [_stats("robot_tick_no_replan", plain[skip:])]
-        if len(replan) > 1:                      # the first replan builds and warms the NLPs
-            rows.append(_stats("robot_tick_with_replan", replan[1:]))
+        # the replay is the same loop (lockstep is deterministic): its commands equal the world run's
+        same = replay.mismatches == 0
+        rows = [_stats("robot_tick_no_replan", world_run.plain[skip:]),
+                _stats("robot_tick_no_replan_replayed", replayed.plain[skip:], commands_identical=same)]
+        if len(world_run.replan) > 1:            # the first replan builds and warms the NLPs
+            rows.append(_stats("robot_tick_with_replan", world_run.replan[1:]))
     else:
-        rows = [_stats("robot_tick_async_all", every[skip:]), _stats("robot_tick_async_plain", plain[skip:]),
-                _stats("robot_after_tick_async_all", after[skip:])]
-        if replan:
-            rows.append(_stats("robot_tick_async_sends", replan))
-            rows.append(_stats("robot_after_tick_async_sends", sent))
-        if arrived:
-            rows.append(_stats("robot_tick_async_swaps", arrived))
+        rows = [_stats("robot_tick_async_all", world_run.every[skip:]),
+                _stats("robot_tick_async_all_replayed", replayed.every[skip:]),
+                _stats("robot_tick_async_plain", world_run.plain[skip:]),
+                _stats("robot_after_tick_async_all", world_run.after[skip:])]
+        if world_run.replan:
+            rows.append(_stats("robot_tick_async_sends", world_run.replan))
+            rows.append(_stats("robot_after_tick_async_sends", world_run.sent))
+        if world_run.arrived:
+            rows.append(_stats("robot_tick_async_swaps", world_run.arrived))
     return [{**row, "gc": "held"} for row in rows]
 
 

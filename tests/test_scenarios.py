@@ -172,15 +172,21 @@ def test_bench_qp_and_tick_write_their_rows(tmp_path, monkeypatch):
     assert main(["bench", "tick", "--steps", "400", "--json", str(out)]) == 0
     # the ticks ran with the collector held, as a paced run's, and it is given back after the rows (catches:
     # no hold, no release)
-    assert len(collector_on) == 800 and not any(collector_on)
+    # four loops of 400: each planner on the world's readings, then on those readings replayed
+    assert len(collector_on) == 1600 and not any(collector_on)
     assert gc.isenabled() and gc.get_freeze_count() == frozen
     tick_rows = json.loads(out.read_text())["rows"]
     assert all(r["gc"] == "held" for r in tick_rows)
     names = [r["name"] for r in tick_rows]
-    assert names[:5] == ["robot_tick_no_replan", "robot_tick_with_replan", "robot_tick_async_all",
-                         "robot_tick_async_plain", "robot_after_tick_async_all"]
+    assert names[:7] == ["robot_tick_no_replan", "robot_tick_no_replan_replayed", "robot_tick_with_replan",
+                         "robot_tick_async_all", "robot_tick_async_all_replayed", "robot_tick_async_plain",
+                         "robot_after_tick_async_all"]
     # whether the planner process answered within 400 unpaced ticks depends on the machine's load
-    assert set(names[5:]) <= {"robot_tick_async_sends", "robot_after_tick_async_sends", "robot_tick_async_swaps"}
+    assert set(names[7:]) <= {"robot_tick_async_sends", "robot_after_tick_async_sends", "robot_tick_async_swaps"}
+    # the lockstep replay ran the same loop: its commands are the world run's bit for bit (catches a replay
+    # fed the tick before's readings)
+    assert tick_rows[1]["commands_identical"] is True
+
 
 
 def test_a_run_that_mostly_falls_back_exits_nonzero_with_one_line(tmp_path, capsys, monkeypatch):
