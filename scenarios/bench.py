@@ -228,9 +228,10 @@ def bench_tick(steps: int) -> list[dict]:
     its tick (reported apart). Async: the planner is in its own process; every tick is reported, and the
     ticks that asked for a plan or swapped a plan in apart; the belief's update on a push, the request and
     the answer's receipt run after the tick's command (``RobotStack.after_tick``, off the deadline), timed
-    apart (see benchmarks/README.md). Each loop's readings are then fed to a fresh stack with no world in
-    the process (``_replayed``: the tick as a controller runs it, where nothing but the robot runs between
-    ticks), reported as ``*_replayed``."""
+    apart (see benchmarks/README.md). Each loop's readings are then fed to a fresh stack with no world
+    stepped (``ReplayIO``: the tick as a controller runs it, with only the replay's reads and writes between
+    ticks), reported as ``*_replayed``; always after the world's loop, so a drifting machine's phase can
+    differ between the two (benchmarks/between_ticks.py interleaves its cases)."""
     rows = _tick_rows("lockstep", steps)
     rows += _tick_rows("async", steps)
     return rows
@@ -251,18 +252,20 @@ class _TickTimes:
 def _drive(planner: str, steps: int, io) -> _TickTimes:
     """Build the default scenario's stack and run ``steps`` ticks through ``io`` (scenarios.robot_io), timing
     each tick and its after_tick, not the read or the write: a ``SimIO`` steps the world between ticks (in
-    its read), a ``ReplayIO`` only hands back a recording's frames (and compares the commands). ``io`` is
-    a function of the world built, so that a SimIO wraps this stack's own world."""
+    its read), a ``ReplayIO`` only hands back a recording's frames (three array copies) and compares the
+    commands (the world is built, ~6 ms, and never stepped). ``io`` is a function of the world built, so
+    that a SimIO wraps this stack's own world."""
     from scenarios.pacing import hold_gc, release_gc
     from scenarios.robot_io import command_of
     from scenarios.runner import build
     from scenarios.schema import default_scenario_path, load
 
     world, robot, _ = build(load(default_scenario_path()).replace("robot", planner=planner))
-    io = io(world)
     out = _TickTimes()
-    gc_was_enabled, _ = hold_gc()                # as a paced run holds it (scenarios.pacing)
+    gc_was_enabled = None
     try:
+        io = io(world)
+        gc_was_enabled, _ = hold_gc()            # as a paced run holds it (scenarios.pacing)
         for _ in range(steps):
             f = io.read()
             before, plan = robot.counters.replans, robot.plan
@@ -282,7 +285,8 @@ def _drive(planner: str, steps: int, io) -> _TickTimes:
                 out.plain.append(dt)
             io.write(command_of(robot, info))
     finally:
-        release_gc(gc_was_enabled)
+        if gc_was_enabled is not None:
+            release_gc(gc_was_enabled)
         robot.close()
     return out
 
@@ -297,7 +301,7 @@ def _tick_rows(planner: str, steps: int) -> list[dict]:
     skip = min(200, len(world_run.plain) // 4)   # the first ticks load numba's cache and set up OSQP
     if planner == "lockstep":
         # the replay is the same loop (lockstep is deterministic): its commands equal the world run's
-        same = replay.mismatches == 0
+        same = replay.reproduced
         rows = [_stats("robot_tick_no_replan", world_run.plain[skip:]),
                 _stats("robot_tick_no_replan_replayed", replayed.plain[skip:], commands_identical=same)]
         if len(world_run.replan) > 1:            # the first replan builds and warms the NLPs

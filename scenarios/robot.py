@@ -52,9 +52,9 @@ person's pace, stops and the planner."""
 # What the "policy default" keys (None, or pace_model "auto") of RobotConfig mean. Ours since 0.4.0: the stop
 # latch, the pace learnt jointly with beta, a 2 g/s floor. Chosen on the population's people 0-24 (sessions 8-9)
 # and kept because it held on the 51 people it was not chosen on (people 25-75 of studies/population.toml,
-# 14 % less pushing than the 0.3 default, Wilcoxon p 0.013; README "Population"). The baselines keep the
-# settings they have been measured with since 0.3 (no latch, gap model, 8 g/s), so comparisons across
-# versions stay paired.
+# 14 % less pushing than the 0.3 default, Wilcoxon p 0.013; docs/population_history.md, the 0.4.2
+# section). The baselines keep the settings they have been measured with since 0.3 (no latch, gap model,
+# 8 g/s), so comparisons across versions stay paired.
 # 0.4.1 adds the stop that waits below the onset (2.5 s = the session's quiet_s, how long the robot already
 # assumes a person takes to object; the 0.15 rad margin from the onset's volume error): on the same 76 people,
 # 0 % median change (most people never see it) but p 0.0001, later pours 5.7 -> 3.5 s, 15 % below

@@ -168,13 +168,21 @@ class RecordingIO:
 
 class ReplayIO:
     """A recording's frames fed back; each command written is compared with the recorded one bit for bit
-    (NaN equal to NaN). ``mismatches`` counts ticks that differ, ``first_mismatch`` is the first one."""
+    (NaN equal to NaN). ``mismatches`` counts ticks that differ, ``first_mismatch`` is the first one,
+    ``compared`` how many were compared (``reproduced``: every recorded command compared, none different)."""
 
     def __init__(self, recording: Recording) -> None:
         self.rec = recording
         self.k = -1
         self.mismatches = 0
+        self.compared = 0
         self.first_mismatch: int | None = None
+
+    @property
+    def reproduced(self) -> bool:
+        """Whether every recorded command was written again, bit for bit (a replay cut short, or one whose
+        commands never reached ``write``, has not reproduced the run)."""
+        return self.mismatches == 0 and self.compared == self.rec.ticks
 
     def read(self) -> SensorFrame:
         self.k += 1
@@ -188,6 +196,7 @@ class ReplayIO:
                 and all(np.array_equal(np.asarray(a, float), np.asarray(b, float), equal_nan=True)
                         for a, b in ((command.q_ref, r.q_ref[k]), (command.dq_ref, r.dq_ref[k]),
                                      (command.tau_ff, r.tau_ff[k]))))
+        self.compared += 1
         if not same:
             self.mismatches += 1
             if self.first_mismatch is None:

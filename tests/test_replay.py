@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from scenarios.robot_io import Recording, replay
+from scenarios.robot_io import Recording, ReplayIO, command_of, replay
 from scenarios.runner import build, run_episode
 from scenarios.schema import default_scenario_path, load
 
@@ -39,7 +39,19 @@ def test_a_recorded_run_replays_bit_for_bit(recorded):
     assert np.abs(np.array(rec.dq_ref)).max() > 1e-3          # the robot moved: not a trivial stream
     _, robot, _ = build(_short())
     io = replay(robot, rec)
-    assert io.mismatches == 0, io.first_mismatch
+    assert io.reproduced, (io.mismatches, io.first_mismatch, io.compared)
+
+
+def test_a_replay_cut_short_has_not_reproduced_the_run(recorded):
+    """Half the recording's ticks fed and written back: nothing differs, but the run is not reproduced
+    (catches ``reproduced`` read off the mismatch count alone, and ``compared`` never counted)."""
+    rec, _ = recorded
+    _, robot, _ = build(_short())
+    io = ReplayIO(rec)
+    for _ in range(rec.ticks // 2):
+        f = io.read()
+        io.write(command_of(robot, robot.tick(f.t, f.q, f.dq, f.ft, f.scale_g)))
+    assert io.mismatches == 0 and io.compared == rec.ticks // 2 and not io.reproduced
 
 
 def test_a_changed_frame_is_caught(recorded):
