@@ -30,8 +30,9 @@ def _loop(io_of, between, steps: int) -> tuple[np.ndarray, np.ndarray, object]:
     world, robot, _ = build(load(default_scenario_path()))
     io = io_of(world)
     ticks, gaps = [], []
-    held, _ = hold_gc()
+    held = None
     try:
+        held, _ = hold_gc()
         for k in range(steps):
             t0 = time.perf_counter()
             between(world, k)
@@ -46,7 +47,8 @@ def _loop(io_of, between, steps: int) -> tuple[np.ndarray, np.ndarray, object]:
                 ticks.append(t1 - t0)
             io.write(command_of(robot, info))
     finally:
-        release_gc(held)
+        if held is not None:
+            release_gc(held)
         robot.close()
     return np.array(ticks[200:]) * 1e6, np.array(gaps[200:]) * 1e6, io
 
@@ -69,7 +71,7 @@ def main(steps: int = 4000, rounds: int = 2) -> int:
             ticks, gaps, io = _loop(lambda world: ReplayIO(recording), between, steps)
             print(f"round {r + 1}  {name:13s} tick median {np.median(ticks):6.1f} us  p99 "
                   f"{np.percentile(ticks, 99):6.1f} us   between {np.median(gaps):6.1f} us   "
-                  f"commands as recorded: {io.mismatches == 0}", flush=True)
+                  f"commands as recorded: {io.reproduced}", flush=True)
     return 0
 
 

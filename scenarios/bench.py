@@ -249,7 +249,7 @@ class _TickTimes:
     after: list = field(default_factory=list)
 
 
-def _drive(planner: str, steps: int, io) -> _TickTimes:
+def _drive(planner: str, steps: int, io: Callable[[object], object]) -> _TickTimes:
     """Build the default scenario's stack and run ``steps`` ticks through ``io`` (scenarios.robot_io), timing
     each tick and its after_tick, not the read or the write: a ``SimIO`` steps the world between ticks (in
     its read), a ``ReplayIO`` only hands back a recording's frames (three array copies) and compares the
