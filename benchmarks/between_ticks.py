@@ -19,38 +19,14 @@ import time
 import mujoco
 import numpy as np
 
-from scenarios.pacing import hold_gc, release_gc
-from scenarios.robot_io import Recording, RecordingIO, ReplayIO, SimIO, command_of
-from scenarios.runner import build
-from scenarios.schema import default_scenario_path, load
+from scenarios.bench import _drive
+from scenarios.robot_io import Recording, RecordingIO, ReplayIO, SimIO
 
 
-def _loop(io_of, between, steps: int) -> tuple[np.ndarray, np.ndarray, object]:
+def _loop(io_of, between, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Tick times (us, no-replan ticks after the first 200) and the times of ``between`` (us)."""
-    world, robot, _ = build(load(default_scenario_path()))
-    io = io_of(world)
-    ticks, gaps = [], []
-    held = None
-    try:
-        held, _ = hold_gc()
-        for k in range(steps):
-            t0 = time.perf_counter()
-            between(world, k)
-            gaps.append(time.perf_counter() - t0)
-            f = io.read()
-            before = robot.counters.replans
-            t0 = time.perf_counter()
-            info = robot.tick(f.t, f.q, f.dq, f.ft, f.scale_g)
-            t1 = time.perf_counter()
-            robot.after_tick()
-            if robot.counters.replans == before:
-                ticks.append(t1 - t0)
-            io.write(command_of(robot, info))
-    finally:
-        if held is not None:
-            release_gc(held)
-        robot.close()
-    return np.array(ticks[200:]) * 1e6, np.array(gaps[200:]) * 1e6, io
+    times = _drive("lockstep", steps, io_of, between)
+    return np.array(times.plain[200:]) * 1e6, np.array(times.between[200:]) * 1e6
 
 
 def main(steps: int = 4000, rounds: int = 2) -> int:
@@ -68,7 +44,8 @@ def main(steps: int = 4000, rounds: int = 2) -> int:
              "sleep 0.5 ms": lambda world, k: time.sleep(5e-4)}
     for r in range(rounds):
         for name, between in cases.items():
-            ticks, gaps, io = _loop(lambda world: ReplayIO(recording), between, steps)
+            io = ReplayIO(recording)
+            ticks, gaps = _loop(lambda world: io, between, steps)
             print(f"round {r + 1}  {name:13s} tick median {np.median(ticks):6.1f} us  p99 "
                   f"{np.percentile(ticks, 99):6.1f} us   between {np.median(gaps):6.1f} us   "
                   f"commands as recorded: {io.reproduced}", flush=True)

@@ -247,14 +247,17 @@ class _TickTimes:
     every: list = field(default_factory=list)
     sent: list = field(default_factory=list)         # after_tick of the ticks that asked
     after: list = field(default_factory=list)
+    between: list = field(default_factory=list)      # what ran before each read (``_drive``'s ``between``)
 
 
-def _drive(planner: str, steps: int, io: Callable[[object], object]) -> _TickTimes:
+def _drive(planner: str, steps: int, io: Callable[[object], object],
+           between: Callable[[object, int], None] | None = None) -> _TickTimes:
     """Build the default scenario's stack and run ``steps`` ticks through ``io`` (scenarios.robot_io), timing
     each tick and its after_tick, not the read or the write: a ``SimIO`` steps the world between ticks (in
     its read), a ``ReplayIO`` only hands back a recording's frames (three array copies) and compares the
     commands (the world is built, ~6 ms, and never stepped). ``io`` is a function of the world built, so
-    that a SimIO wraps this stack's own world."""
+    that a SimIO wraps this stack's own world. ``between(world, k)``, if given, runs before the k-th read
+    (timed apart: benchmarks/between_ticks.py)."""
     from scenarios.pacing import hold_gc, release_gc
     from scenarios.robot_io import command_of
     from scenarios.runner import build
@@ -266,7 +269,11 @@ def _drive(planner: str, steps: int, io: Callable[[object], object]) -> _TickTim
     try:
         io = io(world)
         gc_was_enabled, _ = hold_gc()            # as a paced run holds it (scenarios.pacing)
-        for _ in range(steps):
+        for k in range(steps):
+            if between is not None:
+                t0 = time.perf_counter()
+                between(world, k)
+                out.between.append(time.perf_counter() - t0)
             f = io.read()
             before, plan = robot.counters.replans, robot.plan
             t0 = time.perf_counter()
